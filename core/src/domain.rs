@@ -1,0 +1,255 @@
+//! Domain types shared by the server, the pipeline and the frontend: instructions (sketches and
+//! text labels over an image), scenes (calibrated views) and plans. Their serde forms are the JSON
+//! bodies of DESIGN §5; `validate` methods are the checks every entry point applies.
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{CalibrationError, Camera, CameraCalibration};
+
+/// How far outside its image a stroke point may lie, in pixels (a hand overshoots the edge).
+pub const STROKE_MARGIN_PX: f64 = 16.0;
+/// Longest text label, in characters.
+pub const MAX_TEXT_CHARS: usize = 500;
+
+/// A field-naming validation failure: `field` is a JSON path such as `strokes[2].points`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct FieldError {
+    pub field: String,
+    pub message: String,
+}
+
+impl FieldError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        FieldError {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StrokeKind {
+    /// A freehand pen stroke.
+    Freehand,
+    /// A straight line from the first point to the last.
+    Line,
+    /// Points from its first point to its last.
+    Arrow,
+    /// A closed loop: an ellipse or circle given by its sampled outline.
+    Ellipse,
+}
+
+impl StrokeKind {
+    pub const ALL: [&'static str; 4] = ["freehand", "line", "arrow", "ellipse"];
+}
+
+/// `#rrggbb`, parsed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Color(pub [u8; 3]);
+
+impl Color {
+    pub fn parse(s: &str) -> Option<Color> {
+        let hex = s.strip_prefix('#')?;
+        if hex.len() != 6 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return None;
+        }
+        let byte = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).ok();
+        Some(Color([byte(0)?, byte(2)?, byte(4)?]))
+    }
+}
+
+impl std::fmt::Display for Color {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "#{:02x}{:02x}{:02x}", self.0[0], self.0[1], self.0[2])
+    }
+}
+
+impl Serialize for Color {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Color {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Color::parse(&s).ok_or_else(|| {
+            serde::de::Error::custom(format!("colour must be \"#rrggbb\", got {s:?}"))
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stroke {
+    pub kind: StrokeKind,
+    /// Polyline in pixels of the instruction image.
+    pub points: Vec<[f64; 2]>,
+    pub color: Color,
+    /// Line width in pixels.
+    #[serde(default = "default_stroke_width")]
+    pub width: f64,
+}
+
+fn default_stroke_width() -> f64 {
+    4.0
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TextLabel {
+    pub text: String,
+    /// Anchor (left end of the baseline) in pixels of the instruction image.
+    pub at: [f64; 2],
+    pub color: Color,
+    /// Font size in pixels.
+    #[serde(default = "default_text_size")]
+    pub size: f64,
+}
+
+fn default_text_size() -> f64 {
+    18.0
+}
+
+/// What an operator drew: strokes and labels, in pixels of an image `width × height`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Sketch {
+    #[serde(default)]
+    pub strokes: Vec<Stroke>,
+    #[serde(default)]
+    pub texts: Vec<TextLabel>,
+}
+
+impl Sketch {
+    /// Checks geometry against the image it is drawn on.
+    pub fn validate(&self, width: u32, height: u32) -> Result<(), FieldError> {
+        let (w, h) = (f64::from(width), f64::from(height));
+        let inside = |p: &[f64; 2]| {
+            p[0].is_finite()
+                && p[1].is_finite()
+                && p[0] >= -STROKE_MARGIN_PX
+                && p[1] >= -STROKE_MARGIN_PX
+                && p[0] <= w + STROKE_MARGIN_PX
+                && p[1] <= h + STROKE_MARGIN_PX
+        };
+        for (i, stroke) in self.strokes.iter().enumerate() {
+            if stroke.points.len() < 2 {
+                return Err(FieldError::new(
+                    format!("strokes[{i}].points"),
+                    format!(
+                        "a stroke needs at least 2 points, got {}",
+                        stroke.points.len()
+                    ),
+                ));
+            }
+            if let Some((j, p)) = stroke.points.iter().enumerate().find(|(_, p)| !inside(p)) {
+                return Err(FieldError::new(
+                    format!("strokes[{i}].points[{j}]"),
+                    format!(
+                        "point [{}, {}] lies outside the {width}×{height} image",
+                        p[0], p[1]
+                    ),
+                ));
+            }
+            if !(stroke.width.is_finite() && stroke.width > 0.0 && stroke.width <= 200.0) {
+                return Err(FieldError::new(
+                    format!("strokes[{i}].width"),
+                    format!("width must be between 0 and 200 px, got {}", stroke.width),
+                ));
+            }
+        }
+        for (i, text) in self.texts.iter().enumerate() {
+            let chars = text.text.chars().count();
+            if text.text.trim().is_empty() {
+                return Err(FieldError::new(
+                    format!("texts[{i}].text"),
+                    "text must not be empty",
+                ));
+            }
+            if chars > MAX_TEXT_CHARS {
+                return Err(FieldError::new(
+                    format!("texts[{i}].text"),
+                    format!("text is {chars} characters long; at most {MAX_TEXT_CHARS} allowed"),
+                ));
+            }
+            if !inside(&text.at) {
+                return Err(FieldError::new(
+                    format!("texts[{i}].at"),
+                    format!(
+                        "anchor [{}, {}] lies outside the {width}×{height} image",
+                        text.at[0], text.at[1]
+                    ),
+                ));
+            }
+            if !(text.size.is_finite() && text.size > 0.0 && text.size <= 400.0) {
+                return Err(FieldError::new(
+                    format!("texts[{i}].size"),
+                    format!("size must be between 0 and 400 px, got {}", text.size),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Axis-aligned box in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Workspace {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl Workspace {
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for axis in 0..3 {
+            let (lo, hi) = (self.min[axis], self.max[axis]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(FieldError::new(
+                    "workspace",
+                    format!("min[{axis}] = {lo} must be finite and below max[{axis}] = {hi}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn contains(&self, p: [f64; 3], margin: f64) -> bool {
+        (0..3).all(|a| p[a] >= self.min[a] - margin && p[a] <= self.max[a] + margin)
+    }
+
+    pub fn centre(&self) -> [f64; 3] {
+        [0, 1, 2].map(|a| 0.5 * (self.min[a] + self.max[a]))
+    }
+}
+
+/// Checks one view's calibration and that it matches the image it describes.
+pub fn validate_view_camera(
+    index: usize,
+    calibration: &CameraCalibration,
+    image_size: Option<(u32, u32)>,
+) -> Result<Camera, FieldError> {
+    let camera = Camera::from_calibration(calibration).map_err(|e: CalibrationError| {
+        FieldError::new(format!("views[{index}].camera"), e.to_string())
+    })?;
+    if let Some((w, h)) = image_size
+        && (w, h) != (calibration.width, calibration.height)
+    {
+        return Err(FieldError::new(
+            format!("views[{index}].camera"),
+            format!(
+                "calibration is for a {}×{} image but the view's image is {w}×{h}",
+                calibration.width, calibration.height
+            ),
+        ));
+    }
+    Ok(camera)
+}
+
+/// Gripper state: 0 open, 1 closed.
+pub type Gripper = f64;
+
+/// A unit quaternion `[x, y, z, w]`.
+pub type Quaternion = [f64; 4];

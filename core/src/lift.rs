@@ -1,0 +1,616 @@
+//! Multi-view lifting: from one pixel per view (with a Gaussian pixel uncertainty) to a 3D
+//! Gaussian in the world frame.
+//!
+//! Three methods share one interface:
+//! - [`LiftMethod::Optimal`]: maximum-likelihood triangulation (linear start, Gauss–Newton on the
+//!   covariance-weighted reprojection error) with the first-order covariance `(Σ Jᵀ Σ⁻¹ J)⁻¹`.
+//! - [`LiftMethod::Raycast`]: the paper's "multi-view lifting via ray casting": pixels sampled from
+//!   each view's Gaussian, depths sampled along each ray, cross-view pairs of 3D samples kept when
+//!   within δ of each other, mean and empirical covariance fitted to the kept pairs.
+//! - [`LiftMethod::Dlt`]: the textbook linear (DLT) triangulation, as a baseline; its covariance is
+//!   the same first-order formula evaluated at the DLT estimate.
+//!
+//! Every failure is a [`LiftError`] for that point; nothing here returns NaN or panics on input.
+
+use nalgebra::{DMatrix, Matrix2, Matrix3, Point2, Point3, Vector2, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, in_front};
+
+/// Which triangulation to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LiftMethod {
+    #[default]
+    Optimal,
+    Raycast,
+    Dlt,
+}
+
+/// Sampling parameters of the paper's ray-casting lift.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RaycastOptions {
+    /// Pixel samples drawn from each view's Gaussian.
+    pub pixel_samples: usize,
+    /// Depth samples along each ray, evenly spaced over `depth_range`.
+    pub depth_samples: usize,
+    /// Depths (metres along each camera's optical axis) searched along each ray.
+    pub depth_range: [f64; 2],
+    /// Two 3D samples from different views form a kept pair when closer than this (metres).
+    pub delta: f64,
+    /// Seed of the sampler; each point mixes in its own index.
+    pub seed: u64,
+}
+
+impl Default for RaycastOptions {
+    fn default() -> Self {
+        RaycastOptions {
+            pixel_samples: 64,
+            depth_samples: 256,
+            depth_range: [0.2, 2.6],
+            delta: 0.01,
+            seed: 0,
+        }
+    }
+}
+
+/// Options for every lifting method.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LiftOptions {
+    pub method: LiftMethod,
+    /// Rays meeting at a smaller angle than this (degrees) are too close to parallel to lift.
+    pub min_ray_angle_deg: f64,
+    pub raycast: RaycastOptions,
+}
+
+impl Default for LiftOptions {
+    fn default() -> Self {
+        LiftOptions {
+            method: LiftMethod::Optimal,
+            min_ray_angle_deg: 0.5,
+            raycast: RaycastOptions::default(),
+        }
+    }
+}
+
+/// One view's measurement of a point: a pixel and its 2×2 covariance (pixels²).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub pixel: Point2<f64>,
+    pub cov: Matrix2<f64>,
+}
+
+impl Observation {
+    pub fn isotropic(pixel: Point2<f64>, sigma: f64) -> Self {
+        Observation {
+            pixel,
+            cov: Matrix2::identity() * (sigma * sigma),
+        }
+    }
+}
+
+/// A lifted point: a Gaussian in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiftedPoint {
+    pub mean: Point3<f64>,
+    pub cov: Matrix3<f64>,
+    pub views_used: usize,
+    /// Root mean square over the views used of the distance between each view's pixel and the
+    /// projection of `mean`.
+    pub reprojection_error_px: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LiftError {
+    #[error(
+        "{cameras} cameras but {observations} observations: give one entry (or null) per camera"
+    )]
+    ViewCountMismatch { cameras: usize, observations: usize },
+    #[error("point is seen in {seen} view(s); lifting needs at least 2")]
+    TooFewViews { seen: usize },
+    #[error("pixel covariance of view {view} is not positive definite")]
+    BadCovariance { view: usize },
+    #[error("pixel of view {view} cannot be undistorted (outside the distortion model's range)")]
+    Undistortable { view: usize },
+    #[error("rays meet at {angle_deg:.3}°, below the {min_deg}° needed to lift (nearly parallel)")]
+    NearlyParallel { angle_deg: f64, min_deg: f64 },
+    #[error("the lifted point lies behind camera {view}")]
+    BehindCamera { view: usize },
+    #[error("the geometry is degenerate: {0}")]
+    Degenerate(&'static str),
+    #[error(
+        "ray casting kept {kept} sample pairs within δ = {delta} m; at least 4 are needed \
+         (widen delta or depth_range, or add samples)"
+    )]
+    NoAgreement { kept: usize, delta: f64 },
+}
+
+/// A measurement prepared for triangulation: undistorted normalised coordinates and the
+/// information matrix (inverse covariance) in those coordinates.
+#[derive(Clone, Copy)]
+struct Prepared<'a> {
+    view: usize,
+    camera: &'a Camera,
+    normalised: Vector2<f64>,
+    information: Matrix2<f64>,
+}
+
+fn prepare<'a>(
+    cameras: &'a [Camera],
+    observations: &[Option<Observation>],
+    out: &mut Vec<Prepared<'a>>,
+) -> Result<(), LiftError> {
+    if cameras.len() != observations.len() {
+        return Err(LiftError::ViewCountMismatch {
+            cameras: cameras.len(),
+            observations: observations.len(),
+        });
+    }
+    out.clear();
+    for (view, (camera, obs)) in cameras.iter().zip(observations).enumerate() {
+        let Some(obs) = obs else { continue };
+        if !(obs.pixel.x.is_finite() && obs.pixel.y.is_finite()) {
+            continue;
+        }
+        let normalised = camera
+            .normalised_from_pixel(obs.pixel)
+            .ok_or(LiftError::Undistortable { view })?;
+        let a = camera.normalised_from_pixel_jacobian(normalised);
+        let cov_n = a * obs.cov * a.transpose();
+        let information = cov_n
+            .try_inverse()
+            .filter(|_| obs.cov.determinant() > 0.0 && obs.cov[(0, 0)] > 0.0)
+            .ok_or(LiftError::BadCovariance { view })?;
+        out.push(Prepared {
+            view,
+            camera,
+            normalised,
+            information,
+        });
+    }
+    if out.len() < 2 {
+        return Err(LiftError::TooFewViews { seen: out.len() });
+    }
+    Ok(())
+}
+
+fn ray_direction(m: &Prepared<'_>) -> Vector3<f64> {
+    m.camera
+        .camera_from_world_rotation()
+        .tr_mul(&Vector3::new(m.normalised.x, m.normalised.y, 1.0))
+}
+
+fn check_ray_angle(measurements: &[Prepared<'_>], min_deg: f64) -> Result<(), LiftError> {
+    let directions: Vec<Vector3<f64>> = measurements
+        .iter()
+        .map(|m| ray_direction(m).normalize())
+        .collect();
+    let mut best_cos: f64 = 1.0;
+    for (i, a) in directions.iter().enumerate() {
+        for b in &directions[i + 1..] {
+            best_cos = best_cos.min(a.dot(b).abs());
+        }
+    }
+    let angle_deg = best_cos.clamp(-1.0, 1.0).acos().to_degrees();
+    if angle_deg < min_deg {
+        return Err(LiftError::NearlyParallel { angle_deg, min_deg });
+    }
+    Ok(())
+}
+
+/// Linear least-squares start: each view's two equations `(n r₃ − r₁,₂)·(X − c) = 0`.
+fn linear_start(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
+    let mut ata = Matrix3::zeros();
+    let mut atb = Vector3::zeros();
+    for m in measurements {
+        let r = m.camera.camera_from_world_rotation();
+        let c = m.camera.centre().coords;
+        let r1 = r.row(0).transpose();
+        let r2 = r.row(1).transpose();
+        let r3 = r.row(2).transpose();
+        for a in [m.normalised.x * r3 - r1, m.normalised.y * r3 - r2] {
+            ata += a * a.transpose();
+            atb += a * a.dot(&c);
+        }
+    }
+    let x = ata.cholesky()?.solve(&atb);
+    x.iter().all(|v| v.is_finite()).then(|| Point3::from(x))
+}
+
+/// Normal equations `H = Σ JᵀWJ`, `g = Σ JᵀWr` in normalised coordinates at `x`.
+fn normal_equations(
+    measurements: &[Prepared<'_>],
+    x: &Point3<f64>,
+) -> Result<(Matrix3<f64>, Vector3<f64>, f64), LiftError> {
+    let mut h = Matrix3::zeros();
+    let mut g = Vector3::zeros();
+    let mut chi2 = 0.0;
+    for m in measurements {
+        let r = m.camera.camera_from_world_rotation();
+        let p = r * (x - m.camera.centre());
+        if !in_front(p.z) {
+            return Err(LiftError::BehindCamera { view: m.view });
+        }
+        let inv_z = 1.0 / p.z;
+        let projected = Vector2::new(p.x * inv_z, p.y * inv_z);
+        let residual = projected - m.normalised;
+        let dn_dp = nalgebra::Matrix2x3::new(
+            inv_z,
+            0.0,
+            -projected.x * inv_z,
+            0.0,
+            inv_z,
+            -projected.y * inv_z,
+        );
+        let j = dn_dp * r;
+        let wj = m.information * j;
+        h += j.transpose() * wj;
+        g += wj.transpose() * residual;
+        chi2 += residual.dot(&(m.information * residual));
+    }
+    Ok((h, g, chi2))
+}
+
+fn gauss_newton(
+    measurements: &[Prepared<'_>],
+    start: Point3<f64>,
+) -> Result<(Point3<f64>, Matrix3<f64>), LiftError> {
+    let mut x = start;
+    for _ in 0..20 {
+        let (h, g, _) = normal_equations(measurements, &x)?;
+        let chol = h
+            .cholesky()
+            .ok_or(LiftError::Degenerate("singular normal equations"))?;
+        let step = chol.solve(&g);
+        x -= step;
+        if !x.coords.iter().all(|v| v.is_finite()) {
+            return Err(LiftError::Degenerate("triangulation diverged"));
+        }
+        if step.norm() <= 1e-13 * (1.0 + x.coords.norm()) {
+            let (h, _, _) = normal_equations(measurements, &x)?;
+            return covariance_of(h).map(|cov| (x, cov));
+        }
+    }
+    // Not converged to machine precision within the budget: still the best estimate found.
+    let (h, _, _) = normal_equations(measurements, &x)?;
+    covariance_of(h).map(|cov| (x, cov))
+}
+
+fn covariance_of(h: Matrix3<f64>) -> Result<Matrix3<f64>, LiftError> {
+    let cov = h
+        .cholesky()
+        .ok_or(LiftError::Degenerate("singular information matrix"))?
+        .inverse();
+    let cov = (cov + cov.transpose()) * 0.5;
+    if cov.iter().all(|v| v.is_finite()) {
+        Ok(cov)
+    } else {
+        Err(LiftError::Degenerate("covariance is not finite"))
+    }
+}
+
+fn reprojection_error(
+    measurements: &[Prepared<'_>],
+    observations: &[Option<Observation>],
+    x: &Point3<f64>,
+) -> Result<f64, LiftError> {
+    let mut sum = 0.0;
+    for m in measurements {
+        let projected = m
+            .camera
+            .project(x)
+            .ok_or(LiftError::BehindCamera { view: m.view })?;
+        let measured = observations[m.view].map(|o| o.pixel).unwrap_or(projected);
+        sum += (projected - measured).norm_squared();
+    }
+    Ok((sum / measurements.len() as f64).sqrt())
+}
+
+fn check_in_front(measurements: &[Prepared<'_>], x: &Point3<f64>) -> Result<(), LiftError> {
+    for m in measurements {
+        if !in_front(m.camera.point_in_camera(x).z) {
+            return Err(LiftError::BehindCamera { view: m.view });
+        }
+    }
+    Ok(())
+}
+
+/// Classic homogeneous DLT on undistorted pixels, solved by SVD.
+fn dlt(measurements: &[Prepared<'_>]) -> Result<Point3<f64>, LiftError> {
+    let mut a = DMatrix::<f64>::zeros(2 * measurements.len(), 4);
+    for (i, m) in measurements.iter().enumerate() {
+        let p = m.camera.projection_matrix();
+        let u = m.camera.fx * m.normalised.x + m.camera.cx;
+        let v = m.camera.fy * m.normalised.y + m.camera.cy;
+        for col in 0..4 {
+            a[(2 * i, col)] = u * p[(2, col)] - p[(0, col)];
+            a[(2 * i + 1, col)] = v * p[(2, col)] - p[(1, col)];
+        }
+    }
+    let svd = a.svd(false, true);
+    let v_t = svd.v_t.ok_or(LiftError::Degenerate("SVD failed"))?;
+    let (smallest, _) = svd
+        .singular_values
+        .iter()
+        .enumerate()
+        .min_by(|x, y| x.1.total_cmp(y.1))
+        .ok_or(LiftError::Degenerate("SVD failed"))?;
+    let h = v_t.row(smallest);
+    if h[3].abs() < 1e-300 {
+        return Err(LiftError::Degenerate("point at infinity"));
+    }
+    let x = Point3::new(h[0] / h[3], h[1] / h[3], h[2] / h[3]);
+    if x.coords.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err(LiftError::Degenerate("point at infinity"))
+    }
+}
+
+/// Reusable scratch space so that lifting many points allocates nothing per point.
+#[derive(Default)]
+pub struct Lifter<'a> {
+    measurements: Vec<Prepared<'a>>,
+}
+
+impl<'a> Lifter<'a> {
+    pub fn new() -> Self {
+        Lifter {
+            measurements: Vec::with_capacity(4),
+        }
+    }
+
+    /// Lifts one point. `index` only seeds the ray-casting sampler, so that each point of a
+    /// trajectory gets its own reproducible samples.
+    pub fn lift(
+        &mut self,
+        cameras: &'a [Camera],
+        observations: &[Option<Observation>],
+        options: &LiftOptions,
+        index: u64,
+    ) -> Result<LiftedPoint, LiftError> {
+        prepare(cameras, observations, &mut self.measurements)?;
+        let measurements = &self.measurements[..];
+        check_ray_angle(measurements, options.min_ray_angle_deg)?;
+        let (mean, cov) = match options.method {
+            LiftMethod::Optimal => {
+                let start =
+                    linear_start(measurements).ok_or(LiftError::Degenerate("rays do not meet"))?;
+                gauss_newton(measurements, start)?
+            }
+            LiftMethod::Dlt => {
+                let x = dlt(measurements)?;
+                check_in_front(measurements, &x)?;
+                let (h, _, _) = normal_equations(measurements, &x)?;
+                (x, covariance_of(h)?)
+            }
+            LiftMethod::Raycast => raycast(measurements, observations, &options.raycast, index)?,
+        };
+        check_in_front(measurements, &mean)?;
+        let reprojection_error_px = reprojection_error(measurements, observations, &mean)?;
+        Ok(LiftedPoint {
+            mean,
+            cov,
+            views_used: measurements.len(),
+            reprojection_error_px,
+        })
+    }
+}
+
+/// Lifts one point (see [`Lifter::lift`]).
+pub fn lift_point(
+    cameras: &[Camera],
+    observations: &[Option<Observation>],
+    options: &LiftOptions,
+) -> Result<LiftedPoint, LiftError> {
+    Lifter::new().lift(cameras, observations, options, 0)
+}
+
+/// Lifts a whole track: `tracks[t][view]`.
+pub fn lift_track(
+    cameras: &[Camera],
+    tracks: &[Vec<Option<Observation>>],
+    options: &LiftOptions,
+) -> Vec<Result<LiftedPoint, LiftError>> {
+    let mut lifter = Lifter::new();
+    tracks
+        .iter()
+        .enumerate()
+        .map(|(t, obs)| lifter.lift(cameras, obs, options, t as u64))
+        .collect()
+}
+
+/// The Fisher information `Σ Jᵀ Σ⁻¹ J` (in pixels) of a world point seen by `cameras` with
+/// per-view pixel covariances; `None` when the point is behind a camera. Its inverse is the
+/// Cramér–Rao bound on the covariance of any unbiased estimate.
+pub fn fisher_information(
+    cameras: &[Camera],
+    point: &Point3<f64>,
+    pixel_covs: &[Matrix2<f64>],
+) -> Option<Matrix3<f64>> {
+    let mut info = Matrix3::zeros();
+    for (camera, cov) in cameras.iter().zip(pixel_covs) {
+        let (_, j) = camera.project_with_jacobian(point)?;
+        info += j.transpose() * cov.try_inverse()? * j;
+    }
+    Some(info)
+}
+
+/// A point along view `a`'s ray at depth `d`: `c + d · v` with `v = Rᵀ (x, y, 1)`.
+struct SampledRay {
+    origin: Vector3<f64>,
+    direction: Vector3<f64>,
+}
+
+fn raycast(
+    measurements: &[Prepared<'_>],
+    observations: &[Option<Observation>],
+    params: &RaycastOptions,
+    index: u64,
+) -> Result<(Point3<f64>, Matrix3<f64>), LiftError> {
+    let [d_near, d_far] = params.depth_range;
+    if !(d_near.is_finite() && d_far.is_finite() && 0.0 < d_near && d_near < d_far)
+        || params.depth_samples < 2
+        || params.pixel_samples == 0
+        || params.delta.is_nan()
+        || params.delta <= 0.0
+    {
+        return Err(LiftError::Degenerate(
+            "raycast needs 0 < depth_range[0] < depth_range[1], depth_samples ≥ 2, \
+             pixel_samples ≥ 1 and delta > 0",
+        ));
+    }
+    let step = (d_far - d_near) / (params.depth_samples - 1) as f64;
+    let mut rng = ChaCha8Rng::seed_from_u64(
+        params.seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17),
+    );
+
+    // Pixel samples from each view's Gaussian, turned into rays.
+    let mut rays: Vec<Vec<SampledRay>> = Vec::with_capacity(measurements.len());
+    for m in measurements {
+        let obs = observations[m.view].ok_or(LiftError::Degenerate("missing observation"))?;
+        let l = obs
+            .cov
+            .cholesky()
+            .ok_or(LiftError::BadCovariance { view: m.view })?
+            .l();
+        let r = m.camera.camera_from_world_rotation();
+        let mut view_rays = Vec::with_capacity(params.pixel_samples);
+        for _ in 0..params.pixel_samples {
+            let z = Vector2::new(
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
+            let pixel = obs.pixel + l * z;
+            let Some(n) = m.camera.normalised_from_pixel(pixel) else {
+                continue;
+            };
+            view_rays.push(SampledRay {
+                origin: m.camera.centre().coords,
+                direction: r.tr_mul(&Vector3::new(n.x, n.y, 1.0)),
+            });
+        }
+        rays.push(view_rays);
+    }
+
+    // Every cross-view pair of depth samples closer than δ. Rather than comparing all
+    // (pixel_samples · depth_samples)² pairs, solve for the depth-index window where two rays are
+    // within δ: the kept set is exactly the brute-force one.
+    let delta2 = params.delta * params.delta;
+    let mut count = 0usize;
+    let mut sum = Vector3::zeros();
+    let mut sum_outer = Matrix3::zeros();
+    let reference = measurements[0].camera.centre().coords;
+    for a in 0..rays.len() {
+        for b in a + 1..rays.len() {
+            for ray_a in &rays[a] {
+                for ray_b in &rays[b] {
+                    for_each_close_pair(
+                        ray_a,
+                        ray_b,
+                        d_near,
+                        step,
+                        params.depth_samples,
+                        delta2,
+                        |p| {
+                            let q = p - reference;
+                            count += 1;
+                            sum += q;
+                            sum_outer += q * q.transpose();
+                        },
+                    );
+                }
+            }
+        }
+    }
+    if count < 4 {
+        return Err(LiftError::NoAgreement {
+            kept: count,
+            delta: params.delta,
+        });
+    }
+    let n = count as f64;
+    let mean_offset = sum / n;
+    let cov = (sum_outer - mean_offset * sum.transpose()) / (n - 1.0);
+    let cov = (cov + cov.transpose()) * 0.5;
+    let mean = Point3::from(mean_offset + reference);
+    if !(mean.coords.iter().chain(cov.iter()).all(|v| v.is_finite())) {
+        return Err(LiftError::Degenerate(
+            "ray-casting statistics are not finite",
+        ));
+    }
+    Ok((mean, cov))
+}
+
+/// Depth sample indices `i` in `[lo, hi]` (inclusive) for which `f(i) < 0`, where `f` is a convex
+/// quadratic in depth `d = d0 + i·step`: `alpha·d² + 2·beta·d + gamma`.
+fn index_window(
+    alpha: f64,
+    beta: f64,
+    gamma: f64,
+    d0: f64,
+    step: f64,
+    count: usize,
+) -> Option<(usize, usize)> {
+    if alpha <= 0.0 {
+        return None;
+    }
+    let disc = beta * beta - alpha * gamma;
+    if disc <= 0.0 {
+        return None;
+    }
+    let root = disc.sqrt();
+    let (d_lo, d_hi) = ((-beta - root) / alpha, (-beta + root) / alpha);
+    let lo = ((d_lo - d0) / step).ceil().max(0.0);
+    let hi = ((d_hi - d0) / step).floor().min((count - 1) as f64);
+    (lo <= hi).then_some((lo as usize, hi as usize))
+}
+
+fn for_each_close_pair(
+    a: &SampledRay,
+    b: &SampledRay,
+    d0: f64,
+    step: f64,
+    count: usize,
+    delta2: f64,
+    mut keep: impl FnMut(Vector3<f64>),
+) {
+    // |w + s·u − t·v|² with w = oa − ob, u = da, v = db.
+    let w = a.origin - b.origin;
+    let (uu, vv, uv) = (
+        a.direction.dot(&a.direction),
+        b.direction.dot(&b.direction),
+        a.direction.dot(&b.direction),
+    );
+    let (wu, wv, ww) = (w.dot(&a.direction), w.dot(&b.direction), w.dot(&w));
+    // Minimised over t, the squared distance from ray a's point at s to ray b is
+    // s²(uu − uv²/vv) + 2s(wu − wv·uv/vv) + (ww − wv²/vv): the window of s where it is below δ².
+    let Some((i_lo, i_hi)) = index_window(
+        uu - uv * uv / vv,
+        wu - wv * uv / vv,
+        ww - wv * wv / vv - delta2,
+        d0,
+        step,
+        count,
+    ) else {
+        return;
+    };
+    for i in i_lo..=i_hi {
+        let s = d0 + i as f64 * step;
+        let pa = a.origin + a.direction * s;
+        let e = pa - b.origin; // |e − t·v|² = t²vv − 2t(e·v) + ee
+        let ev = e.dot(&b.direction);
+        let Some((j_lo, j_hi)) = index_window(vv, -ev, e.dot(&e) - delta2, d0, step, count) else {
+            continue;
+        };
+        for j in j_lo..=j_hi {
+            let pb = b.origin + b.direction * (d0 + j as f64 * step);
+            keep((pa + pb) * 0.5);
+        }
+    }
+}
