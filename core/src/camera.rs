@@ -134,6 +134,17 @@ impl Distortion {
         Matrix2::new(dxx, dxy, dyx, dyy)
     }
 
+    /// Whether the model is one-to-one on the way from the image centre to the distorted point
+    /// `d`: it must have an inverse there, and the Jacobian must stay orientation-preserving along
+    /// the ray to it (otherwise the image folds over and pixels have two preimages).
+    pub fn is_invertible_towards(&self, d: Vector2<f64>) -> bool {
+        let Some(n) = self.undistort(d) else {
+            return false;
+        };
+        (1..=64).all(|k| self.jacobian(n * (f64::from(k) / 64.0)).determinant() > 0.0)
+            && (self.distort(n) - d).norm() <= 1e-9
+    }
+
     /// Inverts [`Distortion::distort`] by Newton's method. Returns `None` when it does not
     /// converge (the model folds over itself there).
     pub fn undistort(&self, d: Vector2<f64>) -> Option<Vector2<f64>> {
@@ -287,8 +298,7 @@ impl Camera {
             let (w, h) = (f64::from(c.width) - 1.0, f64::from(c.height) - 1.0);
             for (u, v) in [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)] {
                 let distorted = camera.normalised_distorted(Point2::new(u, v));
-                let round_trip = d.undistort(distorted).map(|n| d.distort(n));
-                if round_trip.is_none_or(|r| (r - distorted).norm() > 1e-9) {
+                if !d.is_invertible_towards(distorted) {
                     return Err(CalibrationError::DistortionNotInvertible { u, v });
                 }
             }

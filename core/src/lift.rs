@@ -113,6 +113,8 @@ pub enum LiftError {
     ViewCountMismatch { cameras: usize, observations: usize },
     #[error("point is seen in {seen} view(s); lifting needs at least 2")]
     TooFewViews { seen: usize },
+    #[error("pixel ({u}, {v}) of view {view} lies more than an image size outside the image")]
+    PixelOutside { view: usize, u: f64, v: f64 },
     #[error("pixel covariance of view {view} is not positive definite")]
     BadCovariance { view: usize },
     #[error("pixel of view {view} cannot be undistorted (outside the distortion model's range)")]
@@ -157,15 +159,32 @@ fn prepare<'a>(
         if !(obs.pixel.x.is_finite() && obs.pixel.y.is_finite()) {
             continue;
         }
+        let margin = f64::from(camera.width.max(camera.height));
+        if !camera.contains(obs.pixel, margin) {
+            return Err(LiftError::PixelOutside {
+                view,
+                u: obs.pixel.x,
+                v: obs.pixel.y,
+            });
+        }
         let normalised = camera
             .normalised_from_pixel(obs.pixel)
             .ok_or(LiftError::Undistortable { view })?;
-        let a = camera.normalised_from_pixel_jacobian(normalised);
-        let cov_n = a * obs.cov * a.transpose();
-        let information = cov_n
-            .try_inverse()
-            .filter(|_| obs.cov.determinant() > 0.0 && obs.cov[(0, 0)] > 0.0)
-            .ok_or(LiftError::BadCovariance { view })?;
+        // Information in pixels, Σ⁻¹, carried into normalised coordinates n = A·pixel as
+        // A⁻ᵀ Σ⁻¹ A⁻¹ (A⁻¹ = K·∂distort/∂n).
+        let (a, b, d) = (obs.cov[(0, 0)], obs.cov[(0, 1)], obs.cov[(1, 1)]);
+        let det = a * d - b * b;
+        let positive = a > 0.0 && det > 0.0 && det.is_finite();
+        if !positive {
+            return Err(LiftError::BadCovariance { view });
+        }
+        let info_px = Matrix2::new(d, -b, -b, a) / det;
+        let k = Matrix2::new(camera.fx, 0.0, 0.0, camera.fy);
+        let pixel_from_normalised = match camera.distortion() {
+            None => k,
+            Some(dist) => k * dist.jacobian(normalised),
+        };
+        let information = pixel_from_normalised.transpose() * info_px * pixel_from_normalised;
         out.push(Prepared {
             view,
             camera,
@@ -186,25 +205,47 @@ fn ray_direction(m: &Prepared<'_>) -> Vector3<f64> {
 }
 
 fn check_ray_angle(measurements: &[Prepared<'_>], min_deg: f64) -> Result<(), LiftError> {
-    let directions: Vec<Vector3<f64>> = measurements
-        .iter()
-        .map(|m| ray_direction(m).normalize())
-        .collect();
+    // The widest pair of rays decides; compare cosines so the common case needs no acos.
+    let cos_min = min_deg.to_radians().cos();
     let mut best_cos: f64 = 1.0;
-    for (i, a) in directions.iter().enumerate() {
-        for b in &directions[i + 1..] {
-            best_cos = best_cos.min(a.dot(b).abs());
+    for (i, a) in measurements.iter().enumerate() {
+        let da = ray_direction(a).normalize();
+        for b in &measurements[i + 1..] {
+            best_cos = best_cos.min(da.dot(&ray_direction(b).normalize()).abs());
+        }
+        if best_cos < cos_min {
+            return Ok(());
         }
     }
-    let angle_deg = best_cos.clamp(-1.0, 1.0).acos().to_degrees();
-    if angle_deg < min_deg {
-        return Err(LiftError::NearlyParallel { angle_deg, min_deg });
-    }
-    Ok(())
+    Err(LiftError::NearlyParallel {
+        angle_deg: best_cos.clamp(-1.0, 1.0).acos().to_degrees(),
+        min_deg,
+    })
 }
 
-/// Linear least-squares start: each view's two equations `(n r₃ − r₁,₂)·(X − c) = 0`.
+/// Starting point for Gauss–Newton: for two views the midpoint of the rays' closest approach
+/// (cheap, and within a few iterations of the optimum); for more, the linear least-squares point.
 fn linear_start(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
+    if let [a, b] = measurements {
+        let (da, db) = (ray_direction(a), ray_direction(b));
+        let (oa, ob) = (a.camera.centre().coords, b.camera.centre().coords);
+        let w = oa - ob;
+        let (aa, ab, bb) = (da.dot(&da), da.dot(&db), db.dot(&db));
+        let (aw, bw) = (da.dot(&w), db.dot(&w));
+        let denom = aa * bb - ab * ab;
+        if denom <= 1e-12 * aa * bb {
+            return None;
+        }
+        let s = (ab * bw - bb * aw) / denom;
+        let t = (aa * bw - ab * aw) / denom;
+        let x = (oa + da * s + ob + db * t) * 0.5;
+        return x.iter().all(|v| v.is_finite()).then(|| Point3::from(x));
+    }
+    linear_least_squares(measurements)
+}
+
+/// Each view's two equations `(n r₃ − r₁,₂)·(X − c) = 0`, solved in the least-squares sense.
+fn linear_least_squares(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
     for m in measurements {
@@ -261,32 +302,56 @@ fn gauss_newton(
     start: Point3<f64>,
 ) -> Result<(Point3<f64>, Matrix3<f64>), LiftError> {
     let mut x = start;
-    for _ in 0..20 {
+    for _ in 0..MAX_ITERATIONS {
         let (h, g, _) = normal_equations(measurements, &x)?;
-        let chol = h
-            .cholesky()
-            .ok_or(LiftError::Degenerate("singular normal equations"))?;
-        let step = chol.solve(&g);
+        let cov = inverse_of_information(&h)?;
+        let step = cov * g;
         x -= step;
         if !x.coords.iter().all(|v| v.is_finite()) {
             return Err(LiftError::Degenerate("triangulation diverged"));
         }
-        if step.norm() <= 1e-13 * (1.0 + x.coords.norm()) {
-            let (h, _, _) = normal_equations(measurements, &x)?;
-            return covariance_of(h).map(|cov| (x, cov));
+        // stepᵀ H step is the step's length in standard deviations, squared. Gauss–Newton
+        // converges quadratically here (residuals are small against the curvature of the
+        // projection), so once a step is below 10⁻³ σ the remaining error is ~10⁻⁶ σ: far below
+        // the estimate's own uncertainty. H, taken that small step ago, is the information at
+        // the estimate to the same order.
+        if step.dot(&g) <= CONVERGED_CHI2 {
+            return Ok((x, cov));
         }
     }
     // Not converged to machine precision within the budget: still the best estimate found.
     let (h, _, _) = normal_equations(measurements, &x)?;
-    covariance_of(h).map(|cov| (x, cov))
+    Ok((x, inverse_of_information(&h)?))
+}
+
+const MAX_ITERATIONS: usize = 20;
+/// In units of χ² (squared standard deviations): a step of 10⁻³ σ.
+const CONVERGED_CHI2: f64 = 1e-6;
+
+/// Inverse of a symmetric 3×3 information matrix by its adjugate, refusing matrices that are not
+/// positive definite (Sylvester's criterion) or too ill-conditioned to invert.
+fn inverse_of_information(h: &Matrix3<f64>) -> Result<Matrix3<f64>, LiftError> {
+    let (a, b, c) = (h[(0, 0)], h[(0, 1)], h[(0, 2)]);
+    let (d, e, f) = (h[(1, 1)], h[(1, 2)], h[(2, 2)]);
+    let co_a = d * f - e * e;
+    let co_b = c * e - b * f;
+    let co_c = b * e - c * d;
+    let det = a * co_a + b * co_b + c * co_c;
+    let minor2 = a * d - b * b;
+    let scale = a.abs().max(d.abs()).max(f.abs());
+    let positive = a > 0.0 && minor2 > 0.0 && det > 1e-15 * scale * scale * scale;
+    if !positive || !det.is_finite() {
+        return Err(LiftError::Degenerate("singular information matrix"));
+    }
+    let inv_det = 1.0 / det;
+    let co_d = a * f - c * c;
+    let co_e = b * c - a * e;
+    let co_f = minor2;
+    Ok(Matrix3::new(co_a, co_b, co_c, co_b, co_d, co_e, co_c, co_e, co_f) * inv_det)
 }
 
 fn covariance_of(h: Matrix3<f64>) -> Result<Matrix3<f64>, LiftError> {
-    let cov = h
-        .cholesky()
-        .ok_or(LiftError::Degenerate("singular information matrix"))?
-        .inverse();
-    let cov = (cov + cov.transpose()) * 0.5;
+    let cov = inverse_of_information(&h)?;
     if cov.iter().all(|v| v.is_finite()) {
         Ok(cov)
     } else {
@@ -557,18 +622,17 @@ fn index_window(
     step: f64,
     count: usize,
 ) -> Option<(usize, usize)> {
-    if alpha <= 0.0 {
-        return None;
-    }
     let disc = beta * beta - alpha * gamma;
-    if disc <= 0.0 {
+    // Written so that NaN from overflowing input fails every test.
+    let solvable = alpha > 0.0 && disc > 0.0 && alpha.is_finite() && disc.is_finite();
+    if !solvable {
         return None;
     }
     let root = disc.sqrt();
     let (d_lo, d_hi) = ((-beta - root) / alpha, (-beta + root) / alpha);
     let lo = ((d_lo - d0) / step).ceil().max(0.0);
     let hi = ((d_hi - d0) / step).floor().min((count - 1) as f64);
-    (lo <= hi).then_some((lo as usize, hi as usize))
+    (lo <= hi && lo.is_finite() && hi.is_finite()).then_some((lo as usize, hi as usize))
 }
 
 fn for_each_close_pair(

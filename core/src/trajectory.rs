@@ -239,12 +239,18 @@ pub fn correspond(
     if curves.is_empty() || h == 0 {
         return Vec::new();
     }
-    let reference = resample(&curves[0], h);
+    let reference = if how == Correspondence::Index && curves[0].len() == h {
+        curves[0].clone()
+    } else {
+        resample(&curves[0], h)
+    };
     let per_view: Vec<Vec<[f64; 2]>> = curves
         .iter()
         .enumerate()
         .map(|(view, curve)| match (view, how) {
             (0, _) => reference.clone(),
+            // Already H points: pair them as drawn (resampling would change the pairing).
+            (_, Correspondence::Index) if curve.len() == h => curve.clone(),
             (_, Correspondence::Index) => resample(curve, h),
             (_, Correspondence::Epipolar) => {
                 epipolar_match(&cameras[0], &cameras[view], &reference, curve)
