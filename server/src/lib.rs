@@ -2,3 +2,14 @@
 //! black-box tests can reach the same code.
 
 pub mod cli;
+pub mod config;
+pub mod error;
+pub mod extract;
+pub mod model;
+pub mod routes;
+pub mod security;
+pub mod startup;
+pub mod state;
+pub mod store;
+pub mod telemetry;
+pub mod worker;

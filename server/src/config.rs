@@ -1,0 +1,88 @@
+//! `crossinstruct serve` settings: every flag also reads a `CROSSINSTRUCT_*` environment
+//! variable (the README's Configuration table lists them).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+
+/// A secret from the command line or environment: `Debug` never shows it, so it cannot reach
+/// the logs by accident.
+#[derive(Clone)]
+pub struct Secret(String);
+
+impl Secret {
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Secret(***)")
+    }
+}
+
+impl std::str::FromStr for Secret {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.trim().is_empty() {
+            return Err("the API token must not be empty".into());
+        }
+        Ok(Secret(s.to_string()))
+    }
+}
+
+fn default_static_dir() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../static"))
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Address to listen on. Port 0 picks a free port (printed on start).
+    #[arg(long, env = "CROSSINSTRUCT_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Where the SQLite database lives (created if missing).
+    #[arg(long, env = "CROSSINSTRUCT_DATA_DIR", default_value = "./data")]
+    pub data_dir: PathBuf,
+    /// Background planning workers.
+    #[arg(long, env = "CROSSINSTRUCT_WORKERS", default_value_t = 2)]
+    pub workers: usize,
+    /// When set, every /api request except /api/health needs `Authorization: Bearer <token>`.
+    #[arg(long, env = "CROSSINSTRUCT_API_TOKEN", hide_env_values = true)]
+    pub api_token: Option<Secret>,
+    /// Largest image upload, bytes.
+    #[arg(long, env = "CROSSINSTRUCT_MAX_IMAGE_BYTES", default_value_t = 20 * 1024 * 1024)]
+    pub max_image_bytes: usize,
+    /// Largest image width or height, pixels.
+    #[arg(long, env = "CROSSINSTRUCT_MAX_IMAGE_SIDE", default_value_t = 8192)]
+    pub max_image_side: u32,
+    /// Largest JSON request body, bytes.
+    #[arg(long, env = "CROSSINSTRUCT_MAX_JSON_BYTES", default_value_t = 2 * 1024 * 1024)]
+    pub max_json_bytes: usize,
+    /// Attempts a job gets when its failures are temporary (a backend timed out).
+    #[arg(long, env = "CROSSINSTRUCT_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: u32,
+    /// How long a worker's claim on a job lasts without a heartbeat, seconds.
+    #[arg(long, env = "CROSSINSTRUCT_LEASE_SECS", default_value_t = 30)]
+    pub lease_secs: u64,
+    /// Per-request time limit, seconds (event streams are exempt once they have started).
+    #[arg(long, env = "CROSSINSTRUCT_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
+    pub request_timeout_secs: u64,
+    /// Requests handled at once; more wait.
+    #[arg(long, env = "CROSSINSTRUCT_MAX_CONCURRENT_REQUESTS", default_value_t = 512)]
+    pub max_concurrent_requests: usize,
+    /// The web UI's files.
+    #[arg(long, env = "CROSSINSTRUCT_STATIC_DIR", default_value_os_t = default_static_dir())]
+    pub static_dir: PathBuf,
+    /// Origins allowed to call the API from a browser (CORS). None by default.
+    #[arg(long = "cors-origin", env = "CROSSINSTRUCT_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+}
+
+impl ServeArgs {
+    pub fn lease(&self) -> Duration {
+        Duration::from_secs(self.lease_secs.max(1))
+    }
+}

@@ -1,0 +1,294 @@
+//! The JSON shapes of the API (DESIGN §5) with their OpenAPI schemas. Core's domain types carry
+//! no `ToSchema`, so the `*Schema` mirrors below describe them for the OpenAPI document only;
+//! parsing always goes through core's serde types.
+
+#![allow(dead_code)] // the *Schema mirrors are read by utoipa's derive, never by code
+
+use crossinstruct_core::camera::CameraCalibration;
+use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
+use crossinstruct_core::plan::Mode;
+use crossinstruct_pipeline::PlanOptions;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Image {
+    pub id: String,
+    pub width: u32,
+    pub height: u32,
+    /// Hex SHA-256 of the bytes; an image is stored once per content.
+    pub sha256: String,
+    pub content_type: String,
+    pub size_bytes: u64,
+    pub created_at: String,
+}
+
+/// `POST /api/instructions` and `PUT /api/instructions/{id}`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct InstructionBody {
+    pub title: String,
+    pub image_id: String,
+    #[serde(default)]
+    #[schema(value_type = Vec<StrokeSchema>)]
+    pub strokes: Vec<Stroke>,
+    #[serde(default)]
+    #[schema(value_type = Vec<TextSchema>)]
+    pub texts: Vec<TextLabel>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Instruction {
+    pub id: String,
+    pub title: String,
+    pub image_id: String,
+    #[schema(value_type = Vec<StrokeSchema>)]
+    pub strokes: Vec<Stroke>,
+    #[schema(value_type = Vec<TextSchema>)]
+    pub texts: Vec<TextLabel>,
+    pub created_at: String,
+    pub updated_at: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ViewBody {
+    pub image_id: String,
+    #[schema(value_type = CameraSchema)]
+    pub camera: CameraCalibration,
+}
+
+/// `POST /api/scenes`.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SceneBody {
+    pub name: String,
+    pub views: Vec<ViewBody>,
+    #[serde(default)]
+    #[schema(value_type = Option<WorkspaceSchema>)]
+    pub workspace: Option<Workspace>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Scene {
+    pub id: String,
+    pub name: String,
+    pub views: Vec<ViewBody>,
+    #[schema(value_type = Option<WorkspaceSchema>)]
+    pub workspace: Option<Workspace>,
+    pub created_at: String,
+}
+
+/// `POST /api/jobs`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct JobRequest {
+    /// One or more in-context examples, in order.
+    pub instruction_ids: Vec<String>,
+    pub scene_id: String,
+    #[serde(default)]
+    #[schema(value_type = ModeSchema)]
+    pub mode: Mode,
+    #[serde(default)]
+    #[schema(value_type = Option<PlanOptionsSchema>)]
+    pub options: Option<PlanOptions>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl JobStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Succeeded => "succeeded",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<JobStatus> {
+        Some(match s {
+            "queued" => JobStatus::Queued,
+            "running" => JobStatus::Running,
+            "succeeded" => JobStatus::Succeeded,
+            "failed" => JobStatus::Failed,
+            "cancelled" => JobStatus::Cancelled,
+            _ => return None,
+        })
+    }
+
+    pub fn is_terminal(self) -> bool {
+        matches!(
+            self,
+            JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled
+        )
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Job {
+    pub id: String,
+    pub status: JobStatus,
+    /// The pipeline stage last reported (`reasoning`, `pointing`, …), if any.
+    pub stage: Option<String>,
+    /// Overall fraction done, 0..1.
+    pub progress: f64,
+    pub message: Option<String>,
+    /// Why the job failed (or, while it waits for a retry, why the last attempt failed).
+    pub error: Option<String>,
+    #[schema(value_type = ModeSchema)]
+    pub mode: Mode,
+    pub instruction_ids: Vec<String>,
+    pub scene_id: String,
+    pub attempts: u32,
+    pub max_attempts: u32,
+    pub cancel_requested: bool,
+    pub created_at: String,
+    pub updated_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct ImagePage {
+    pub items: Vec<Image>,
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct InstructionPage {
+    pub items: Vec<Instruction>,
+    /// Pass as `cursor` to get the next page; `null` on the last page.
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct ScenePage {
+    pub items: Vec<Scene>,
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct JobPage {
+    pub items: Vec<Job>,
+    pub next_cursor: Option<String>,
+}
+
+// ---- OpenAPI mirrors of core types -------------------------------------------------------------
+
+#[derive(ToSchema)]
+#[schema(as = Stroke)]
+pub struct StrokeSchema {
+    #[schema(value_type = StrokeKindSchema)]
+    kind: String,
+    /// Polyline `[[u, v], …]` in pixels of the instruction image; at least 2 points.
+    points: Vec<Vec<f64>>,
+    /// `#rrggbb`
+    #[schema(example = "#ff0000")]
+    color: String,
+    /// Line width in pixels (default 4).
+    width: Option<f64>,
+}
+
+#[derive(ToSchema, Serialize)]
+#[schema(as = StrokeKind)]
+#[allow(clippy::enum_variant_names)]
+#[serde(rename_all = "lowercase")]
+pub enum StrokeKindSchema {
+    Freehand,
+    Line,
+    Arrow,
+    Ellipse,
+}
+
+#[derive(ToSchema)]
+#[schema(as = TextLabel)]
+pub struct TextSchema {
+    /// 1 to 500 characters.
+    text: String,
+    /// Anchor `[u, v]` in pixels.
+    at: Vec<f64>,
+    color: String,
+    /// Font size in pixels (default 18).
+    size: Option<f64>,
+}
+
+/// A camera calibration (DESIGN §3).
+#[derive(ToSchema)]
+#[schema(as = CameraCalibration)]
+pub struct CameraSchema {
+    width: u32,
+    height: u32,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    /// `[k1, k2, p1, p2, k3?]`
+    distortion: Option<Vec<f64>>,
+    /// 4×4 row-major, `point_in_world = world_from_camera · point_in_camera`.
+    world_from_camera: Vec<Vec<f64>>,
+    #[schema(value_type = Option<ConventionSchema>)]
+    convention: Option<String>,
+}
+
+#[derive(ToSchema, Serialize)]
+#[schema(as = Convention)]
+#[serde(rename_all = "lowercase")]
+pub enum ConventionSchema {
+    Opencv,
+    Opengl,
+}
+
+/// Axis-aligned box in the world frame, metres.
+#[derive(ToSchema)]
+#[schema(as = Workspace)]
+pub struct WorkspaceSchema {
+    min: Vec<f64>,
+    max: Vec<f64>,
+}
+
+#[derive(ToSchema, Serialize)]
+#[schema(as = Mode)]
+#[serde(rename_all = "snake_case")]
+pub enum ModeSchema {
+    Crossinstruct,
+    VlmOnly,
+}
+
+#[derive(ToSchema)]
+#[schema(as = PlanOptions)]
+pub struct PlanOptionsSchema {
+    /// Steps per trajectory H (default 50).
+    horizon: Option<u32>,
+    /// Pixel standard deviation for drawn trajectories (default 2).
+    pixel_sigma: Option<f64>,
+}
+
+/// The planner's result (see `crossinstruct_core::plan::Plan`): `mode`, `horizon`, `keypoints`
+/// (label, per-view pixel), `trajectories_2d` (per view), `waypoints`
+/// (`{t, mean, cov, orientation, gripper}`), `transcript`, `backends`.
+#[derive(ToSchema)]
+#[schema(as = Plan)]
+pub struct PlanSchema {
+    #[schema(value_type = ModeSchema)]
+    mode: String,
+    horizon: u32,
+    #[schema(value_type = Vec<Object>)]
+    keypoints: Vec<()>,
+    trajectories_2d: Vec<Vec<Vec<f64>>>,
+    #[schema(value_type = Vec<Object>)]
+    waypoints: Vec<()>,
+    #[schema(value_type = Vec<Object>)]
+    transcript: Vec<()>,
+    #[schema(value_type = Object)]
+    backends: (),
+}

@@ -1,0 +1,220 @@
+//! Builds the application from its settings — data directory lock, database, workers, router
+//! with its protective layers — and runs it until SIGINT or SIGTERM. [`Application::build`] binds
+//! the port (0 picks one) so callers can learn it before serving.
+
+use std::fs::File;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::response::{Html, IntoResponse};
+use axum::routing::{any, get};
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::services::ServeDir;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
+
+use crate::config::ServeArgs;
+use crate::error::AppError;
+use crate::security;
+use crate::state::{AppState, Limits};
+use crate::store::Db;
+use crate::worker::{WorkerPool, WorkerSettings};
+
+pub struct Application {
+    listener: TcpListener,
+    router: Router,
+    db: Db,
+    pipeline: Arc<crossinstruct_pipeline::Pipeline>,
+    settings: WorkerSettings,
+    shutdown: watch::Sender<bool>,
+    /// Held for the life of the process: one server per data directory.
+    _lock: File,
+}
+
+const NOT_BUILT: &str = "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\">\
+<title>CrossInstruct</title></head><body><h1>CrossInstruct</h1>\
+<p>The web UI is not built yet (no <code>static/index.html</code>). The REST API is running: \
+see <a href=\"/api/openapi.json\">/api/openapi.json</a> and <a href=\"/api/health\">/api/health</a>.</p>\
+</body></html>";
+
+fn lock_data_dir(dir: &Path) -> anyhow::Result<File> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("creating the data directory {}", dir.display()))?;
+    let path = dir.join("crossinstruct.lock");
+    let file = File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    file.try_lock().map_err(|_| {
+        anyhow::anyhow!(
+            "another crossinstruct server is using the data directory {}",
+            dir.display()
+        )
+    })?;
+    Ok(file)
+}
+
+async fn api_not_found(uri: axum::http::Uri) -> AppError {
+    AppError::NoRoute(uri.path().to_string())
+}
+
+impl Application {
+    pub async fn build(args: ServeArgs) -> anyhow::Result<Application> {
+        let lock = lock_data_dir(&args.data_dir)?;
+        let db_path = args.data_dir.join("crossinstruct.db");
+        let db = tokio::task::spawn_blocking(move || Db::open(&db_path, 4))
+            .await
+            .context("opening the database")??;
+        // We hold the directory lock, so no other process can be running these jobs: their
+        // leases are void and they go back in the queue.
+        let requeued = db
+            .requeue_expired(i64::MAX)
+            .await
+            .map_err(|e| anyhow::anyhow!("re-queueing interrupted jobs: {e}"))?;
+        if !requeued.is_empty() {
+            tracing::info!(jobs = requeued.len(), "queued interrupted jobs again");
+        }
+
+        let config = crossinstruct_pipeline::PipelineConfig::from_env()
+            .map_err(|e| anyhow::anyhow!("pipeline configuration: {e}"))?;
+        let pipeline = crossinstruct_pipeline::Pipeline::new(config)
+            .map_err(|e| anyhow::anyhow!("pipeline: {e}"))?;
+
+        let (shutdown, shutdown_rx) = watch::channel(false);
+        let state = AppState {
+            db: db.clone(),
+            limits: Arc::new(Limits {
+                max_image_bytes: args.max_image_bytes,
+                max_image_side: args.max_image_side,
+                max_json_bytes: args.max_json_bytes,
+                max_attempts: args.max_attempts.max(1),
+            }),
+            shutdown: shutdown_rx,
+            backends: Arc::new(serde_json::json!({"reasoner": "builtin", "pointer": "builtin"})),
+        };
+        let router = router(&args, state);
+        let listener = TcpListener::bind(args.addr)
+            .await
+            .with_context(|| format!("binding {}", args.addr))?;
+        Ok(Application {
+            listener,
+            router,
+            db,
+            pipeline: Arc::new(pipeline),
+            settings: WorkerSettings {
+                workers: args.workers,
+                lease: args.lease(),
+                instance: format!("srv-{}", uuid::Uuid::new_v4().simple()),
+            },
+            shutdown,
+            _lock: lock,
+        })
+    }
+
+    pub fn port(&self) -> u16 {
+        self.listener.local_addr().map(|a| a.port()).unwrap_or(0)
+    }
+
+    pub async fn run_until_stopped(self) -> anyhow::Result<()> {
+        let addr = self.listener.local_addr()?;
+        let workers = WorkerPool::start(self.db.clone(), self.pipeline.clone(), self.settings)
+            .context("starting the job workers")?;
+        {
+            use std::io::Write;
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "listening on http://{addr}")?;
+            out.flush()?;
+        }
+        tracing::info!(%addr, "serving");
+        let shutdown = self.shutdown;
+        axum::serve(self.listener, self.router)
+            .with_graceful_shutdown(async move {
+                stop_signal().await;
+                tracing::info!("shutting down");
+                let _ = shutdown.send(true);
+            })
+            .await
+            .context("serving HTTP")?;
+        workers.stop().await;
+        tracing::info!("stopped");
+        Ok(())
+    }
+}
+
+async fn stop_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+fn router(args: &ServeArgs, state: AppState) -> Router {
+    let (api, _openapi) = crate::routes::api();
+    let mut app: Router<AppState> = api.route("/api", any(api_not_found)).route("/api/{*rest}", any(api_not_found));
+
+    let index = args.static_dir.join("index.html");
+    let app_routes = if index.is_file() {
+        app = app.fallback_service(ServeDir::new(&args.static_dir).append_index_html_on_directories(true));
+        app
+    } else {
+        tracing::warn!(dir = %args.static_dir.display(), "no web UI found; serving a placeholder page");
+        app.route("/", get(|| async { Html(NOT_BUILT) }))
+            .fallback(|| async { StatusCode::NOT_FOUND.into_response() })
+    };
+
+    let body_cap = args.max_image_bytes.max(args.max_json_bytes) + 64 * 1024;
+    let mut router = app_routes
+        .layer(axum::middleware::from_fn_with_state(
+            args.api_token.clone(),
+            security::require_token,
+        ))
+        .layer(DefaultBodyLimit::max(args.max_json_bytes))
+        .layer(RequestBodyLimitLayer::new(body_cap))
+        .layer(tower::limit::GlobalConcurrencyLimitLayer::new(args.max_concurrent_requests.max(1)))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            Duration::from_secs(args.request_timeout_secs.max(1)),
+        ))
+        .with_state(state);
+    if !args.cors_origins.is_empty() {
+        let origins: Vec<HeaderValue> = args
+            .cors_origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o).ok())
+            .collect();
+        router = router.layer(
+            CorsLayer::new()
+                .allow_origin(AllowOrigin::list(origins))
+                .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
+                .allow_headers([header::CONTENT_TYPE, header::AUTHORIZATION, "idempotency-key".parse().unwrap_or(header::CONTENT_TYPE), "last-event-id".parse().unwrap_or(header::CONTENT_TYPE)]),
+        );
+    }
+    router
+        .layer(axum::middleware::from_fn(security::headers))
+        .layer(axum::middleware::from_fn(security::problems_everywhere))
+        .layer(TraceLayer::new_for_http())
+}

@@ -1,0 +1,384 @@
+//! Starting the server, fixtures, and assertions shared by the tests.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+pub struct TestApp {
+    pub base: String,
+    pub client: reqwest::Client,
+    pub dir: Arc<tempfile::TempDir>,
+    pub child: Child,
+    pub token: Option<String>,
+}
+
+#[derive(Default, Clone)]
+pub struct Options {
+    pub workers: Option<usize>,
+    pub token: Option<String>,
+    pub args: Vec<String>,
+    pub dir: Option<Arc<tempfile::TempDir>>,
+}
+
+impl Drop for TestApp {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub async fn spawn_app() -> TestApp {
+    spawn_with(Options::default()).await
+}
+
+/// A server whose jobs stay queued (no workers), for testing the queue itself.
+pub async fn spawn_idle() -> TestApp {
+    spawn_with(Options {
+        workers: Some(0),
+        ..Options::default()
+    })
+    .await
+}
+
+pub async fn spawn_with(options: Options) -> TestApp {
+    let dir = options
+        .dir
+        .clone()
+        .unwrap_or_else(|| Arc::new(tempfile::tempdir().expect("temp dir")));
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(dir.path().join("server.log"))
+        .expect("log file");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_crossinstruct"));
+    cmd.arg("serve")
+        .arg("--addr")
+        .arg("127.0.0.1:0")
+        .arg("--data-dir")
+        .arg(dir.path().join("data"))
+        .arg("--workers")
+        .arg(options.workers.unwrap_or(2).to_string())
+        .args(&options.args)
+        .env_remove("CROSSINSTRUCT_API_TOKEN")
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(log));
+    if let Some(token) = &options.token {
+        cmd.arg("--api-token").arg(token);
+    }
+    let mut child = cmd.spawn().expect("start the crossinstruct binary");
+    let stdout = child.stdout.take().expect("stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        let mut sent = false;
+        while let Some(Ok(line)) = lines.next() {
+            if !sent && let Some(url) = line.strip_prefix("listening on ") {
+                let _ = tx.send(url.trim().to_string());
+                sent = true;
+            }
+        }
+    });
+    let base = match rx.recv_timeout(Duration::from_secs(60)) {
+        Ok(url) => url,
+        Err(_) => {
+            let log = std::fs::read_to_string(dir.path().join("server.log")).unwrap_or_default();
+            let _ = child.kill();
+            panic!("the server did not print its URL; its log:\n{log}");
+        }
+    };
+    TestApp {
+        base,
+        client: reqwest::Client::builder()
+            .timeout(Duration::from_secs(60))
+            .build()
+            .expect("client"),
+        dir,
+        child,
+        token: options.token,
+    }
+}
+
+impl TestApp {
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{}", self.base, path)
+    }
+
+    fn auth(&self, rb: reqwest::RequestBuilder) -> reqwest::RequestBuilder {
+        match &self.token {
+            Some(t) => rb.bearer_auth(t),
+            None => rb,
+        }
+    }
+
+    pub fn get(&self, path: &str) -> reqwest::RequestBuilder {
+        self.auth(self.client.get(self.url(path)))
+    }
+
+    pub fn post(&self, path: &str) -> reqwest::RequestBuilder {
+        self.auth(self.client.post(self.url(path)))
+    }
+
+    pub fn put(&self, path: &str) -> reqwest::RequestBuilder {
+        self.auth(self.client.put(self.url(path)))
+    }
+
+    pub fn delete(&self, path: &str) -> reqwest::RequestBuilder {
+        self.auth(self.client.delete(self.url(path)))
+    }
+
+    pub async fn get_json(&self, path: &str) -> Value {
+        let r = self.get(path).send().await.expect("request");
+        assert_eq!(r.status(), 200, "GET {path}");
+        r.json().await.expect("json")
+    }
+
+    pub async fn post_json(&self, path: &str, body: &Value) -> reqwest::Response {
+        self.post(path).json(body).send().await.expect("request")
+    }
+
+    pub async fn upload(&self, bytes: Vec<u8>, content_type: &str) -> reqwest::Response {
+        self.post("/api/images")
+            .header("content-type", content_type)
+            .body(bytes)
+            .send()
+            .await
+            .expect("request")
+    }
+
+    pub async fn upload_png(&self, bytes: Vec<u8>) -> String {
+        let r = self.upload(bytes, "image/png").await;
+        assert!(r.status() == 201 || r.status() == 200, "upload: {}", r.status());
+        let v: Value = r.json().await.expect("json");
+        v["id"].as_str().expect("id").to_string()
+    }
+
+    /// Every item of a paginated list, following `next_cursor`.
+    pub async fn list_all(&self, path: &str) -> Vec<Value> {
+        let mut items = Vec::new();
+        let mut cursor: Option<String> = None;
+        loop {
+            let sep = if path.contains('?') { '&' } else { '?' };
+            let url = match &cursor {
+                Some(c) => format!("{path}{sep}limit=100&cursor={c}"),
+                None => format!("{path}{sep}limit=100"),
+            };
+            let page = self.get_json(&url).await;
+            items.extend(page["items"].as_array().expect("items").iter().cloned());
+            match page["next_cursor"].as_str() {
+                Some(c) => cursor = Some(c.to_string()),
+                None => return items,
+            }
+        }
+    }
+
+    pub async fn count(&self, path: &str) -> usize {
+        self.list_all(path).await.len()
+    }
+
+    /// The server still answers.
+    pub async fn assert_alive(&self) {
+        let r = self
+            .client
+            .get(self.url("/api/health"))
+            .send()
+            .await
+            .expect("health");
+        assert_eq!(r.status(), 200);
+    }
+
+    pub async fn wait_for_job(&self, id: &str, timeout: Duration) -> Value {
+        let start = Instant::now();
+        loop {
+            let job = self.get_json(&format!("/api/jobs/{id}")).await;
+            let status = job["status"].as_str().unwrap_or("");
+            if ["succeeded", "failed", "cancelled"].contains(&status) {
+                return job;
+            }
+            assert!(start.elapsed() < timeout, "job {id} still {status} after {timeout:?}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    pub fn db_path(&self) -> PathBuf {
+        self.dir.path().join("data").join("crossinstruct.db")
+    }
+}
+
+/// Checks a problem response: status, content type, the RFC 9457 members, and the field.
+pub async fn assert_problem(r: reqwest::Response, status: u16, field: Option<&str>) -> Value {
+    assert_eq!(r.status().as_u16(), status, "status of {}", r.url());
+    let ct = r
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string();
+    assert!(ct.starts_with("application/problem+json"), "content type {ct:?}");
+    let body: Value = r.json().await.expect("problem json");
+    assert_eq!(body["status"], status);
+    assert!(body["type"].is_string() && body["title"].is_string(), "{body}");
+    assert!(
+        body["detail"].as_str().is_some_and(|d| !d.is_empty()),
+        "{body}"
+    );
+    if let Some(field) = field {
+        assert_eq!(body["field"], field, "{body}");
+    }
+    body
+}
+
+pub fn png(width: u32, height: u32, seed: u8) -> Vec<u8> {
+    let img = image::RgbImage::from_fn(width, height, |x, y| {
+        image::Rgb([(x as u8).wrapping_add(seed), y as u8, seed])
+    });
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png).expect("encode png");
+    out.into_inner()
+}
+
+pub fn jpeg(width: u32, height: u32) -> Vec<u8> {
+    let img = image::RgbImage::from_fn(width, height, |x, y| image::Rgb([x as u8, y as u8, 7]));
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Jpeg).expect("encode jpeg");
+    out.into_inner()
+}
+
+/// A valid calibration for a `width × height` image, looking along world +z.
+pub fn camera(width: u32, height: u32) -> Value {
+    json!({
+        "width": width, "height": height,
+        "fx": 50.0, "fy": 50.0,
+        "cx": (width as f64 - 1.0) / 2.0, "cy": (height as f64 - 1.0) / 2.0,
+        "world_from_camera": [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0], [0.0, 0.0, 0.0, 1.0]],
+        "convention": "opencv"
+    })
+}
+
+pub fn instruction_body(image_id: &str, title: &str) -> Value {
+    json!({
+        "title": title,
+        "image_id": image_id,
+        "strokes": [{"kind": "arrow", "points": [[5.0, 5.0], [40.0, 30.0]], "color": "#ff0000", "width": 3}],
+        "texts": [{"text": "push", "at": [10.0, 10.0], "color": "#ffffff", "size": 12}]
+    })
+}
+
+/// A small image, an instruction on it and a two-view scene of it: enough to submit jobs.
+pub async fn small_setup(app: &TestApp) -> (String, String) {
+    let image = app.upload_png(png(64, 48, 1)).await;
+    let r = app
+        .post_json("/api/instructions", &instruction_body(&image, "small"))
+        .await;
+    assert_eq!(r.status(), 201);
+    let ins: Value = r.json().await.expect("json");
+    let image2 = app.upload_png(png(64, 48, 2)).await;
+    let scene = json!({"name": "small", "views": [
+        {"image_id": image, "camera": camera(64, 48)},
+        {"image_id": image2, "camera": camera(64, 48)}
+    ]});
+    let r = app.post_json("/api/scenes", &scene).await;
+    assert_eq!(r.status(), 201);
+    let scene: Value = r.json().await.expect("json");
+    (
+        ins["id"].as_str().expect("id").to_string(),
+        scene["id"].as_str().expect("id").to_string(),
+    )
+}
+
+/// The Meta-World fixtures (`shared/fixtures/metaworld`, beside the repository).
+pub fn fixtures() -> PathBuf {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let candidates = [
+        std::env::var_os("CROSSINSTRUCT_FIXTURES").map(PathBuf::from),
+        Some(manifest.join("../../shared/fixtures/metaworld")),
+        Some(manifest.join("../shared/fixtures/metaworld")),
+    ];
+    for c in candidates.into_iter().flatten() {
+        if c.join("MANIFEST.json").is_file() {
+            return c;
+        }
+    }
+    panic!(
+        "the Meta-World fixtures are missing: expected shared/fixtures/metaworld beside the \
+         repository ({}/../../shared/fixtures/metaworld), or set CROSSINSTRUCT_FIXTURES",
+        manifest.display()
+    );
+}
+
+/// Posts a fixture scene (`task`/`seedNNN`) and returns its id.
+pub async fn fixture_scene(app: &TestApp, task: &str, seed: &str) -> String {
+    let dir = fixtures().join(task).join(seed);
+    let mut scene: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("scene.json")).expect("scene.json"))
+            .expect("scene json");
+    for view in scene["views"].as_array_mut().expect("views") {
+        let file = view["image"].as_str().expect("image").to_string();
+        let id = app
+            .upload_png(std::fs::read(dir.join(&file)).expect("view png"))
+            .await;
+        let obj = view.as_object_mut().expect("view");
+        obj.remove("image");
+        obj.insert("image_id".into(), Value::String(id));
+    }
+    let r = app.post_json("/api/scenes", &scene).await;
+    assert_eq!(r.status(), 201, "{:?}", r.text().await);
+    let v: Value = r.json().await.expect("json");
+    v["id"].as_str().expect("id").to_string()
+}
+
+/// Posts a fixture's demo instruction and returns its id.
+pub async fn fixture_instruction(app: &TestApp, task: &str) -> String {
+    let dir = fixtures().join(task).join("demo");
+    let mut body: Value = serde_json::from_slice(
+        &std::fs::read(dir.join("instruction.json")).expect("instruction.json"),
+    )
+    .expect("instruction json");
+    let file = body["image"].as_str().expect("image").to_string();
+    let id = app
+        .upload_png(std::fs::read(dir.join(&file)).expect("instruction png"))
+        .await;
+    let obj = body.as_object_mut().expect("body");
+    obj.remove("image");
+    obj.insert("image_id".into(), Value::String(id));
+    let r = app.post_json("/api/instructions", &body).await;
+    assert_eq!(r.status(), 201);
+    let v: Value = r.json().await.expect("json");
+    v["id"].as_str().expect("id").to_string()
+}
+
+/// Reads a Server-Sent Events response until it ends (or `max` events), returning (id, event, data).
+pub async fn read_sse(mut r: reqwest::Response, max: usize) -> Vec<(i64, String, Value)> {
+    let mut buf = String::new();
+    let mut events = Vec::new();
+    while events.len() < max {
+        let chunk = match tokio::time::timeout(Duration::from_secs(60), r.chunk()).await {
+            Ok(Ok(Some(c))) => c,
+            Ok(Ok(None)) => break,
+            Ok(Err(e)) => panic!("sse read failed: {e}"),
+            Err(_) => panic!("sse stream stalled"),
+        };
+        buf.push_str(&String::from_utf8_lossy(&chunk));
+        while let Some(end) = buf.find("\n\n") {
+            let block: String = buf.drain(..end + 2).collect();
+            let (mut id, mut kind, mut data) = (None, String::new(), String::new());
+            for line in block.lines() {
+                if let Some(v) = line.strip_prefix("id:") {
+                    id = v.trim().parse().ok();
+                } else if let Some(v) = line.strip_prefix("event:") {
+                    kind = v.trim().to_string();
+                } else if let Some(v) = line.strip_prefix("data:") {
+                    data.push_str(v.trim_start());
+                }
+            }
+            if let Some(id) = id {
+                events.push((id, kind, serde_json::from_str(&data).unwrap_or(Value::Null)));
+            }
+        }
+    }
+    events
+}

@@ -1,0 +1,12 @@
+//! Black-box tests of `crossinstruct serve`: each test starts the real binary on port 0 with a
+//! fresh data directory and talks to it over HTTP.
+
+mod helpers;
+
+mod auth;
+mod images;
+mod instructions;
+mod jobs;
+mod misc;
+mod restart;
+mod scenes;
