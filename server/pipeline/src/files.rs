@@ -1,0 +1,182 @@
+//! Planning from files, for `crossinstruct plan --instruction I.json --scene S.json [--mode …]
+//! [--out plan.json]`: the instruction JSON is the body of `POST /api/instructions` with
+//! `"image": "file.png"` (relative to the JSON's folder) in place of `image_id`; the scene JSON is
+//! the body of `POST /api/scenes` with `"image"` per view in place of `image_id`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crossinstruct_core::camera::CameraCalibration;
+use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
+use crossinstruct_core::plan::{Mode, Plan};
+use serde::Deserialize;
+
+use crate::http::sha256_hex;
+use crate::{
+    ImageInput, InstructionInput, JobInput, Pipeline, PipelineConfig, PipelineError, PlanOptions,
+    Progress, ProgressSink, SceneInput, ViewInput,
+};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlanFilesError {
+    /// A file is missing or malformed: the message names it.
+    #[error("{0}")]
+    Input(String),
+    #[error("backend configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InstructionFile {
+    #[serde(default)]
+    title: String,
+    image: String,
+    #[serde(default)]
+    strokes: Vec<Stroke>,
+    #[serde(default)]
+    texts: Vec<TextLabel>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    #[serde(default)]
+    #[allow(dead_code)]
+    name: String,
+    views: Vec<ViewFile>,
+    #[serde(default)]
+    workspace: Option<Workspace>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ViewFile {
+    image: String,
+    camera: CameraCalibration,
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, PlanFilesError> {
+    std::fs::read(path).map_err(|e| PlanFilesError::Input(format!("{}: {e}", path.display())))
+}
+
+fn image_at(json_path: &Path, name: &str) -> Result<ImageInput, PlanFilesError> {
+    let dir = json_path.parent().unwrap_or(Path::new("."));
+    let path: PathBuf = dir.join(name);
+    let bytes = read(&path)?;
+    let dims = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        .with_guessed_format()
+        .ok()
+        .and_then(|r| r.into_dimensions().ok())
+        .ok_or_else(|| {
+            PlanFilesError::Input(format!("{}: not a PNG or JPEG image", path.display()))
+        })?;
+    Ok(ImageInput {
+        sha256: sha256_hex(&bytes),
+        bytes: Arc::new(bytes),
+        width: dims.0,
+        height: dims.1,
+    })
+}
+
+/// Reads fixture-style instruction and scene files into a job.
+pub fn load_job_input(
+    instructions: &[PathBuf],
+    scene: &Path,
+    mode: Mode,
+    options: PlanOptions,
+) -> Result<JobInput, PlanFilesError> {
+    let mut ins = Vec::new();
+    for path in instructions {
+        let f: InstructionFile = serde_json::from_slice(&read(path)?)
+            .map_err(|e| PlanFilesError::Input(format!("{}: {e}", path.display())))?;
+        ins.push(InstructionInput {
+            title: f.title,
+            image: image_at(path, &f.image)?,
+            sketch: crossinstruct_core::domain::Sketch {
+                strokes: f.strokes,
+                texts: f.texts,
+            },
+        });
+    }
+    let s: SceneFile = serde_json::from_slice(&read(scene)?)
+        .map_err(|e| PlanFilesError::Input(format!("{}: {e}", scene.display())))?;
+    let views = s
+        .views
+        .into_iter()
+        .map(|v| {
+            Ok(ViewInput {
+                image: image_at(scene, &v.image)?,
+                camera: v.camera,
+            })
+        })
+        .collect::<Result<Vec<_>, PlanFilesError>>()?;
+    Ok(JobInput {
+        instructions: ins,
+        scene: SceneInput {
+            views,
+            workspace: s.workspace,
+        },
+        mode,
+        options,
+    })
+}
+
+/// Prints nothing and is never cancelled: the command line's progress sink.
+struct Quiet;
+impl ProgressSink for Quiet {
+    fn report(&self, p: Progress) {
+        tracing::info!(
+            stage = p.stage.as_str(),
+            fraction = p.fraction,
+            "{}",
+            p.message
+        );
+    }
+    fn is_cancelled(&self) -> bool {
+        false
+    }
+}
+
+/// Plans from files with a given pipeline; writes the plan as pretty JSON to `out` if given.
+pub async fn plan_files_with(
+    pipeline: &Pipeline,
+    instructions: &[PathBuf],
+    scene: &Path,
+    mode: Mode,
+    options: PlanOptions,
+    out: Option<&Path>,
+) -> Result<Plan, PlanFilesError> {
+    let input = load_job_input(instructions, scene, mode, options)?;
+    let plan = pipeline.run(&input, &Quiet).await?;
+    if let Some(out) = out {
+        let text = serde_json::to_string_pretty(&plan)
+            .map_err(|e| PlanFilesError::Input(format!("cannot serialise the plan: {e}")))?;
+        tokio::fs::write(out, text)
+            .await
+            .map_err(|e| PlanFilesError::Input(format!("{}: {e}", out.display())))?;
+    }
+    Ok(plan)
+}
+
+/// `crossinstruct plan`: one instruction file, one scene file, backends from the environment.
+pub async fn plan_files(
+    instruction: &Path,
+    scene: &Path,
+    mode: Mode,
+    out: Option<&Path>,
+) -> Result<Plan, PlanFilesError> {
+    let config = PipelineConfig::from_env().map_err(PlanFilesError::Config)?;
+    let pipeline = Pipeline::new(config).map_err(PlanFilesError::Config)?;
+    plan_files_with(
+        &pipeline,
+        &[instruction.to_path_buf()],
+        scene,
+        mode,
+        PlanOptions::default(),
+        out,
+    )
+    .await
+}

@@ -1,0 +1,481 @@
+//! Image matching for the built-in pointer: exemplar search by normalised cross-correlation over
+//! scales (coarse-to-fine), a calibrated colour-name table, and the cross-view choice of one
+//! candidate per view that agrees with the epipolar geometry (a consistent triangulation inside
+//! the workspace).
+
+use crossinstruct_core::camera::Camera;
+use crossinstruct_core::domain::Workspace;
+use crossinstruct_core::lift::{LiftOptions, Lifter, Observation};
+use nalgebra::Point2;
+
+use crate::imaging::Rgb;
+
+/// Scales (view pixels per instruction pixel) searched.
+pub const SCALES: [f64; 6] = [0.6, 0.75, 0.9, 1.05, 1.25, 1.5];
+/// Below this matching score a view is "not visible".
+pub const VISIBLE_THRESHOLD: f64 = 0.35;
+/// Candidates kept per view before the cross-view choice.
+const CANDIDATES: usize = 8;
+
+/// A float RGB image with integral images of Σv and Σv² (over the three channels), so that the
+/// mean and energy of any window cost O(1).
+pub struct Prepared {
+    pub w: usize,
+    pub h: usize,
+    pub data: Vec<f32>,
+    sum: Vec<f64>,
+    sq: Vec<f64>,
+    /// Integer factor from the original image.
+    pub factor: usize,
+}
+
+impl Prepared {
+    pub fn new(img: &Rgb, factor: usize) -> Self {
+        let factor = factor.max(1);
+        let (w, h) = (img.width / factor, img.height / factor);
+        let mut data = vec![0f32; w * h * 3];
+        let n = (factor * factor) as f32;
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = [0f32; 3];
+                for yy in 0..factor {
+                    for xx in 0..factor {
+                        let p = img.get(x * factor + xx, y * factor + yy);
+                        for k in 0..3 {
+                            acc[k] += f32::from(p[k]);
+                        }
+                    }
+                }
+                for k in 0..3 {
+                    data[(y * w + x) * 3 + k] = acc[k] / n / 255.0;
+                }
+            }
+        }
+        let (mut sum, mut sq) = (vec![0f64; (w + 1) * (h + 1)], vec![0f64; (w + 1) * (h + 1)]);
+        for y in 0..h {
+            let (mut rs, mut rq) = (0f64, 0f64);
+            for x in 0..w {
+                for k in 0..3 {
+                    let v = f64::from(data[(y * w + x) * 3 + k]);
+                    rs += v;
+                    rq += v * v;
+                }
+                sum[(y + 1) * (w + 1) + x + 1] = sum[y * (w + 1) + x + 1] + rs;
+                sq[(y + 1) * (w + 1) + x + 1] = sq[y * (w + 1) + x + 1] + rq;
+            }
+        }
+        Prepared {
+            w,
+            h,
+            data,
+            sum,
+            sq,
+            factor,
+        }
+    }
+
+    fn window(&self, table: &[f64], x: usize, y: usize, s: usize) -> f64 {
+        let w1 = self.w + 1;
+        table[(y + s) * w1 + x + s] - table[y * w1 + x + s] - table[(y + s) * w1 + x]
+            + table[y * w1 + x]
+    }
+
+    /// Bilinear sample of channel `k` at continuous coordinates (pixel centres at integers).
+    fn sample(&self, x: f64, y: f64, k: usize) -> f32 {
+        let x = x.clamp(0.0, (self.w - 1) as f64);
+        let y = y.clamp(0.0, (self.h - 1) as f64);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.w - 1), (y0 + 1).min(self.h - 1));
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let g = |xx: usize, yy: usize| self.data[(yy * self.w + xx) * 3 + k];
+        (g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx) * (1.0 - fy)
+            + (g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx) * fy
+    }
+
+    /// Converts a coordinate of this level to the original image (pixel-centre convention).
+    pub fn to_original(&self, p: [f64; 2]) -> [f64; 2] {
+        let f = self.factor as f64;
+        [(p[0] + 0.5) * f - 0.5, (p[1] + 0.5) * f - 0.5]
+    }
+    pub fn from_original(&self, p: [f64; 2]) -> [f64; 2] {
+        let f = self.factor as f64;
+        [(p[0] + 0.5) / f - 0.5, (p[1] + 0.5) / f - 0.5]
+    }
+}
+
+/// A zero-mean, unit-norm template of side `2·half + 1`.
+struct Template {
+    half: usize,
+    values: Vec<f32>,
+}
+
+/// Samples a template from `src` (same pyramid level as the search image) centred at `centre`
+/// (level coordinates), of half-size `half` search pixels, `scale` search pixels per source pixel.
+fn template(src: &Prepared, centre: [f64; 2], half: usize, scale: f64) -> Option<Template> {
+    let side = 2 * half + 1;
+    let mut values = Vec::with_capacity(side * side * 3);
+    for j in 0..side {
+        for i in 0..side {
+            let x = centre[0] + (i as f64 - half as f64) / scale;
+            let y = centre[1] + (j as f64 - half as f64) / scale;
+            for k in 0..3 {
+                values.push(src.sample(x, y, k));
+            }
+        }
+    }
+    let mean = values.iter().map(|&v| f64::from(v)).sum::<f64>() / values.len() as f64;
+    let mut norm = 0f64;
+    for v in &mut values {
+        *v -= mean as f32;
+        norm += f64::from(*v) * f64::from(*v);
+    }
+    let norm = norm.sqrt();
+    if norm < 1e-3 {
+        return None;
+    }
+    for v in &mut values {
+        *v /= norm as f32;
+    }
+    Some(Template { half, values })
+}
+
+/// NCC of the template with the window whose top-left is (x, y).
+fn ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
+    let side = 2 * t.half + 1;
+    let mut dot = 0f32;
+    for j in 0..side {
+        let row = ((y + j) * img.w + x) * 3;
+        let trow = j * side * 3;
+        let a = &img.data[row..row + side * 3];
+        let b = &t.values[trow..trow + side * 3];
+        dot += a.iter().zip(b).map(|(p, q)| p * q).sum::<f32>();
+    }
+    let n = (side * side * 3) as f64;
+    let s = img.window(&img.sum, x, y, side);
+    let q = img.window(&img.sq, x, y, side);
+    let energy = (q - s * s / n).max(0.0).sqrt();
+    if energy < 1e-3 {
+        0.0
+    } else {
+        f64::from(dot) / energy
+    }
+}
+
+/// A candidate location in one view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    /// Pixel in the original view image.
+    pub uv: [f64; 2],
+    pub score: f64,
+    /// View pixels per instruction pixel.
+    pub scale: f64,
+}
+
+/// What to look for.
+pub struct Query<'a> {
+    /// Instruction image at full resolution and at the search level.
+    pub exemplar: Option<(&'a Prepared, &'a Prepared, [f64; 2], f64)>,
+    pub colour: Option<&'a str>,
+}
+
+/// Finds the best `CANDIDATES` locations of a query in a view, coarse to fine.
+pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -> Vec<Candidate> {
+    let colour = query.colour.and_then(colour_range);
+    let mut scored: Vec<(f64, usize, usize, f64)> = Vec::new(); // score, x, y (coarse centre), scale
+    let k = view_coarse.factor as f64;
+    if let Some((_, ins_coarse, uv, radius)) = query.exemplar {
+        let c = ins_coarse.from_original(uv);
+        for &scale in &SCALES {
+            let half = ((radius * scale / k).round() as usize).max(3);
+            let Some(t) = template(ins_coarse, c, half, scale) else {
+                continue;
+            };
+            let side = 2 * half + 1;
+            if side >= view_coarse.w || side >= view_coarse.h {
+                continue;
+            }
+            for y in 0..=(view_coarse.h - side) {
+                for x in 0..=(view_coarse.w - side) {
+                    let s = ncc_at(view_coarse, &t, x, y);
+                    if s > 0.2 {
+                        scored.push((s, x + half, y + half, scale));
+                    }
+                }
+            }
+        }
+    } else if let Some(range) = colour {
+        // Colour alone: windows by the fraction of pixels of that colour.
+        let half = (view_coarse.w.min(view_coarse.h) / 40).max(2);
+        for y in half..view_coarse.h.saturating_sub(half) {
+            for x in half..view_coarse.w.saturating_sub(half) {
+                let f = colour_fraction(view_coarse, [x as f64, y as f64], half as f64, &range);
+                if f > 0.3 {
+                    scored.push((f, x, y, 1.0));
+                }
+            }
+        }
+    }
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let min_sep = query
+        .exemplar
+        .map(|(_, _, _, r)| (r / k).max(2.0))
+        .unwrap_or(3.0);
+    let mut kept: Vec<(f64, usize, usize, f64)> = Vec::new();
+    for s in scored {
+        if kept.len() >= CANDIDATES {
+            break;
+        }
+        if kept.iter().all(|q| {
+            let d = ((q.1 as f64 - s.1 as f64).powi(2) + (q.2 as f64 - s.2 as f64).powi(2)).sqrt();
+            d > min_sep
+        }) {
+            kept.push(s);
+        }
+    }
+    kept.into_iter()
+        .map(|(s, x, y, scale)| {
+            let coarse_uv = view_coarse.to_original([x as f64, y as f64]);
+            let (uv, mut score) = match query.exemplar {
+                Some((ins_full, _, uv0, radius)) => refine(
+                    ins_full,
+                    uv0,
+                    radius,
+                    scale,
+                    view_full,
+                    coarse_uv,
+                    view_coarse.factor,
+                )
+                .unwrap_or((coarse_uv, s)),
+                None => (coarse_uv, s),
+            };
+            if let (Some(range), Some(_)) = (&colour, query.exemplar) {
+                let r = query.exemplar.map(|e| e.3 * scale * 0.6).unwrap_or(6.0);
+                score += 0.3 * colour_fraction(view_full, uv, r, range);
+            }
+            Candidate { uv, score, scale }
+        })
+        .collect()
+}
+
+/// Full-resolution search around a coarse hit.
+fn refine(
+    ins_full: &Prepared,
+    uv0: [f64; 2],
+    radius: f64,
+    scale: f64,
+    view: &Prepared,
+    around: [f64; 2],
+    factor: usize,
+) -> Option<([f64; 2], f64)> {
+    let half = ((radius * scale).round() as usize).max(3);
+    let t = template(ins_full, uv0, half, scale)?;
+    let side = 2 * half + 1;
+    if side >= view.w || side >= view.h {
+        return None;
+    }
+    let reach = factor as i64 + 1;
+    let mut best: Option<([f64; 2], f64)> = None;
+    for dy in -reach..=reach {
+        for dx in -reach..=reach {
+            let cx = around[0].round() as i64 + dx;
+            let cy = around[1].round() as i64 + dy;
+            let (x, y) = (cx - half as i64, cy - half as i64);
+            if x < 0 || y < 0 || x as usize + side > view.w || y as usize + side > view.h {
+                continue;
+            }
+            let s = ncc_at(view, &t, x as usize, y as usize);
+            if best.is_none_or(|b| s > b.1) {
+                best = Some(([cx as f64, cy as f64], s));
+            }
+        }
+    }
+    best
+}
+
+/// A colour name as a hue range (degrees) with saturation and value bounds.
+#[derive(Debug, Clone, Copy)]
+pub struct ColourRange {
+    hue: Option<(f64, f64)>,
+    sat: (f64, f64),
+    val: (f64, f64),
+}
+
+/// The calibrated colour-name table (HSV; hue ranges may wrap through 0°).
+pub fn colour_range(name: &str) -> Option<ColourRange> {
+    let r = |h0: f64, h1: f64| ColourRange {
+        hue: Some((h0, h1)),
+        sat: (0.45, 1.0),
+        val: (0.25, 1.0),
+    };
+    Some(match name {
+        "red" => r(340.0, 15.0),
+        "orange" => r(15.0, 40.0),
+        "yellow" => r(40.0, 70.0),
+        "green" => r(70.0, 165.0),
+        "cyan" => r(165.0, 200.0),
+        "blue" => r(200.0, 255.0),
+        "purple" => r(255.0, 300.0),
+        "pink" => r(300.0, 340.0),
+        "brown" => ColourRange {
+            hue: Some((10.0, 40.0)),
+            sat: (0.35, 1.0),
+            val: (0.1, 0.55),
+        },
+        "white" => ColourRange {
+            hue: None,
+            sat: (0.0, 0.18),
+            val: (0.75, 1.0),
+        },
+        "black" => ColourRange {
+            hue: None,
+            sat: (0.0, 1.0),
+            val: (0.0, 0.18),
+        },
+        "gray" | "grey" => ColourRange {
+            hue: None,
+            sat: (0.0, 0.15),
+            val: (0.25, 0.75),
+        },
+        _ => return None,
+    })
+}
+
+fn hsv(r: f32, g: f32, b: f32) -> (f64, f64, f64) {
+    let (r, g, b) = (f64::from(r), f64::from(g), f64::from(b));
+    let max = r.max(g).max(b);
+    let min = r.min(g).min(b);
+    let d = max - min;
+    let h = if d < 1e-9 {
+        0.0
+    } else if max == r {
+        60.0 * (((g - b) / d).rem_euclid(6.0))
+    } else if max == g {
+        60.0 * ((b - r) / d + 2.0)
+    } else {
+        60.0 * ((r - g) / d + 4.0)
+    };
+    let s = if max > 0.0 { d / max } else { 0.0 };
+    (h, s, max)
+}
+
+pub fn matches_colour(range: &ColourRange, p: [f32; 3]) -> bool {
+    let (h, s, v) = hsv(p[0], p[1], p[2]);
+    if s < range.sat.0 || s > range.sat.1 || v < range.val.0 || v > range.val.1 {
+        return false;
+    }
+    match range.hue {
+        None => true,
+        Some((a, b)) if a <= b => h >= a && h < b,
+        Some((a, b)) => h >= a || h < b,
+    }
+}
+
+/// Fraction of pixels of a colour in the disc of `radius` around `c` (level coordinates).
+pub fn colour_fraction(img: &Prepared, c: [f64; 2], radius: f64, range: &ColourRange) -> f64 {
+    let r = radius.max(1.0);
+    let (mut hit, mut n) = (0usize, 0usize);
+    let (x0, x1) = (
+        (c[0] - r).floor().max(0.0) as usize,
+        ((c[0] + r).ceil() as usize).min(img.w.saturating_sub(1)),
+    );
+    let (y0, y1) = (
+        (c[1] - r).floor().max(0.0) as usize,
+        ((c[1] + r).ceil() as usize).min(img.h.saturating_sub(1)),
+    );
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            if (x as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) > r * r {
+                continue;
+            }
+            n += 1;
+            let i = (y * img.w + x) * 3;
+            if matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]) {
+                hit += 1;
+            }
+        }
+    }
+    if n == 0 { 0.0 } else { hit as f64 / n as f64 }
+}
+
+/// The choice per view, `None` where not visible.
+pub type Choice = Vec<Option<Candidate>>;
+
+/// Picks one candidate per view (or none) so that the chosen pixels triangulate consistently
+/// inside the workspace: the sum of matching scores, minus a penalty growing with the
+/// reprojection error of their triangulation, which is how far they are from one another's
+/// epipolar lines.
+pub fn choose(
+    cameras: &[Camera],
+    per_view: &[Vec<Candidate>],
+    workspace: Option<&Workspace>,
+    pixel_sigma: f64,
+) -> Choice {
+    let m = per_view.len();
+    let best_single: Choice = per_view
+        .iter()
+        .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
+        .collect();
+    if m < 2 || cameras.len() != m {
+        return best_single;
+    }
+    let options = LiftOptions::default();
+    let mut lifter = Lifter::new();
+    // Each view: its candidates above threshold; enumerate combinations (bounded).
+    let lists: Vec<Vec<Candidate>> = per_view
+        .iter()
+        .map(|c| {
+            c.iter()
+                .copied()
+                .filter(|c| c.score >= VISIBLE_THRESHOLD)
+                .take(CANDIDATES)
+                .collect()
+        })
+        .collect();
+    let total: usize = lists.iter().map(|l| l.len().max(1)).product();
+    if total > 5000 || lists.iter().filter(|l| !l.is_empty()).count() < 2 {
+        return best_single;
+    }
+    let mut best: Option<(f64, Choice)> = None;
+    let mut idx = vec![0usize; m];
+    loop {
+        let choice: Choice = (0..m).map(|v| lists[v].get(idx[v]).copied()).collect();
+        let obs: Vec<Option<Observation>> = choice
+            .iter()
+            .map(|c| {
+                c.map(|c| {
+                    Observation::isotropic(Point2::new(c.uv[0], c.uv[1]), pixel_sigma.max(1.0))
+                })
+            })
+            .collect();
+        let score_sum: f64 = choice.iter().flatten().map(|c| c.score).sum();
+        let value = match lifter.lift(cameras, &obs, &options, 0) {
+            Ok(p) => {
+                let e = p.reprojection_error_px;
+                let mut v = score_sum - 0.15 * ((e / 6.0).powi(2)).min(10.0);
+                if let Some(ws) = workspace
+                    && !ws.contains([p.mean.x, p.mean.y, p.mean.z], 0.1)
+                {
+                    v -= 1.0;
+                }
+                v
+            }
+            Err(_) => score_sum - 2.0,
+        };
+        if best.as_ref().is_none_or(|b| value > b.0) {
+            best = Some((value, choice));
+        }
+        // Next combination.
+        let mut v = 0;
+        loop {
+            if v == m {
+                return best.map(|b| b.1).unwrap_or(best_single);
+            }
+            idx[v] += 1;
+            if idx[v] < lists[v].len().max(1) {
+                break;
+            }
+            idx[v] = 0;
+            v += 1;
+        }
+    }
+}

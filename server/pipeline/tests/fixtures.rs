@@ -1,0 +1,299 @@
+//! The built-in backends end to end on every Meta-World fixture (4 tasks × 3 seeds), checked
+//! against truth.json with the tolerances of the fixtures' README, plus the pipeline's contract:
+//! shapes, progress, transcript, `vlm_only`, cancellation and clear failures.
+
+mod common;
+
+use common::*;
+use crossinstruct_core::plan::{Mode, Plan, Stage};
+use crossinstruct_pipeline::{Pipeline, PipelineConfig, PipelineError};
+
+async fn plan(task: &str, seed: &str) -> Plan {
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let sink = Sink::default();
+    let plan = p
+        .run(&job(task, seed, Mode::Crossinstruct), &sink)
+        .await
+        .unwrap_or_else(|e| panic!("{task}/{seed}: {e}"));
+    check_shape(&plan, 2);
+    // Progress: every stage, in order, ending at 1.
+    let reports = sink.reports.lock().unwrap();
+    let stages: Vec<Stage> = reports.iter().map(|r| r.stage).collect();
+    for s in Stage::ALL {
+        assert!(stages.contains(&s), "{task}/{seed}: no progress for {s:?}");
+    }
+    assert!(reports.windows(2).all(|w| w[0].fraction <= w[1].fraction));
+    assert_eq!(reports.last().unwrap().fraction, 1.0);
+    plan
+}
+
+fn check_shape(plan: &Plan, views: usize) {
+    assert_eq!(plan.horizon, 50);
+    assert_eq!(plan.waypoints.len(), 50);
+    assert_eq!(plan.trajectories_2d.len(), views);
+    assert!(plan.trajectories_2d.iter().all(|t| t.len() == 50));
+    assert!(plan.keypoints.iter().all(|k| k.pixels.len() == views));
+    for w in &plan.waypoints {
+        let n: f64 = w.orientation.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!((n - 1.0).abs() < 1e-9);
+        assert!(w.gripper == 0.0 || w.gripper == 1.0);
+        assert!(w.cov[0][0] > 0.0 && w.cov[1][1] > 0.0 && w.cov[2][2] > 0.0);
+    }
+    let stages: Vec<Stage> = plan.transcript.iter().map(|e| e.stage).collect();
+    for s in Stage::for_mode(plan.mode) {
+        assert!(stages.contains(s), "no transcript entry for {s:?}");
+    }
+}
+
+/// The object keypoint (role "object") lands on the named object in every view.
+fn object_on_target(plan: &Plan, task: &str, seed: &str, label: &str) {
+    let k = plan
+        .keypoints
+        .iter()
+        .find(|k| k.metadata.get("role").and_then(|r| r.as_str()) == Some("object"))
+        .expect("an object keypoint");
+    for (v, px) in k.pixels.iter().enumerate() {
+        let image = format!("{seed}/view{v}.png");
+        let (_, truth, radius) = pointing_targets(task, &image)
+            .into_iter()
+            .find(|t| t.0 == label)
+            .unwrap();
+        let px = px.unwrap_or_else(|| panic!("{task} {image}: {label} not found"));
+        let d = dist2(px.uv, truth);
+        assert!(
+            d <= radius,
+            "{task} {image}: {label} at {:?}, truth {truth:?}, {d:.1} px > {radius}",
+            px.uv
+        );
+    }
+}
+
+fn xy(a: [f64; 3]) -> [f64; 2] {
+    [a[0], a[1]]
+}
+
+#[tokio::test]
+async fn coffee_push_grasps_the_mug_and_carries_it_to_the_marker() {
+    for seed in SEEDS {
+        let task = "coffee-push-v3";
+        let plan = plan(task, seed).await;
+        object_on_target(&plan, task, seed, "the mug");
+        let mug = truth_point(task, seed, "mug");
+        let goal = truth_point(task, seed, "goal");
+        let close = plan
+            .waypoints
+            .iter()
+            .find(|w| w.gripper >= 0.5)
+            .expect("a gripper close");
+        assert!(
+            dist(close.mean, mug) <= 0.015,
+            "{seed}: closes at {:?}, mug {mug:?}",
+            close.mean
+        );
+        assert!(plan.waypoints[..close.t].iter().all(|w| w.gripper == 0.0));
+        let last = plan.waypoints.last().unwrap();
+        assert!(last.gripper == 1.0);
+        assert!(
+            dist(last.mean, goal) <= 0.07,
+            "{seed}: ends at {:?}, goal {goal:?}",
+            last.mean
+        );
+    }
+}
+
+#[tokio::test]
+async fn button_press_comes_down_onto_the_button_from_above() {
+    for seed in SEEDS {
+        let task = "button-press-topdown-v3";
+        let plan = plan(task, seed).await;
+        object_on_target(&plan, task, seed, "the red button");
+        let button = truth_point(task, seed, "button");
+        let goal = truth_point(task, seed, "goal");
+        let lowest = plan
+            .waypoints
+            .iter()
+            .filter(|w| dist2(xy(w.mean), xy(button)) <= 0.05)
+            .min_by(|a, b| a.mean[2].total_cmp(&b.mean[2]))
+            .expect("reaches the button");
+        assert!(
+            lowest.mean[2] <= goal[2],
+            "{seed}: lowest z {} above goal {}",
+            lowest.mean[2],
+            goal[2]
+        );
+        assert!(
+            dist2(xy(lowest.mean), xy(button)) <= 0.015,
+            "{seed}: presses at {:?}, button {button:?}",
+            lowest.mean
+        );
+        // Straight down: every step within 2 cm of the button's vertical from 3 cm above the cap.
+        let descent: Vec<_> = plan.waypoints[lowest.t / 2..]
+            .iter()
+            .filter(|w| w.mean[2] <= button[2] + 0.03 && w.t <= lowest.t)
+            .collect();
+        assert!(
+            descent
+                .iter()
+                .all(|w| dist2(xy(w.mean), xy(button)) <= 0.02)
+        );
+        assert!(
+            plan.waypoints[..lowest.t]
+                .iter()
+                .any(|w| w.mean[2] >= button[2] + 0.05 && dist2(xy(w.mean), xy(button)) <= 0.02)
+        );
+        assert!(
+            plan.waypoints.iter().all(|w| w.gripper == 1.0),
+            "pressed with a closed fist"
+        );
+    }
+}
+
+#[tokio::test]
+async fn plate_slide_pushes_from_behind_towards_the_net() {
+    for seed in SEEDS {
+        let task = "plate-slide-v3";
+        let plan = plan(task, seed).await;
+        object_on_target(&plan, task, seed, "the plate");
+        let plate = truth_point(task, seed, "plate");
+        let goal = truth_point(task, seed, "goal");
+        let behind = plan
+            .waypoints
+            .iter()
+            .find(|w| (w.mean[2] - plate[2]).abs() <= 0.015)
+            .expect("comes down to the plate's height");
+        assert!(
+            behind.mean[1] < plate[1] - 0.03,
+            "{seed}: not behind the plate: {:?}",
+            behind.mean
+        );
+        assert!((behind.mean[0] - plate[0]).abs() <= 0.03);
+        let last = plan.waypoints.last().unwrap();
+        assert!((last.mean[2] - plate[2]).abs() <= 0.015);
+        let d = [last.mean[0] - behind.mean[0], last.mean[1] - behind.mean[1]];
+        let g = [goal[0] - plate[0], goal[1] - plate[1]];
+        let cos = (d[0] * g[0] + d[1] * g[1]) / (d[0].hypot(d[1]) * g[0].hypot(g[1]));
+        assert!(
+            cos >= 25f64.to_radians().cos(),
+            "{seed}: pushes {:.0}° off the goal",
+            cos.acos().to_degrees()
+        );
+        // The fist stops short of the goal with the plate ahead of it (the truth plan: 6 cm).
+        assert!(
+            last.mean[1] <= goal[1] + 0.02 && last.mean[1] >= goal[1] - 0.12,
+            "{seed}: ends at {:?}",
+            last.mean
+        );
+    }
+}
+
+#[tokio::test]
+async fn window_close_pushes_the_handle_along_minus_x() {
+    for seed in SEEDS {
+        let task = "window-close-v3";
+        let plan = plan(task, seed).await;
+        object_on_target(&plan, task, seed, "the window handle");
+        let handle = truth_point(task, seed, "handle");
+        let goal = truth_point(task, seed, "goal");
+        let start = plan
+            .waypoints
+            .iter()
+            .find(|w| (w.mean[2] - handle[2]).abs() <= 0.015)
+            .expect("comes down to the handle's height");
+        assert!(
+            start.mean[0] > handle[0] + 0.01,
+            "{seed}: not on the +x side: {:?}",
+            start.mean
+        );
+        assert!((start.mean[1] - handle[1]).abs() <= 0.02);
+        let last = plan.waypoints.last().unwrap();
+        assert!((last.mean[2] - handle[2]).abs() <= 0.015);
+        assert!((last.mean[1] - handle[1]).abs() <= 0.03);
+        assert!(
+            last.mean[0] <= goal[0] + 0.06,
+            "{seed}: stops at x = {:.3}, goal {:.3}",
+            last.mean[0],
+            goal[0]
+        );
+        assert!(
+            plan.waypoints
+                .windows(2)
+                .skip_while(|w| w[0].t < start.t)
+                .all(|w| w[1].mean[0] <= w[0].mean[0] + 1e-9)
+        );
+    }
+}
+
+#[tokio::test]
+async fn vlm_only_skips_pointing_and_still_plans() {
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let sink = Sink::default();
+    let plan = p
+        .run(&job("coffee-push-v3", "seed101", Mode::VlmOnly), &sink)
+        .await
+        .unwrap();
+    assert_eq!(plan.mode, Mode::VlmOnly);
+    check_shape(&plan, 2);
+    assert!(plan.transcript.iter().all(|e| e.stage != Stage::Pointing));
+    assert!(
+        sink.reports
+            .lock()
+            .unwrap()
+            .iter()
+            .all(|r| r.stage != Stage::Pointing)
+    );
+    assert_eq!(plan.backends.pointer, "none");
+}
+
+#[tokio::test]
+async fn cancellation_stops_between_stages() {
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let sink = Sink {
+        cancel_after: Some(1),
+        ..Sink::default()
+    };
+    let r = p
+        .run(
+            &job("coffee-push-v3", "seed101", Mode::Crossinstruct),
+            &sink,
+        )
+        .await;
+    assert_eq!(r.unwrap_err(), PipelineError::Cancelled);
+}
+
+#[tokio::test]
+async fn an_uninterpretable_sketch_fails_permanently_saying_why() {
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let mut input = job("coffee-push-v3", "seed101", Mode::Crossinstruct);
+    input.instructions[0].sketch.texts[0].text = "juggle".into();
+    input.instructions[0]
+        .sketch
+        .strokes
+        .retain(|s| s.kind == crossinstruct_core::domain::StrokeKind::Ellipse);
+    match p.run(&input, &Sink::default()).await {
+        Err(PipelineError::Permanent(m)) => assert!(m.contains("juggle"), "{m}"),
+        other => panic!("expected a permanent failure, got {other:?}"),
+    }
+    let mut one_view = job("coffee-push-v3", "seed101", Mode::Crossinstruct);
+    one_view.scene.views.truncate(1);
+    assert!(
+        matches!(p.run(&one_view, &Sink::default()).await, Err(PipelineError::Permanent(m)) if m.contains("2 calibrated views"))
+    );
+}
+
+#[tokio::test]
+async fn plan_files_writes_the_plan() {
+    let root = fixtures();
+    let out = std::env::temp_dir().join(format!("crossinstruct-plan-{}.json", std::process::id()));
+    let plan = crossinstruct_pipeline::plan_files(
+        &root.join("coffee-push-v3/demo/instruction.json"),
+        &root.join("coffee-push-v3/seed102/scene.json"),
+        Mode::Crossinstruct,
+        Some(&out),
+    )
+    .await
+    .unwrap();
+    let back: Plan = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(back.waypoints.len(), plan.waypoints.len());
+    assert_eq!(back.backends.reasoner, "builtin-reasoner");
+    let _ = std::fs::remove_file(out);
+}
