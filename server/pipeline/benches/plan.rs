@@ -1,1 +1,118 @@
-fn main() {}
+//! Plan latency: the built-in backends on the Meta-World fixtures (2 views of 480×480, H = 50),
+//! p50/p95 over repeated runs; and the OpenAI reasoner + Molmo pointer against a local mock
+//! server answering each call after 200 ms: wall time of a plan ÷ its critical path (reasoning,
+//! one round of pointing, drawing, orienting = 4 calls), which is 1 only when all pointing calls
+//! run in parallel.
+//!
+//! Run: `cargo bench -p crossinstruct-pipeline --bench plan`.
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::mock::{config, recorded, start};
+use common::{Sink, TASKS, job};
+use crossinstruct_core::plan::{Mode, Stage};
+use crossinstruct_pipeline::{Pipeline, PipelineConfig, PlanOptions};
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn main() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    rt.block_on(async {
+        println!("built-in backends, 2 views 480×480 (Meta-World fixtures, seed101), H = 50");
+        println!(
+            "{:<26} {:>5} {:>9} {:>9} {:>9}",
+            "task", "runs", "p50 ms", "p95 ms", "max ms"
+        );
+        let pipeline = Pipeline::new(PipelineConfig::default()).expect("pipeline");
+        let mut all = Vec::new();
+        for task in TASKS {
+            let input = job(task, "seed101", Mode::Crossinstruct);
+            let _ = pipeline.run(&input, &Sink::default()).await.expect("plan");
+            let mut ms: Vec<f64> = (0..20)
+                .map(|_| {
+                    let t = Instant::now();
+                    futures_lite(&pipeline, &input);
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            ms.sort_by(f64::total_cmp);
+            all.extend(ms.iter().copied());
+            println!(
+                "{task:<26} {:>5} {:>9.1} {:>9.1} {:>9.1}",
+                ms.len(),
+                percentile(&ms, 0.5),
+                percentile(&ms, 0.95),
+                ms[ms.len() - 1]
+            );
+        }
+        all.sort_by(f64::total_cmp);
+        println!(
+            "{:<26} {:>5} {:>9.1} {:>9.1} {:>9.1}   (goal p50 ≤ 100 ms)",
+            "all",
+            all.len(),
+            percentile(&all, 0.5),
+            percentile(&all, 0.95),
+            all[all.len() - 1]
+        );
+
+        println!();
+        println!("OpenAI reasoner + Molmo pointer, mock server, 200 ms per call, cache off");
+        let input = job(common::mock::TASK, common::mock::SEED, Mode::Crossinstruct);
+        let input = crossinstruct_pipeline::JobInput {
+            options: PlanOptions {
+                use_cache: false,
+                ..PlanOptions::default()
+            },
+            ..input
+        };
+        let call = Duration::from_millis(200);
+        let mock = Arc::new(recorded(&input, call));
+        let base = start(mock.clone()).await;
+        let pipeline = Pipeline::new(config(&base)).expect("pipeline");
+        println!(
+            "{:>4} {:>10} {:>15} {:>14} {:>8}",
+            "run", "wall ms", "critical ms", "pointing calls", "ratio"
+        );
+        let mut ratios = Vec::new();
+        for run in 0..5 {
+            let t = Instant::now();
+            let plan = pipeline.run(&input, &Sink::default()).await.expect("plan");
+            let wall = t.elapsed().as_secs_f64() * 1e3;
+            let pointing = plan
+                .transcript
+                .iter()
+                .filter(|e| e.stage == Stage::Pointing)
+                .count();
+            let critical = 4.0 * call.as_secs_f64() * 1e3;
+            ratios.push(wall / critical);
+            println!(
+                "{run:>4} {wall:>10.1} {critical:>15.1} {pointing:>14} {:>8.3}",
+                wall / critical
+            );
+        }
+        ratios.sort_by(f64::total_cmp);
+        println!(
+            "median ratio {:.3}   (goal ≤ 1.25)",
+            percentile(&ratios, 0.5)
+        );
+    });
+}
+
+/// Runs one plan to completion on the current runtime from synchronous code.
+fn futures_lite(pipeline: &Pipeline, input: &crossinstruct_pipeline::JobInput) {
+    tokio::task::block_in_place(|| {
+        tokio::runtime::Handle::current().block_on(async {
+            pipeline.run(input, &Sink::default()).await.expect("plan");
+        })
+    });
+}

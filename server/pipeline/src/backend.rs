@@ -65,6 +65,13 @@ pub struct Context<'s> {
     pub transcript: Mutex<Vec<TranscriptEntry>>,
 }
 
+impl<'s> Context<'s> {
+    /// Checks a job's inputs and decodes its images (what [`crate::Pipeline::run`] does first).
+    pub fn new(input: &'s JobInput, sink: &'s dyn ProgressSink) -> Result<Self, PipelineError> {
+        crate::prepare(input, sink)
+    }
+}
+
 impl Context<'_> {
     pub fn check_cancelled(&self) -> Result<(), PipelineError> {
         if self.sink.is_cancelled() {

@@ -43,6 +43,11 @@ impl Cache {
         }
         self.inner.lock().ok()?.get(key).cloned()
     }
+    fn remove(&self, key: &str) {
+        if let Ok(mut m) = self.inner.lock() {
+            m.remove(key);
+        }
+    }
     fn put(&self, key: String, value: Value) {
         if self.capacity == 0 {
             return;
@@ -164,11 +169,21 @@ impl ChatClient {
         )
     }
 
+    fn key(&self, text: &str) -> String {
+        sha256_hex(format!("{}\n{}", self.url(), text).as_bytes())
+    }
+
+    /// Drops a cached answer that turned out unusable (refused, cut off, off-schema), so a
+    /// retried job asks again.
+    pub fn forget(&self, body: &Value) {
+        self.cache.remove(&self.key(&body.to_string()));
+    }
+
     /// POSTs a chat-completions body; retries what may succeed later.
     pub async fn call(&self, body: &Value, use_cache: bool) -> Result<Answer, PipelineError> {
         let started = Instant::now();
         let text = body.to_string();
-        let key = sha256_hex(format!("{}\n{}", self.url(), text).as_bytes());
+        let key = self.key(&text);
         if use_cache && let Some(hit) = self.cache.get(&key) {
             return Ok(Answer {
                 body: hit,

@@ -356,7 +356,7 @@ impl Pipeline {
 }
 
 /// Checks the inputs and decodes every image once.
-fn prepare<'s>(
+pub(crate) fn prepare<'s>(
     input: &'s JobInput,
     sink: &'s dyn ProgressSink,
 ) -> Result<Context<'s>, PipelineError> {

@@ -156,7 +156,10 @@ impl Pointer for MolmoPointer {
                                         });
                                         (json!({"content": text, "points_percent": pts, "pixel": px.map(|p| p.uv), "visible": px.is_some()}), a.cached, Ok(px))
                                     }
-                                    Err(e) => (json!({"error": e.to_string(), "body": a.body}), a.cached, Err(e)),
+                                    Err(e) => {
+                                        self.client.forget(&body);
+                                        (json!({"error": e.to_string(), "body": a.body}), a.cached, Err(e))
+                                    }
                                 }
                             }
                             Err(e) => (json!({"error": e.to_string()}), false, Err(e)),

@@ -118,7 +118,8 @@ impl OpenAiReasoner {
         schema: &Value,
         validate: impl Fn(&Value) -> Result<T, String>,
     ) -> Result<T, PipelineError> {
-        for round in 0..2 {
+        let mut round = 0;
+        loop {
             ctx.check_cancelled()?;
             let body = self.body(&messages, stage.as_str(), schema);
             let started = Instant::now();
@@ -143,6 +144,7 @@ impl OpenAiReasoner {
             let content = match message_content(&answer.body, "reasoner") {
                 Ok(c) => c,
                 Err(e) => {
+                    self.client.forget(&body);
                     record(
                         json!({"error": e.to_string(), "body": answer.body}),
                         answer.cached,
@@ -163,6 +165,7 @@ impl OpenAiReasoner {
                     Err(e) => e,
                 },
             };
+            self.client.forget(&body);
             record(
                 json!({"content": content, "schema_problem": problem}),
                 answer.cached,
@@ -175,8 +178,8 @@ impl OpenAiReasoner {
             }
             messages.push(json!({"role": "assistant", "content": content}));
             messages.push(json!({"role": "user", "content": format!("That answer does not match the required JSON schema: {problem}. Answer again with only JSON that matches the schema.")}));
+            round += 1;
         }
-        Err(PipelineError::Permanent("unreachable repair loop".into()))
     }
 }
 

@@ -1,6 +1,8 @@
 //! Shared helpers for the pipeline's tests: the Meta-World fixtures, truth, and a progress sink.
 #![allow(dead_code)]
 
+pub mod mock;
+
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
