@@ -271,6 +271,8 @@ pub struct PlanOptionsSchema {
     horizon: Option<u32>,
     /// Pixel standard deviation for drawn trajectories (default 2).
     pixel_sigma: Option<f64>,
+    /// Answer identical backend calls from the pipeline's cache (default true).
+    use_cache: Option<bool>,
 }
 
 /// The planner's result (see `crossinstruct_core::plan::Plan`): `mode`, `horizon`, `keypoints`

@@ -87,6 +87,7 @@ impl Application {
 
         let config = crossinstruct_pipeline::PipelineConfig::from_env()
             .map_err(|e| anyhow::anyhow!("pipeline configuration: {e}"))?;
+        let backends = describe_backends(&config);
         let pipeline = crossinstruct_pipeline::Pipeline::new(config)
             .map_err(|e| anyhow::anyhow!("pipeline: {e}"))?;
 
@@ -100,7 +101,7 @@ impl Application {
                 max_attempts: args.max_attempts.max(1),
             }),
             shutdown: shutdown_rx,
-            backends: Arc::new(serde_json::json!({"reasoner": "builtin", "pointer": "builtin"})),
+            backends: Arc::new(backends),
         };
         let router = router(&args, state);
         let listener = TcpListener::bind(args.addr)
@@ -149,6 +150,20 @@ impl Application {
         tracing::info!("stopped");
         Ok(())
     }
+}
+
+/// Names the configured backends for `/api/health`: kind and model only, never URLs or keys.
+fn describe_backends(config: &crossinstruct_pipeline::PipelineConfig) -> serde_json::Value {
+    use crossinstruct_pipeline::{PointerKind, ReasonerKind};
+    let reasoner = match config.reasoner {
+        ReasonerKind::Builtin => "builtin".to_string(),
+        ReasonerKind::Openai => format!("openai:{}", config.reasoner_endpoint.model),
+    };
+    let pointer = match config.pointer {
+        PointerKind::Builtin => "builtin".to_string(),
+        PointerKind::Molmo => format!("molmo:{}", config.pointer_endpoint.model),
+    };
+    serde_json::json!({"reasoner": reasoner, "pointer": pointer})
 }
 
 async fn stop_signal() {

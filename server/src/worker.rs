@@ -235,7 +235,14 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
                 _ = cancel_now.notified() => Some(Err(PipelineError::Cancelled)),
                 _ = stop.changed() => None,
             };
-            keeper.abort();
+            // Closing the progress channel lets the keeper write what is still buffered (a fast
+            // pipeline can finish before a single report was stored) and then end.
+            drop(sink);
+            if result.is_none() {
+                keeper.abort();
+            } else if tokio::time::timeout(Duration::from_secs(5), keeper).await.is_err() {
+                tracing::warn!(job = %id, "progress writer did not finish in time");
+            }
             match result {
                 // Shutting down: leave the job to `WorkerPool::stop`, which queues it again.
                 None => return,
@@ -287,7 +294,8 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
     }
 }
 
-/// Heartbeats the lease, writes progress (coalesced), and notices cancellation.
+/// Heartbeats the lease, writes progress (coalesced), and notices cancellation; ends when the
+/// pipeline's progress sink is dropped.
 #[allow(clippy::too_many_arguments)]
 async fn keep_alive(
     db: Db,
@@ -304,7 +312,6 @@ async fn keep_alive(
     let mut signals = db.subscribe();
     let mut last_stage: Option<String> = None;
     let mut last_write = Instant::now();
-    let mut open = true;
     let stop = |cancelled: &AtomicBool, cancel_now: &Notify| {
         cancelled.store(true, Ordering::Relaxed);
         cancel_now.notify_one();
@@ -319,11 +326,9 @@ async fn keep_alive(
                     check = true;
                 }
             }
-            p = progress.recv(), if open => {
-                let Some(p) = p else {
-                    open = false;
-                    continue;
-                };
+            p = progress.recv() => {
+                // The pipeline has returned: everything buffered is written, so stop.
+                let Some(p) = p else { return };
                 // Write every stage change, otherwise at most four updates a second.
                 let stage = p.stage.as_str().to_string();
                 let changed = last_stage.as_deref() != Some(stage.as_str());

@@ -8,6 +8,13 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+/// reqwest is built with `rustls-no-provider` (the pipeline's choice, unified by cargo), so a
+/// provider must be installed before a client is built; a second install is a harmless error.
+pub fn install_tls_provider() {
+    #[allow(deprecated)]
+    let _ = rustls::crypto::ring::default_provider().install_default();
+}
+
 pub struct TestApp {
     pub base: String,
     pub client: reqwest::Client,
@@ -93,7 +100,10 @@ pub async fn spawn_with(options: Options) -> TestApp {
     };
     TestApp {
         base,
-        client: reqwest::Client::builder()
+        client: {
+            install_tls_provider();
+            reqwest::Client::builder()
+        }
             .timeout(Duration::from_secs(60))
             .build()
             .expect("client"),
