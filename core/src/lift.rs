@@ -204,9 +204,12 @@ fn ray_direction(m: &Prepared<'_>) -> Vector3<f64> {
         .tr_mul(&Vector3::new(m.normalised.x, m.normalised.y, 1.0))
 }
 
-fn check_ray_angle(measurements: &[Prepared<'_>], min_deg: f64) -> Result<(), LiftError> {
+fn check_ray_angle(
+    measurements: &[Prepared<'_>],
+    min_deg: f64,
+    cos_min: f64,
+) -> Result<(), LiftError> {
     // The widest pair of rays decides; compare cosines so the common case needs no acos.
-    let cos_min = min_deg.to_radians().cos();
     let mut best_cos: f64 = 1.0;
     for (i, a) in measurements.iter().enumerate() {
         let da = ray_direction(a).normalize();
@@ -268,32 +271,46 @@ fn normal_equations(
     measurements: &[Prepared<'_>],
     x: &Point3<f64>,
 ) -> Result<(Matrix3<f64>, Vector3<f64>, f64), LiftError> {
-    let mut h = Matrix3::zeros();
+    // Written out by rows: the hot loop of every lift, and nalgebra's generic small-matrix
+    // products cost several times these few dozen multiply-adds.
+    let (mut h00, mut h01, mut h02, mut h11, mut h12, mut h22) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     let mut g = Vector3::zeros();
     let mut chi2 = 0.0;
     for m in measurements {
         let r = m.camera.camera_from_world_rotation();
-        let p = r * (x - m.camera.centre());
-        if !in_front(p.z) {
+        let d = x - m.camera.centre();
+        let (r0, r1, r2) = (
+            Vector3::new(r[(0, 0)], r[(0, 1)], r[(0, 2)]),
+            Vector3::new(r[(1, 0)], r[(1, 1)], r[(1, 2)]),
+            Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]),
+        );
+        let z = r2.dot(&d);
+        if !in_front(z) {
             return Err(LiftError::BehindCamera { view: m.view });
         }
-        let inv_z = 1.0 / p.z;
-        let projected = Vector2::new(p.x * inv_z, p.y * inv_z);
-        let residual = projected - m.normalised;
-        let dn_dp = nalgebra::Matrix2x3::new(
-            inv_z,
-            0.0,
-            -projected.x * inv_z,
-            0.0,
-            inv_z,
-            -projected.y * inv_z,
+        let inv_z = 1.0 / z;
+        let (nx, ny) = (r0.dot(&d) * inv_z, r1.dot(&d) * inv_z);
+        let (ex, ey) = (nx - m.normalised.x, ny - m.normalised.y);
+        // Rows of J = ∂n/∂x: (r₀ − n_x r₂)/z and (r₁ − n_y r₂)/z.
+        let j0 = (r0 - r2 * nx) * inv_z;
+        let j1 = (r1 - r2 * ny) * inv_z;
+        let (w00, w01, w11) = (
+            m.information[(0, 0)],
+            m.information[(0, 1)],
+            m.information[(1, 1)],
         );
-        let j = dn_dp * r;
-        let wj = m.information * j;
-        h += j.transpose() * wj;
-        g += wj.transpose() * residual;
-        chi2 += residual.dot(&(m.information * residual));
+        let wj0 = j0 * w00 + j1 * w01;
+        let wj1 = j0 * w01 + j1 * w11;
+        h00 += j0.x * wj0.x + j1.x * wj1.x;
+        h01 += j0.x * wj0.y + j1.x * wj1.y;
+        h02 += j0.x * wj0.z + j1.x * wj1.z;
+        h11 += j0.y * wj0.y + j1.y * wj1.y;
+        h12 += j0.y * wj0.z + j1.y * wj1.z;
+        h22 += j0.z * wj0.z + j1.z * wj1.z;
+        g += wj0 * ex + wj1 * ey;
+        chi2 += ex * (w00 * ex + w01 * ey) + ey * (w01 * ex + w11 * ey);
     }
+    let h = Matrix3::new(h00, h01, h02, h01, h11, h12, h02, h12, h22);
     Ok((h, g, chi2))
 }
 
@@ -418,15 +435,23 @@ fn dlt(measurements: &[Prepared<'_>]) -> Result<Point3<f64>, LiftError> {
 }
 
 /// Reusable scratch space so that lifting many points allocates nothing per point.
-#[derive(Default)]
 pub struct Lifter<'a> {
     measurements: Vec<Prepared<'a>>,
+    /// The last minimum ray angle (degrees) and its cosine.
+    min_angle: (f64, f64),
+}
+
+impl Default for Lifter<'_> {
+    fn default() -> Self {
+        Lifter::new()
+    }
 }
 
 impl<'a> Lifter<'a> {
     pub fn new() -> Self {
         Lifter {
             measurements: Vec::with_capacity(4),
+            min_angle: (f64::NAN, f64::NAN),
         }
     }
 
@@ -441,7 +466,13 @@ impl<'a> Lifter<'a> {
     ) -> Result<LiftedPoint, LiftError> {
         prepare(cameras, observations, &mut self.measurements)?;
         let measurements = &self.measurements[..];
-        check_ray_angle(measurements, options.min_ray_angle_deg)?;
+        if self.min_angle.0 != options.min_ray_angle_deg {
+            self.min_angle = (
+                options.min_ray_angle_deg,
+                options.min_ray_angle_deg.to_radians().cos(),
+            );
+        }
+        check_ray_angle(measurements, self.min_angle.0, self.min_angle.1)?;
         let (mean, cov) = match options.method {
             LiftMethod::Optimal => {
                 let start =
@@ -456,7 +487,7 @@ impl<'a> Lifter<'a> {
             }
             LiftMethod::Raycast => raycast(measurements, observations, &options.raycast, index)?,
         };
-        check_in_front(measurements, &mean)?;
+        // Projecting into every view also refuses a point behind any camera.
         let reprojection_error_px = reprojection_error(measurements, observations, &mean)?;
         Ok(LiftedPoint {
             mean,

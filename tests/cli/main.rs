@@ -1,1 +1,175 @@
-fn main() {}
+//! Black-box tests of the `crossinstruct` command line: the real binary, real pipes.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+use serde_json::{Value, json};
+
+fn fixtures() -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/metaworld");
+    assert!(
+        dir.join("MANIFEST.json").exists(),
+        "fixtures missing at {}",
+        dir.display()
+    );
+    dir
+}
+
+fn read_json(path: PathBuf) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(&path).expect("fixture readable"))
+        .expect("fixture parses")
+}
+
+fn run(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_crossinstruct"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("binary starts");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(stdin.as_bytes())
+        .expect("write stdin");
+    child.wait_with_output().expect("binary finishes")
+}
+
+#[test]
+fn lift_recovers_fixture_points_from_their_pixels() {
+    let dir = fixtures().join("coffee-push-v3/seed101");
+    let scene = read_json(dir.join("scene.json"));
+    let truth = read_json(dir.join("truth.json"));
+    let cameras: Vec<Value> = scene["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["camera"].clone())
+        .collect();
+    let points = truth["points"].as_array().unwrap();
+    let tracks: Vec<Value> = points
+        .iter()
+        .map(|p| {
+            Value::Array(
+                p["pixels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|px| px["uv"].clone())
+                    .collect(),
+            )
+        })
+        .chain([json!([[100.0, 100.0], null])])
+        .collect();
+    let request =
+        json!({"cameras": cameras, "pixel_sigma": 1.0, "method": "optimal", "tracks": tracks});
+    let out = run(&["lift"], &request.to_string());
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let response: Value = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
+    let lifted = response["points"].as_array().unwrap();
+    assert_eq!(lifted.len(), points.len() + 1);
+    for (p, l) in points.iter().zip(lifted) {
+        let error: f64 = (0..3)
+            .map(|i| (p["position"][i].as_f64().unwrap() - l["mean"][i].as_f64().unwrap()).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        // Published pixels are rounded to 1e-3 px: a few µm at these depths.
+        assert!(error < 2e-5, "{}: error {error} m", p["name"]);
+        assert_eq!(l["views_used"], 2);
+        let cov = &l["cov"];
+        assert!(cov[0][0].as_f64().unwrap() > 0.0 && cov[0][1] == cov[1][0]);
+    }
+    let last = lifted.last().unwrap();
+    assert!(
+        last["error"].as_str().unwrap().contains("seen in 1 view"),
+        "{last}"
+    );
+}
+
+#[test]
+fn lift_raycast_method_runs_from_the_command_line() {
+    let dir = fixtures().join("plate-slide-v3/seed102");
+    let scene = read_json(dir.join("scene.json"));
+    let truth = read_json(dir.join("truth.json"));
+    let cameras: Vec<Value> = scene["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["camera"].clone())
+        .collect();
+    let plate = &truth["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "plate")
+        .unwrap();
+    let track: Vec<Value> = plate["pixels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["uv"].clone())
+        .collect();
+    let request =
+        json!({"cameras": cameras, "pixel_sigma": 1.0, "method": "raycast", "tracks": [track]});
+    let out = run(&["lift"], &request.to_string());
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let response: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mean = &response["points"][0]["mean"];
+    let error: f64 = (0..3)
+        .map(|i| (plate["position"][i].as_f64().unwrap() - mean[i].as_f64().unwrap()).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    // Ray casting quantises depth (≈ 9 mm steps) and accepts pairs within δ = 1 cm.
+    assert!(error < 0.01, "raycast error {error} m");
+}
+
+#[test]
+fn lift_rejects_malformed_input_with_a_message_and_a_failing_exit() {
+    for (input, expect) in [
+        ("{not json", "not a valid lift request"),
+        (r#"{"cameras": [], "tracks": []}"#, "at least 2 cameras"),
+        (
+            r#"{"cameras": 3, "tracks": []}"#,
+            "not a valid lift request",
+        ),
+    ] {
+        let out = run(&["lift"], input);
+        assert!(!out.status.success(), "{input} should fail");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(expect),
+            "{input}: stderr {stderr:?} lacks {expect:?}"
+        );
+        assert!(
+            out.stdout.is_empty(),
+            "nothing on stdout for a failed request"
+        );
+    }
+}
+
+#[test]
+fn lift_names_the_bad_field_of_a_calibration() {
+    let camera = |fx: f64| {
+        json!({"width": 640, "height": 480, "fx": fx, "fy": 600.0, "cx": 320.0, "cy": 240.0,
+               "world_from_camera": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]})
+    };
+    let request = json!({"cameras": [camera(600.0), camera(-1.0)], "tracks": []});
+    let out = run(&["lift"], &request.to_string());
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("cameras[1]") && stderr.contains("fx") && stderr.contains("-1"),
+        "{stderr}"
+    );
+}
