@@ -42,7 +42,8 @@ const PRESS_DEPTH: f64 = 0.11;
 const GRASP_MIN_HEIGHT: f64 = 0.025;
 const GRASP_MAX_HEIGHT: f64 = 0.12;
 
-/// Search level for an exemplar of this radius: about 5 px at the coarse level.
+/// Search level for an exemplar of this radius: about 5 px at the coarse level (coarser loses
+/// the weaker cross-view matches on the fixtures), refined at full resolution afterwards.
 fn coarse_factor(radius: f64) -> usize {
     ((radius / 5.0).round() as usize).clamp(1, 4)
 }
@@ -102,6 +103,7 @@ fn search(ctx: &Context<'_>, spec: &KeypointSpec) -> Option<Vec<Vec<Candidate>>>
         vec![base]
     };
     let mut per_view: Vec<Vec<Candidate>> = vec![Vec::new(); ctx.views.len()];
+    let full: Vec<Prepared> = ctx.views.iter().map(|v| Prepared::new(v, 1)).collect();
     for radius in radii {
         let factor = coarse_factor(radius);
         let ins = exemplar.as_ref().map(|e| {
@@ -110,17 +112,35 @@ fn search(ctx: &Context<'_>, spec: &KeypointSpec) -> Option<Vec<Vec<Candidate>>>
                 Prepared::new(&ctx.instructions[e.instruction], factor),
             )
         });
-        for (v, view) in ctx.views.iter().enumerate() {
-            let full = Prepared::new(view, 1);
-            let coarse = Prepared::new(view, factor);
-            let query = Query {
-                exemplar: match (&ins, &exemplar) {
-                    (Some((f, c)), Some(e)) => Some((f, c, e.uv, radius)),
-                    _ => None,
-                },
-                colour: colour.as_deref(),
-            };
-            per_view[v].extend(matching::candidates(&query, &full, &coarse));
+        // Views are searched on their own threads: the search is pure CPU work on shared,
+        // read-only images.
+        let found: Vec<Vec<Candidate>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = ctx
+                .views
+                .iter()
+                .zip(&full)
+                .map(|(view, full)| {
+                    let (ins, exemplar, colour) = (&ins, &exemplar, &colour);
+                    scope.spawn(move || {
+                        let coarse = Prepared::new(view, factor);
+                        let query = Query {
+                            exemplar: match (ins, exemplar) {
+                                (Some((f, c)), Some(e)) => Some((f, c, e.uv, radius)),
+                                _ => None,
+                            },
+                            colour: colour.as_deref(),
+                        };
+                        matching::candidates(&query, full, &coarse)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_default())
+                .collect()
+        });
+        for (v, c) in found.into_iter().enumerate() {
+            per_view[v].extend(c);
         }
     }
     for c in &mut per_view {

@@ -46,9 +46,9 @@ impl Rgb {
             return;
         }
         let i = (y as usize * self.width + x as usize) * 3;
-        for k in 0..3 {
-            let v = f64::from(self.data[i + k]) * (1.0 - alpha) + f64::from(c[k]) * alpha;
-            self.data[i + k] = v.round().clamp(0.0, 255.0) as u8;
+        for (d, &c) in self.data[i..i + 3].iter_mut().zip(&c) {
+            let v = f64::from(*d) * (1.0 - alpha) + f64::from(c) * alpha;
+            *d = v.round().clamp(0.0, 255.0) as u8;
         }
     }
 
@@ -81,15 +81,15 @@ impl Rgb {
                 for yy in y0..y1 {
                     for xx in x0..x1 {
                         let p = self.get(xx, yy);
-                        for k in 0..3 {
-                            acc[k] += u32::from(p[k]);
+                        for (a, v) in acc.iter_mut().zip(p) {
+                            *a += u32::from(v);
                         }
                     }
                 }
                 let n = ((y1 - y0) * (x1 - x0)) as u32;
                 let i = (y * w + x) * 3;
-                for k in 0..3 {
-                    out.data[i + k] = ((acc[k] + n / 2) / n) as u8;
+                for (o, a) in out.data[i..i + 3].iter_mut().zip(acc) {
+                    *o = ((a + n / 2) / n) as u8;
                 }
             }
         }
@@ -317,7 +317,7 @@ mod tests {
     fn text_and_lines_change_pixels() {
         let mut img = Rgb::new(60, 20);
         draw_text(&mut img, "Hi", [2.0, 12.0], 1.0, Color([255, 255, 255]));
-        assert!(img.data.iter().any(|&v| v == 255));
+        assert!(img.data.contains(&255));
         let mut img2 = Rgb::new(20, 20);
         draw_line(&mut img2, [2.0, 2.0], [17.0, 17.0], 2.0, [9, 9, 9]);
         assert_eq!(img2.get(10, 10), [9, 9, 9]);

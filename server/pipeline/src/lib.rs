@@ -410,13 +410,16 @@ pub(crate) fn prepare<'s>(
     })
 }
 
+/// One lifted step: mean, covariance (row-major, m²), reprojection error (px).
+type LiftedStep = ([f64; 3], [[f64; 3]; 3], f64);
+
 /// The lifting stage: pairs the views' trajectories step by step and lifts each step to a
 /// Gaussian; refuses steps that cannot be lifted or land well outside the workspace.
 fn lift_trajectories(
     ctx: &Context<'_>,
     trajectories: &[Vec<[f64; 2]>],
     h: usize,
-) -> Result<Vec<([f64; 3], [[f64; 3]; 3], f64)>, PipelineError> {
+) -> Result<Vec<LiftedStep>, PipelineError> {
     let tracks = correspond(&ctx.cameras, trajectories, h, Correspondence::Index);
     let sigma = ctx.input.options.pixel_sigma;
     let obs: Vec<Vec<Option<Observation>>> = tracks

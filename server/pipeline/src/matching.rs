@@ -139,16 +139,32 @@ fn template(src: &Prepared, centre: [f64; 2], half: usize, scale: f64) -> Option
     Some(Template { half, values })
 }
 
+/// Dot product in eight independent lanes, so the compiler can vectorise it (a plain
+/// iterator sum of floats must keep its order and cannot).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f32 = ra.iter().zip(rb).map(|(p, q)| p * q).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
 /// NCC of the template with the window whose top-left is (x, y).
 fn ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
     let side = 2 * t.half + 1;
-    let mut dot = 0f32;
+    let mut total = 0f32;
     for j in 0..side {
         let row = ((y + j) * img.w + x) * 3;
         let trow = j * side * 3;
-        let a = &img.data[row..row + side * 3];
-        let b = &t.values[trow..trow + side * 3];
-        dot += a.iter().zip(b).map(|(p, q)| p * q).sum::<f32>();
+        total += dot(
+            &img.data[row..row + side * 3],
+            &t.values[trow..trow + side * 3],
+        );
     }
     let n = (side * side * 3) as f64;
     let s = img.window(&img.sum, x, y, side);
@@ -157,7 +173,7 @@ fn ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
     if energy < 1e-3 {
         0.0
     } else {
-        f64::from(dot) / energy
+        f64::from(total) / energy
     }
 }
 
@@ -185,21 +201,39 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
     let k = view_coarse.factor as f64;
     if let Some((_, ins_coarse, uv, radius)) = query.exemplar {
         let c = ins_coarse.from_original(uv);
+        // Best score and its scale per coarse position, over all scales.
+        let (w, h) = (view_coarse.w, view_coarse.h);
+        let mut best = vec![(f64::NEG_INFINITY, 1.0f64); w * h];
         for &scale in &SCALES {
             let half = ((radius * scale / k).round() as usize).max(3);
             let Some(t) = template(ins_coarse, c, half, scale) else {
                 continue;
             };
             let side = 2 * half + 1;
-            if side >= view_coarse.w || side >= view_coarse.h {
+            if side >= w || side >= h {
                 continue;
             }
-            for y in 0..=(view_coarse.h - side) {
-                for x in 0..=(view_coarse.w - side) {
+            for y in 0..=(h - side) {
+                for x in 0..=(w - side) {
                     let s = ncc_at(view_coarse, &t, x, y);
-                    if s > 0.2 {
-                        scored.push((s, x + half, y + half, scale));
+                    let b = &mut best[(y + half) * w + x + half];
+                    if s > b.0 {
+                        *b = (s, scale);
                     }
+                }
+            }
+        }
+        // Keep local maxima only (3×3), which is all non-maximum suppression would keep.
+        for y in 1..h.saturating_sub(1) {
+            for x in 1..w.saturating_sub(1) {
+                let (s, scale) = best[y * w + x];
+                if s <= 0.2 {
+                    continue;
+                }
+                let is_max =
+                    (0..3).all(|dy| (0..3).all(|dx| best[(y + dy - 1) * w + x + dx - 1].0 <= s));
+                if is_max {
+                    scored.push((s, x, y, scale));
                 }
             }
         }

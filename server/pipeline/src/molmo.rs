@@ -19,6 +19,9 @@ use crate::http::{Cache, ChatClient, SentImage, message_content, sanitize};
 /// Confidence given to a point Molmo returns (it reports none).
 pub const MOLMO_CONFIDENCE: f64 = 0.9;
 
+/// One call's outcome: keypoint, view, pixel (or not visible).
+type Pointed = (usize, usize, Option<PointedPixel>);
+
 pub struct MolmoPointer {
     client: ChatClient,
     concurrency: usize,
@@ -120,7 +123,7 @@ impl Pointer for MolmoPointer {
                 .collect();
             let total = calls.len().max(1);
             let done = std::sync::atomic::AtomicUsize::new(0);
-            let results: Vec<Result<(usize, usize, Option<PointedPixel>), PipelineError>> = futures::stream::iter(calls)
+            let results: Vec<Result<Pointed, PipelineError>> = futures::stream::iter(calls)
                 .map(|(k, v)| {
                     let images = &images;
                     let done = &done;

@@ -18,9 +18,13 @@ pub const TASKS: [&str; 4] = [
 ];
 pub const SEEDS: [&str; 3] = ["seed101", "seed102", "seed103"];
 
-/// `shared/fixtures/metaworld` beside the repository.
+/// `shared/fixtures/metaworld` beside the repository, or `$CROSSINSTRUCT_FIXTURES`.
 pub fn fixtures() -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/metaworld");
+    let dir = std::env::var_os("CROSSINSTRUCT_FIXTURES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/metaworld")
+        });
     assert!(
         dir.join("MANIFEST.json").exists(),
         "Meta-World fixtures not found at {}: the repository must be checked out beside shared/",
