@@ -38,7 +38,10 @@ fn binary() -> PathBuf {
         .map(|d| d.join("crossinstruct"))
         .expect("target dir");
     if !bin.is_file() {
-        eprintln!("{} is missing: run `cargo build --release -p crossinstruct` first", bin.display());
+        eprintln!(
+            "{} is missing: run `cargo build --release -p crossinstruct` first",
+            bin.display()
+        );
         std::process::exit(2);
     }
     bin
@@ -46,12 +49,17 @@ fn binary() -> PathBuf {
 
 fn fixtures() -> PathBuf {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    for c in [manifest.join("../../shared/fixtures/metaworld"), manifest.join("../shared/fixtures/metaworld")] {
+    for c in [
+        manifest.join("../../shared/fixtures/metaworld"),
+        manifest.join("../shared/fixtures/metaworld"),
+    ] {
         if c.join("MANIFEST.json").is_file() {
             return c;
         }
     }
-    eprintln!("the Meta-World fixtures (shared/fixtures/metaworld beside the repository) are missing");
+    eprintln!(
+        "the Meta-World fixtures (shared/fixtures/metaworld beside the repository) are missing"
+    );
     std::process::exit(2);
 }
 
@@ -110,7 +118,14 @@ async fn main() {
 
     let dir = tempfile::tempdir().expect("temp dir");
     let mut child = Command::new(binary())
-        .args(["serve", "--addr", "127.0.0.1:0", "--workers", &workers.to_string(), "--data-dir"])
+        .args([
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--workers",
+            &workers.to_string(),
+            "--data-dir",
+        ])
         .arg(dir.path())
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
@@ -142,18 +157,44 @@ async fn main() {
 
     // Inputs: the coffee-push fixture.
     let fx = fixtures().join("coffee-push-v3");
-    let mut ins: Value = serde_json::from_slice(&std::fs::read(fx.join("demo/instruction.json")).expect("instruction")).expect("json");
+    let mut ins: Value = serde_json::from_slice(
+        &std::fs::read(fx.join("demo/instruction.json")).expect("instruction"),
+    )
+    .expect("json");
     let img = upload(&client, &base, &fx.join("demo/instruction.png")).await;
     ins.as_object_mut().expect("obj").remove("image");
     ins["image_id"] = json!(img);
-    let ins: Value = client.post(format!("{base}/api/instructions")).json(&ins).send().await.expect("post").json().await.expect("json");
-    let mut scene: Value = serde_json::from_slice(&std::fs::read(fx.join("seed101/scene.json")).expect("scene")).expect("json");
+    let ins: Value = client
+        .post(format!("{base}/api/instructions"))
+        .json(&ins)
+        .send()
+        .await
+        .expect("post")
+        .json()
+        .await
+        .expect("json");
+    let mut scene: Value =
+        serde_json::from_slice(&std::fs::read(fx.join("seed101/scene.json")).expect("scene"))
+            .expect("json");
     for v in scene["views"].as_array_mut().expect("views") {
-        let id = upload(&client, &base, &fx.join("seed101").join(v["image"].as_str().expect("image"))).await;
+        let id = upload(
+            &client,
+            &base,
+            &fx.join("seed101").join(v["image"].as_str().expect("image")),
+        )
+        .await;
         v.as_object_mut().expect("obj").remove("image");
         v["image_id"] = json!(id);
     }
-    let scene: Value = client.post(format!("{base}/api/scenes")).json(&scene).send().await.expect("post").json().await.expect("json");
+    let scene: Value = client
+        .post(format!("{base}/api/scenes"))
+        .json(&scene)
+        .send()
+        .await
+        .expect("post")
+        .json()
+        .await
+        .expect("json");
     let body = Arc::new(json!({"instruction_ids": [ins["id"]], "scene_id": scene["id"]}));
 
     // Sample memory while the load runs.
@@ -175,10 +216,19 @@ async fn main() {
     let start = Instant::now();
     let mut tasks = Vec::new();
     for _ in 0..jobs {
-        let (client, base, body, permit) = (client.clone(), base.clone(), body.clone(), semaphore.clone().acquire_owned().await.expect("permit"));
+        let (client, base, body, permit) = (
+            client.clone(),
+            base.clone(),
+            body.clone(),
+            semaphore.clone().acquire_owned().await.expect("permit"),
+        );
         tasks.push(tokio::spawn(async move {
             let t = Instant::now();
-            let r = client.post(format!("{base}/api/jobs")).json(&*body).send().await;
+            let r = client
+                .post(format!("{base}/api/jobs"))
+                .json(&*body)
+                .send()
+                .await;
             let took = t.elapsed();
             drop(permit);
             let r = r.expect("submit");
@@ -215,7 +265,11 @@ async fn main() {
                 let id = &ids[i % ids.len()];
                 i += 64;
                 let t = Instant::now();
-                let r = client.get(format!("{base}/api/jobs/{id}")).send().await.expect("poll");
+                let r = client
+                    .get(format!("{base}/api/jobs/{id}"))
+                    .send()
+                    .await
+                    .expect("poll");
                 let ok = r.status() == 200;
                 let _ = r.bytes().await;
                 lat.push(t.elapsed());
@@ -234,9 +288,20 @@ async fn main() {
     let start = Instant::now();
     let (mut succeeded, mut failed, mut other);
     loop {
-        let h: Value = client.get(format!("{base}/api/health")).send().await.expect("health").json().await.expect("json");
+        let h: Value = client
+            .get(format!("{base}/api/health"))
+            .send()
+            .await
+            .expect("health")
+            .json()
+            .await
+            .expect("json");
         let n = |s: &str| h["jobs"][s].as_u64().unwrap_or(0) as usize;
-        (succeeded, failed, other) = (n("succeeded"), n("failed"), n("queued") + n("running") + n("cancelled"));
+        (succeeded, failed, other) = (
+            n("succeeded"),
+            n("failed"),
+            n("queued") + n("running") + n("cancelled"),
+        );
         if succeeded + failed >= ids.len() || start.elapsed() > Duration::from_secs(900) {
             break;
         }
@@ -249,9 +314,17 @@ async fn main() {
     tokio::time::sleep(Duration::from_secs(2)).await;
     let (after_rss, _) = memory(pid);
 
-    println!("crossinstruct load test: {} CPUs, {workers} workers, loopback", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
+    println!(
+        "crossinstruct load test: {} CPUs, {workers} workers, loopback",
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(0)
+    );
     report("POST /api/jobs", lat, submit_wall);
-    println!("  accepted {} of {jobs} ({concurrency} at once), refused {refused}", ids.len());
+    println!(
+        "  accepted {} of {jobs} ({concurrency} at once), refused {refused}",
+        ids.len()
+    );
     report("GET /api/jobs/{id}", poll_lat, poll_wall);
     println!(
         "  jobs finished: {succeeded} succeeded, {failed} failed, {other} not finished; {:.1} s after the polling phase",

@@ -71,13 +71,21 @@ pub struct ServeArgs {
     #[arg(long, env = "CROSSINSTRUCT_REQUEST_TIMEOUT_SECS", default_value_t = 30)]
     pub request_timeout_secs: u64,
     /// Requests handled at once; more wait.
-    #[arg(long, env = "CROSSINSTRUCT_MAX_CONCURRENT_REQUESTS", default_value_t = 512)]
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_MAX_CONCURRENT_REQUESTS",
+        default_value_t = 512
+    )]
     pub max_concurrent_requests: usize,
     /// The web UI's files.
     #[arg(long, env = "CROSSINSTRUCT_STATIC_DIR", default_value_os_t = default_static_dir())]
     pub static_dir: PathBuf,
     /// Origins allowed to call the API from a browser (CORS). None by default.
-    #[arg(long = "cors-origin", env = "CROSSINSTRUCT_CORS_ORIGINS", value_delimiter = ',')]
+    #[arg(
+        long = "cors-origin",
+        env = "CROSSINSTRUCT_CORS_ORIGINS",
+        value_delimiter = ','
+    )]
     pub cors_origins: Vec<String>,
 }
 

@@ -19,7 +19,10 @@ pub fn body_rejection(e: BytesRejection) -> AppError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         AppError::PayloadTooLarge(format!("request body too large: {}", e.body_text()))
     } else {
-        AppError::bad_request(None, format!("could not read the request body: {}", e.body_text()))
+        AppError::bad_request(
+            None,
+            format!("could not read the request body: {}", e.body_text()),
+        )
     }
 }
 
@@ -68,7 +71,11 @@ where
         if essence != "application/json" && !essence.ends_with("+json") {
             return Err(AppError::UnsupportedMediaType(format!(
                 "send the body as `Content-Type: application/json` (got {:?})",
-                if essence.is_empty() { "nothing" } else { essence }
+                if essence.is_empty() {
+                    "nothing"
+                } else {
+                    essence
+                }
             )));
         }
         let bytes = Bytes::from_request(req, state)

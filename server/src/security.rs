@@ -89,7 +89,9 @@ pub async fn problems_everywhere(request: Request, next: Next) -> Response {
         StatusCode::METHOD_NOT_ALLOWED => {
             "this method is not allowed on this path; see /api/openapi.json".to_string()
         }
-        StatusCode::PAYLOAD_TOO_LARGE => "the request body is larger than this server accepts".to_string(),
+        StatusCode::PAYLOAD_TOO_LARGE => {
+            "the request body is larger than this server accepts".to_string()
+        }
         StatusCode::REQUEST_TIMEOUT => "the request took too long and was stopped".to_string(),
         other => other
             .canonical_reason()

@@ -189,11 +189,15 @@ async fn stop_signal() {
 
 fn router(args: &ServeArgs, state: AppState) -> Router {
     let (api, _openapi) = crate::routes::api();
-    let mut app: Router<AppState> = api.route("/api", any(api_not_found)).route("/api/{*rest}", any(api_not_found));
+    let mut app: Router<AppState> = api
+        .route("/api", any(api_not_found))
+        .route("/api/{*rest}", any(api_not_found));
 
     let index = args.static_dir.join("index.html");
     let app_routes = if index.is_file() {
-        app = app.fallback_service(ServeDir::new(&args.static_dir).append_index_html_on_directories(true));
+        app = app.fallback_service(
+            ServeDir::new(&args.static_dir).append_index_html_on_directories(true),
+        );
         app
     } else {
         tracing::warn!(dir = %args.static_dir.display(), "no web UI found; serving a placeholder page");
@@ -209,7 +213,9 @@ fn router(args: &ServeArgs, state: AppState) -> Router {
         ))
         .layer(DefaultBodyLimit::max(args.max_json_bytes))
         .layer(RequestBodyLimitLayer::new(body_cap))
-        .layer(tower::limit::GlobalConcurrencyLimitLayer::new(args.max_concurrent_requests.max(1)))
+        .layer(tower::limit::GlobalConcurrencyLimitLayer::new(
+            args.max_concurrent_requests.max(1),
+        ))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             Duration::from_secs(args.request_timeout_secs.max(1)),
@@ -225,7 +231,12 @@ fn router(args: &ServeArgs, state: AppState) -> Router {
             CorsLayer::new()
                 .allow_origin(AllowOrigin::list(origins))
                 .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
-                .allow_headers([header::CONTENT_TYPE, header::AUTHORIZATION, "idempotency-key".parse().unwrap_or(header::CONTENT_TYPE), "last-event-id".parse().unwrap_or(header::CONTENT_TYPE)]),
+                .allow_headers([
+                    header::CONTENT_TYPE,
+                    header::AUTHORIZATION,
+                    "idempotency-key".parse().unwrap_or(header::CONTENT_TYPE),
+                    "last-event-id".parse().unwrap_or(header::CONTENT_TYPE),
+                ]),
         );
     }
     router

@@ -17,7 +17,9 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::broadcast;
 
 use crate::error::{AppError, AppResult};
-use crate::model::{Image, Instruction, InstructionBody, Job, JobStatus, Scene, SceneBody, ViewBody};
+use crate::model::{
+    Image, Instruction, InstructionBody, Job, JobStatus, Scene, SceneBody, ViewBody,
+};
 use crossinstruct_core::domain::{Sketch, Workspace};
 use crossinstruct_core::plan::Mode;
 use crossinstruct_pipeline::PlanOptions;
@@ -59,6 +61,9 @@ pub struct Db {
     next: Arc<AtomicUsize>,
     /// Job ids whose event log just grew; SSE streams and cancellation listen here.
     events: broadcast::Sender<String>,
+    /// Writers take turns here rather than in SQLite's busy handler, whose sleeps (up to
+    /// 100 ms each) would dominate tail latency under many concurrent submissions.
+    write_lock: Arc<Mutex<()>>,
 }
 
 fn configure(conn: &Connection) -> Result<(), rusqlite::Error> {
@@ -91,6 +96,7 @@ impl Db {
             conns: Arc::new(conns),
             next: Arc::new(AtomicUsize::new(0)),
             events,
+            write_lock: Arc::new(Mutex::new(())),
         })
     }
 
@@ -109,9 +115,22 @@ impl Db {
         T: Send + 'static,
         F: FnOnce(&mut Connection) -> AppResult<T> + Send + 'static,
     {
+        self.run(None, f).await
+    }
+
+    async fn run<T, F>(&self, write_lock: Option<Arc<Mutex<()>>>, f: F) -> AppResult<T>
+    where
+        T: Send + 'static,
+        F: FnOnce(&mut Connection) -> AppResult<T> + Send + 'static,
+    {
         let conns = self.conns.clone();
         let start = self.next.fetch_add(1, Ordering::Relaxed);
         tokio::task::spawn_blocking(move || {
+            // The write turn first, then a connection: a writer never holds a connection while
+            // it waits, so readers are not starved by queued writers.
+            let _turn = write_lock
+                .as_ref()
+                .map(|l| l.lock().unwrap_or_else(|poisoned| poisoned.into_inner()));
             // Prefer a free connection; otherwise wait for the round-robin one.
             let n = conns.len();
             for k in 0..n {
@@ -134,7 +153,7 @@ impl Db {
         T: Send + 'static,
         F: FnOnce(&rusqlite::Transaction<'_>) -> AppResult<T> + Send + 'static,
     {
-        self.call(move |conn| {
+        self.run(Some(self.write_lock.clone()), move |conn| {
             let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
             let value = f(&tx)?;
             tx.commit()?;
@@ -155,7 +174,12 @@ pub fn encode_cursor(seq: i64) -> String {
 }
 
 pub fn decode_cursor(cursor: &str) -> AppResult<i64> {
-    let bad = || AppError::bad_request(Some("cursor".into()), "`cursor` is not one this server gave out; pass `next_cursor` from the previous page unchanged");
+    let bad = || {
+        AppError::bad_request(
+            Some("cursor".into()),
+            "`cursor` is not one this server gave out; pass `next_cursor` from the previous page unchanged",
+        )
+    };
     let bytes = URL_SAFE_NO_PAD.decode(cursor).map_err(|_| bad())?;
     let text = String::from_utf8(bytes).map_err(|_| bad())?;
     text.strip_prefix("v1:")
@@ -286,7 +310,11 @@ impl Db {
         .await
     }
 
-    pub async fn list_images(&self, limit: u32, before: Option<i64>) -> AppResult<(Vec<Image>, Option<String>)> {
+    pub async fn list_images(
+        &self,
+        limit: u32,
+        before: Option<i64>,
+    ) -> AppResult<(Vec<Image>, Option<String>)> {
         self.call(move |c| {
             let mut stmt = c.prepare(&format!(
                 "SELECT seq, {IMAGE_COLS} FROM images WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
@@ -332,7 +360,9 @@ fn image_size(tx: &Connection, image_id: &str, field: &str) -> AppResult<(u32, u
 
 // ---- instructions ------------------------------------------------------------------------------
 
-fn instruction_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, String, String, String, String, String, String)> {
+fn instruction_row(
+    r: &rusqlite::Row<'_>,
+) -> rusqlite::Result<(i64, String, String, String, String, String, String)> {
     Ok((
         r.get(0)?,
         r.get(1)?,
@@ -344,7 +374,9 @@ fn instruction_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, String, Stri
     ))
 }
 
-fn instruction_from(row: (i64, String, String, String, String, String, String)) -> AppResult<(i64, Instruction)> {
+fn instruction_from(
+    row: (i64, String, String, String, String, String, String),
+) -> AppResult<(i64, Instruction)> {
     let (seq, id, title, image_id, sketch, created_at, updated_at) = row;
     let sketch: Sketch = serde_json::from_str(&sketch)?;
     Ok((
@@ -370,7 +402,10 @@ fn validate_instruction(tx: &Connection, body: &InstructionBody) -> AppResult<Sk
         return Err(AppError::validation("title", "title must not be empty"));
     }
     if body.title.chars().count() > 200 {
-        return Err(AppError::validation("title", "title is longer than 200 characters"));
+        return Err(AppError::validation(
+            "title",
+            "title is longer than 200 characters",
+        ));
     }
     let (w, h) = image_size(tx, &body.image_id, "image_id")?;
     let sketch = Sketch {
@@ -401,7 +436,12 @@ impl Db {
                     "INSERT INTO instructions (id, title, image_id, sketch, created_at, updated_at)
                      VALUES (?1, ?2, ?3, ?4, {NOW}, {NOW}) RETURNING {INSTRUCTION_COLS}"
                 ),
-                params![new_id("ins"), body.title, body.image_id, serde_json::to_string(&sketch)?],
+                params![
+                    new_id("ins"),
+                    body.title,
+                    body.image_id,
+                    serde_json::to_string(&sketch)?
+                ],
                 instruction_row,
             )?;
             Ok(instruction_from(row)?.1)
@@ -409,7 +449,11 @@ impl Db {
         .await
     }
 
-    pub async fn update_instruction(&self, id: String, body: InstructionBody) -> AppResult<Instruction> {
+    pub async fn update_instruction(
+        &self,
+        id: String,
+        body: InstructionBody,
+    ) -> AppResult<Instruction> {
         self.write(move |tx| {
             let sketch = validate_instruction(tx, &body)?;
             let row = tx
@@ -437,13 +481,20 @@ impl Db {
                     instruction_row,
                 )
                 .optional()?
-                .ok_or(AppError::NotFound { what: "instruction", id })?;
+                .ok_or(AppError::NotFound {
+                    what: "instruction",
+                    id,
+                })?;
             Ok(instruction_from(row)?.1)
         })
         .await
     }
 
-    pub async fn list_instructions(&self, limit: u32, before: Option<i64>) -> AppResult<(Vec<Instruction>, Option<String>)> {
+    pub async fn list_instructions(
+        &self,
+        limit: u32,
+        before: Option<i64>,
+    ) -> AppResult<(Vec<Instruction>, Option<String>)> {
         self.call(move |c| {
             let mut stmt = c.prepare(&format!(
                 "SELECT {INSTRUCTION_COLS} FROM instructions WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
@@ -468,7 +519,10 @@ impl Db {
             )?;
             let n = tx.execute("DELETE FROM instructions WHERE id = ?1", params![id])?;
             if n == 0 {
-                return Err(AppError::NotFound { what: "instruction", id });
+                return Err(AppError::NotFound {
+                    what: "instruction",
+                    id,
+                });
             }
             Ok(())
         })
@@ -483,7 +537,14 @@ const SCENE_COLS: &str = "seq, id, name, views, workspace, created_at";
 type SceneRow = (i64, String, String, String, Option<String>, String);
 
 fn scene_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<SceneRow> {
-    Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?))
+    Ok((
+        r.get(0)?,
+        r.get(1)?,
+        r.get(2)?,
+        r.get(3)?,
+        r.get(4)?,
+        r.get(5)?,
+    ))
 }
 
 fn scene_from(row: SceneRow) -> AppResult<(i64, Scene)> {
@@ -493,7 +554,16 @@ fn scene_from(row: SceneRow) -> AppResult<(i64, Scene)> {
         Some(w) => Some(serde_json::from_str(&w)?),
         None => None,
     };
-    Ok((seq, Scene { id, name, views, workspace, created_at }))
+    Ok((
+        seq,
+        Scene {
+            id,
+            name,
+            views,
+            workspace,
+            created_at,
+        },
+    ))
 }
 
 pub const MAX_VIEWS: usize = 16;
@@ -503,16 +573,25 @@ fn validate_scene(tx: &Connection, body: &SceneBody) -> AppResult<()> {
         return Err(AppError::validation("name", "name must not be empty"));
     }
     if body.name.chars().count() > 200 {
-        return Err(AppError::validation("name", "name is longer than 200 characters"));
+        return Err(AppError::validation(
+            "name",
+            "name is longer than 200 characters",
+        ));
     }
     if body.views.len() < 2 {
         return Err(AppError::validation(
             "views",
-            format!("a scene needs at least 2 calibrated views, got {}", body.views.len()),
+            format!(
+                "a scene needs at least 2 calibrated views, got {}",
+                body.views.len()
+            ),
         ));
     }
     if body.views.len() > MAX_VIEWS {
-        return Err(AppError::validation("views", format!("at most {MAX_VIEWS} views allowed")));
+        return Err(AppError::validation(
+            "views",
+            format!("at most {MAX_VIEWS} views allowed"),
+        ));
     }
     for (i, view) in body.views.iter().enumerate() {
         let size = image_size(tx, &view.image_id, &format!("views[{i}].image_id"))?;
@@ -529,13 +608,22 @@ impl Db {
         self.write(move |tx| {
             validate_scene(tx, &body)?;
             let id = new_id("scn");
-            let workspace = body.workspace.as_ref().map(serde_json::to_string).transpose()?;
+            let workspace = body
+                .workspace
+                .as_ref()
+                .map(serde_json::to_string)
+                .transpose()?;
             let row = tx.query_row(
                 &format!(
                     "INSERT INTO scenes (id, name, views, workspace, created_at)
                      VALUES (?1, ?2, ?3, ?4, {NOW}) RETURNING {SCENE_COLS}"
                 ),
-                params![id, body.name, serde_json::to_string(&body.views)?, workspace],
+                params![
+                    id,
+                    body.name,
+                    serde_json::to_string(&body.views)?,
+                    workspace
+                ],
                 scene_row,
             )?;
             for (i, v) in body.views.iter().enumerate() {
@@ -564,7 +652,11 @@ impl Db {
         .await
     }
 
-    pub async fn list_scenes(&self, limit: u32, before: Option<i64>) -> AppResult<(Vec<Scene>, Option<String>)> {
+    pub async fn list_scenes(
+        &self,
+        limit: u32,
+        before: Option<i64>,
+    ) -> AppResult<(Vec<Scene>, Option<String>)> {
         self.call(move |c| {
             let mut stmt = c.prepare(&format!(
                 "SELECT {SCENE_COLS} FROM scenes WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
@@ -572,7 +664,10 @@ impl Db {
             let rows = stmt
                 .query_map(params![before.unwrap_or(i64::MAX), limit + 1], scene_row)?
                 .collect::<Result<Vec<_>, _>>()?;
-            let rows = rows.into_iter().map(scene_from).collect::<AppResult<Vec<_>>>()?;
+            let rows = rows
+                .into_iter()
+                .map(scene_from)
+                .collect::<AppResult<Vec<_>>>()?;
             Ok(page(rows, limit))
         })
         .await
@@ -666,7 +761,9 @@ fn load_job(c: &Connection, id: &str) -> AppResult<Job> {
 /// Appends to a job's event log (inside the caller's transaction).
 fn add_event(tx: &Connection, job_id: &str, kind: &str, data: &serde_json::Value) -> AppResult<()> {
     tx.execute(
-        &format!("INSERT INTO job_events (job_id, kind, data, created_at) VALUES (?1, ?2, ?3, {NOW})"),
+        &format!(
+            "INSERT INTO job_events (job_id, kind, data, created_at) VALUES (?1, ?2, ?3, {NOW})"
+        ),
         params![job_id, kind, data.to_string()],
     )?;
     Ok(())
@@ -795,7 +892,11 @@ impl Db {
             ))?;
             let rows = stmt
                 .query_map(
-                    params![before.unwrap_or(i64::MAX), status.map(JobStatus::as_str), limit + 1],
+                    params![
+                        before.unwrap_or(i64::MAX),
+                        status.map(JobStatus::as_str),
+                        limit + 1
+                    ],
                     job_row,
                 )?
                 .collect::<Result<Vec<_>, _>>()?;
@@ -808,11 +909,14 @@ impl Db {
     pub async fn job_plan(&self, id: String) -> AppResult<Result<String, Job>> {
         self.call(move |c| {
             let job = load_job(c, &id)?;
-            let plan: Option<String> = c.query_row(
-                "SELECT plan FROM jobs WHERE id = ?1 AND status = 'succeeded'",
-                params![id],
-                |r| r.get(0),
-            ).optional()?.flatten();
+            let plan: Option<String> = c
+                .query_row(
+                    "SELECT plan FROM jobs WHERE id = ?1 AND status = 'succeeded'",
+                    params![id],
+                    |r| r.get(0),
+                )
+                .optional()?
+                .flatten();
             Ok(plan.ok_or(job))
         })
         .await
@@ -859,7 +963,12 @@ impl Db {
         Ok(job)
     }
 
-    pub async fn events_after(&self, job_id: String, after: i64, limit: u32) -> AppResult<Vec<Event>> {
+    pub async fn events_after(
+        &self,
+        job_id: String,
+        after: i64,
+        limit: u32,
+    ) -> AppResult<Vec<Event>> {
         self.call(move |c| {
             let mut stmt = c.prepare(
                 "SELECT id, kind, data FROM job_events WHERE job_id = ?1 AND id > ?2 ORDER BY id LIMIT ?3",
@@ -968,7 +1077,13 @@ impl Db {
 
     /// Extends a lease. Returns `None` when the lease is lost (another worker or a restart took
     /// the job), otherwise whether cancellation was requested.
-    pub async fn heartbeat(&self, id: String, worker: String, attempt: u32, lease_ms: i64) -> AppResult<Option<bool>> {
+    pub async fn heartbeat(
+        &self,
+        id: String,
+        worker: String,
+        attempt: u32,
+        lease_ms: i64,
+    ) -> AppResult<Option<bool>> {
         self.write(move |tx| {
             Ok(tx
                 .query_row(
@@ -1171,19 +1286,31 @@ fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Sn
         ));
     }
     if request.instruction_ids.len() > 16 {
-        return Err(AppError::validation("instruction_ids", "at most 16 instructions per job"));
+        return Err(AppError::validation(
+            "instruction_ids",
+            "at most 16 instructions per job",
+        ));
     }
     let options = request.options.clone().unwrap_or_default();
     if !(2..=2000).contains(&options.horizon) {
         return Err(AppError::validation(
             "options.horizon",
-            format!("horizon must be between 2 and 2000 steps, got {}", options.horizon),
+            format!(
+                "horizon must be between 2 and 2000 steps, got {}",
+                options.horizon
+            ),
         ));
     }
-    if !(options.pixel_sigma.is_finite() && options.pixel_sigma > 0.0 && options.pixel_sigma <= 100.0) {
+    if !(options.pixel_sigma.is_finite()
+        && options.pixel_sigma > 0.0
+        && options.pixel_sigma <= 100.0)
+    {
         return Err(AppError::validation(
             "options.pixel_sigma",
-            format!("pixel_sigma must be in (0, 100] px, got {}", options.pixel_sigma),
+            format!(
+                "pixel_sigma must be in (0, 100] px, got {}",
+                options.pixel_sigma
+            ),
         ));
     }
     let mut instructions = Vec::new();
@@ -1196,14 +1323,20 @@ fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Sn
             )
             .optional()?
             .ok_or_else(|| {
-                AppError::validation(format!("instruction_ids[{i}]"), format!("no instruction with id {id:?}"))
+                AppError::validation(
+                    format!("instruction_ids[{i}]"),
+                    format!("no instruction with id {id:?}"),
+                )
             })?;
         let (_, ins) = instruction_from(row)?;
         instructions.push(SnapshotInstruction {
             id: ins.id,
             title: ins.title,
             image_id: ins.image_id,
-            sketch: Sketch { strokes: ins.strokes, texts: ins.texts },
+            sketch: Sketch {
+                strokes: ins.strokes,
+                texts: ins.texts,
+            },
         });
     }
     let row = tx
@@ -1213,7 +1346,17 @@ fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Sn
             scene_row,
         )
         .optional()?
-        .ok_or_else(|| AppError::validation("scene_id", format!("no scene with id {:?}", request.scene_id)))?;
+        .ok_or_else(|| {
+            AppError::validation(
+                "scene_id",
+                format!("no scene with id {:?}", request.scene_id),
+            )
+        })?;
     let (_, scene) = scene_from(row)?;
-    Ok(Snapshot { instructions, scene, mode: request.mode, options })
+    Ok(Snapshot {
+        instructions,
+        scene,
+        mode: request.mode,
+        options,
+    })
 }

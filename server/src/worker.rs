@@ -52,7 +52,11 @@ pub struct WorkerPool {
 }
 
 impl WorkerPool {
-    pub fn start(db: Db, pipeline: Arc<Pipeline>, settings: WorkerSettings) -> std::io::Result<WorkerPool> {
+    pub fn start(
+        db: Db,
+        pipeline: Arc<Pipeline>,
+        settings: WorkerSettings,
+    ) -> std::io::Result<WorkerPool> {
         let (stop, stop_rx) = watch::channel(false);
         let mut pool = WorkerPool {
             runtime: None,
@@ -70,12 +74,18 @@ impl WorkerPool {
             .thread_name("job-worker")
             .enable_all()
             .build()?;
-        let ctx = Arc::new(Ctx { db, pipeline, lease: settings.lease });
+        let ctx = Arc::new(Ctx {
+            db,
+            pipeline,
+            lease: settings.lease,
+        });
         for n in 0..settings.workers {
             let worker = format!("{}-w{n}", settings.instance);
-            pool.tasks.push(runtime.spawn(work(ctx.clone(), worker, stop_rx.clone())));
+            pool.tasks
+                .push(runtime.spawn(work(ctx.clone(), worker, stop_rx.clone())));
         }
-        pool.tasks.push(runtime.spawn(reap(ctx.clone(), stop_rx.clone())));
+        pool.tasks
+            .push(runtime.spawn(reap(ctx.clone(), stop_rx.clone())));
         pool.runtime = Some(runtime);
         Ok(pool)
     }
@@ -92,7 +102,9 @@ impl WorkerPool {
         match self.db.release_owned(self.instance.clone()).await {
             Ok(0) => {}
             Ok(n) => tracing::info!(jobs = n, "put running jobs back in the queue"),
-            Err(e) => tracing::warn!(error = %e, "could not release running jobs; they will be re-queued at the next start"),
+            Err(e) => {
+                tracing::warn!(error = %e, "could not release running jobs; they will be re-queued at the next start")
+            }
         }
     }
 }
@@ -160,7 +172,11 @@ impl ProgressSink for Sink {
 /// Loads the images a snapshot names.
 async fn build_input(db: &Db, snapshot: &Snapshot) -> Result<JobInput, String> {
     let mut cache: HashMap<String, ImageInput> = HashMap::new();
-    let mut ids: Vec<&str> = snapshot.instructions.iter().map(|i| i.image_id.as_str()).collect();
+    let mut ids: Vec<&str> = snapshot
+        .instructions
+        .iter()
+        .map(|i| i.image_id.as_str())
+        .collect();
     ids.extend(snapshot.scene.views.iter().map(|v| v.image_id.as_str()));
     for id in ids {
         if cache.contains_key(id) {
@@ -181,7 +197,12 @@ async fn build_input(db: &Db, snapshot: &Snapshot) -> Result<JobInput, String> {
             },
         );
     }
-    let get = |id: &str| cache.get(id).cloned().ok_or_else(|| format!("image {id} is missing"));
+    let get = |id: &str| {
+        cache
+            .get(id)
+            .cloned()
+            .ok_or_else(|| format!("image {id} is missing"))
+    };
     let instructions = snapshot
         .instructions
         .iter()
@@ -197,11 +218,19 @@ async fn build_input(db: &Db, snapshot: &Snapshot) -> Result<JobInput, String> {
         .scene
         .views
         .iter()
-        .map(|v| Ok(ViewInput { image: get(&v.image_id)?, camera: v.camera.clone() }))
+        .map(|v| {
+            Ok(ViewInput {
+                image: get(&v.image_id)?,
+                camera: v.camera.clone(),
+            })
+        })
         .collect::<Result<Vec<_>, String>>()?;
     Ok(JobInput {
         instructions,
-        scene: SceneInput { views, workspace: snapshot.scene.workspace },
+        scene: SceneInput {
+            views,
+            workspace: snapshot.scene.workspace,
+        },
         mode: snapshot.mode,
         options: snapshot.options.clone(),
     })
@@ -212,14 +241,21 @@ fn backoff_ms(attempt: u32) -> i64 {
 }
 
 async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiver<bool>) {
-    let Claimed { id, attempt, snapshot } = job;
+    let Claimed {
+        id,
+        attempt,
+        snapshot,
+    } = job;
     let outcome = match build_input(&ctx.db, &snapshot).await {
         Err(message) => Outcome::Failed(message),
         Ok(input) => {
             let cancelled = Arc::new(AtomicBool::new(false));
             let cancel_now = Arc::new(Notify::new());
             let (tx, rx) = mpsc::unbounded_channel();
-            let sink = Sink { tx, cancelled: cancelled.clone() };
+            let sink = Sink {
+                tx,
+                cancelled: cancelled.clone(),
+            };
             let keeper = tokio::spawn(keep_alive(
                 ctx.db.clone(),
                 id.clone(),
@@ -240,7 +276,10 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
             drop(sink);
             if result.is_none() {
                 keeper.abort();
-            } else if tokio::time::timeout(Duration::from_secs(5), keeper).await.is_err() {
+            } else if tokio::time::timeout(Duration::from_secs(5), keeper)
+                .await
+                .is_err()
+            {
                 tracing::warn!(job = %id, "progress writer did not finish in time");
             }
             match result {
@@ -274,7 +313,13 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
         };
         match ctx
             .db
-            .finish(id.clone(), worker.to_string(), attempt, o, backoff_ms(attempt))
+            .finish(
+                id.clone(),
+                worker.to_string(),
+                attempt,
+                o,
+                backoff_ms(attempt),
+            )
             .await
         {
             Ok(true) => {
@@ -346,7 +391,10 @@ async fn keep_alive(
             }
         }
         if check {
-            match db.heartbeat(id.clone(), worker.clone(), attempt, lease_ms).await {
+            match db
+                .heartbeat(id.clone(), worker.clone(), attempt, lease_ms)
+                .await
+            {
                 Ok(Some(false)) => {}
                 Ok(Some(true)) => stop(&cancelled, &cancel_now),
                 Ok(None) => {

@@ -13,7 +13,12 @@ async fn with_a_token_the_api_needs_it_and_health_stays_open() {
     let r = app.get("/api/instructions").send().await.unwrap();
     assert_eq!(r.status(), 200);
     // No token, wrong token, wrong scheme: 401 problems.
-    let none = app.client.get(app.url("/api/instructions")).send().await.unwrap();
+    let none = app
+        .client
+        .get(app.url("/api/instructions"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(none.headers()["www-authenticate"], "Bearer");
     assert_problem(none, 401, None).await;
     let wrong = app

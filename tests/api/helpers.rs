@@ -29,6 +29,7 @@ pub struct Options {
     pub token: Option<String>,
     pub args: Vec<String>,
     pub dir: Option<Arc<tempfile::TempDir>>,
+    pub env: Vec<(String, String)>,
 }
 
 impl Drop for TestApp {
@@ -74,6 +75,9 @@ pub async fn spawn_with(options: Options) -> TestApp {
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::from(log));
+    for (k, v) in &options.env {
+        cmd.env(k, v);
+    }
     if let Some(token) = &options.token {
         cmd.arg("--api-token").arg(token);
     }
@@ -104,9 +108,9 @@ pub async fn spawn_with(options: Options) -> TestApp {
             install_tls_provider();
             reqwest::Client::builder()
         }
-            .timeout(Duration::from_secs(60))
-            .build()
-            .expect("client"),
+        .timeout(Duration::from_secs(60))
+        .build()
+        .expect("client"),
         dir,
         child,
         token: options.token,
@@ -162,7 +166,11 @@ impl TestApp {
 
     pub async fn upload_png(&self, bytes: Vec<u8>) -> String {
         let r = self.upload(bytes, "image/png").await;
-        assert!(r.status() == 201 || r.status() == 200, "upload: {}", r.status());
+        assert!(
+            r.status() == 201 || r.status() == 200,
+            "upload: {}",
+            r.status()
+        );
         let v: Value = r.json().await.expect("json");
         v["id"].as_str().expect("id").to_string()
     }
@@ -209,7 +217,10 @@ impl TestApp {
             if ["succeeded", "failed", "cancelled"].contains(&status) {
                 return job;
             }
-            assert!(start.elapsed() < timeout, "job {id} still {status} after {timeout:?}");
+            assert!(
+                start.elapsed() < timeout,
+                "job {id} still {status} after {timeout:?}"
+            );
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     }
@@ -228,10 +239,16 @@ pub async fn assert_problem(r: reqwest::Response, status: u16, field: Option<&st
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
         .to_string();
-    assert!(ct.starts_with("application/problem+json"), "content type {ct:?}");
+    assert!(
+        ct.starts_with("application/problem+json"),
+        "content type {ct:?}"
+    );
     let body: Value = r.json().await.expect("problem json");
     assert_eq!(body["status"], status);
-    assert!(body["type"].is_string() && body["title"].is_string(), "{body}");
+    assert!(
+        body["type"].is_string() && body["title"].is_string(),
+        "{body}"
+    );
     assert!(
         body["detail"].as_str().is_some_and(|d| !d.is_empty()),
         "{body}"
@@ -247,14 +264,16 @@ pub fn png(width: u32, height: u32, seed: u8) -> Vec<u8> {
         image::Rgb([(x as u8).wrapping_add(seed), y as u8, seed])
     });
     let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png).expect("encode png");
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .expect("encode png");
     out.into_inner()
 }
 
 pub fn jpeg(width: u32, height: u32) -> Vec<u8> {
     let img = image::RgbImage::from_fn(width, height, |x, y| image::Rgb([x as u8, y as u8, 7]));
     let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Jpeg).expect("encode jpeg");
+    img.write_to(&mut out, image::ImageFormat::Jpeg)
+        .expect("encode jpeg");
     out.into_inner()
 }
 

@@ -15,7 +15,10 @@ async fn png_and_jpeg_round_trip_and_are_stored_once() {
     assert_eq!(img["width"], 32);
     assert_eq!(img["height"], 20);
     assert_eq!(img["sha256"].as_str().unwrap().len(), 64);
-    assert_eq!(location, format!("/api/images/{}", img["id"].as_str().unwrap()));
+    assert_eq!(
+        location,
+        format!("/api/images/{}", img["id"].as_str().unwrap())
+    );
 
     let got = app.get(&location).send().await.unwrap();
     assert_eq!(got.status(), 200);
@@ -31,7 +34,11 @@ async fn png_and_jpeg_round_trip_and_are_stored_once() {
     let j = app.upload(jpeg(16, 16), "image/jpeg").await;
     assert_eq!(j.status(), 201);
     let j: Value = j.json().await.unwrap();
-    let got = app.get(&format!("/api/images/{}", j["id"].as_str().unwrap())).send().await.unwrap();
+    let got = app
+        .get(&format!("/api/images/{}", j["id"].as_str().unwrap()))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(got.headers()["content-type"], "image/jpeg");
 
     assert_eq!(app.count("/api/images").await, 2);
@@ -40,7 +47,12 @@ async fn png_and_jpeg_round_trip_and_are_stored_once() {
 #[tokio::test]
 async fn bad_images_are_refused_and_nothing_is_stored() {
     let app = spawn_with(Options {
-        args: vec!["--max-image-bytes".into(), "20000".into(), "--max-image-side".into(), "100".into()],
+        args: vec![
+            "--max-image-bytes".into(),
+            "20000".into(),
+            "--max-image-side".into(),
+            "100".into(),
+        ],
         ..Options::default()
     })
     .await;
@@ -49,7 +61,13 @@ async fn bad_images_are_refused_and_nothing_is_stored() {
     truncated.truncate(truncated.len() / 2);
     assert_problem(app.upload(truncated, "image/png").await, 422, Some("body")).await;
     // A text file sent as an image.
-    assert_problem(app.upload(b"hello, I am text\n".to_vec(), "image/png").await, 422, Some("body")).await;
+    assert_problem(
+        app.upload(b"hello, I am text\n".to_vec(), "image/png")
+            .await,
+        422,
+        Some("body"),
+    )
+    .await;
     // JPEG bytes declared as PNG.
     assert_problem(app.upload(jpeg(8, 8), "image/png").await, 422, Some("body")).await;
     // Not an image type at all.
@@ -58,7 +76,12 @@ async fn bad_images_are_refused_and_nothing_is_stored() {
     // Empty body.
     assert_problem(app.upload(Vec::new(), "image/png").await, 422, Some("body")).await;
     // Too many pixels a side.
-    assert_problem(app.upload(png(101, 10, 0), "image/png").await, 422, Some("body")).await;
+    assert_problem(
+        app.upload(png(101, 10, 0), "image/png").await,
+        422,
+        Some("body"),
+    )
+    .await;
     // Too many bytes.
     let big: Vec<u8> = (0..30_000u32).map(|i| (i * 7919 % 251) as u8).collect();
     assert_problem(app.upload(big, "image/png").await, 413, None).await;
@@ -72,8 +95,28 @@ async fn bad_images_are_refused_and_nothing_is_stored() {
 #[tokio::test]
 async fn unknown_image_is_404_and_bad_list_params_are_400() {
     let app = spawn_app().await;
-    assert_problem(app.get("/api/images/img_nope").send().await.unwrap(), 404, None).await;
-    assert_problem(app.get("/api/images?limit=0").send().await.unwrap(), 400, Some("limit")).await;
-    assert_problem(app.get("/api/images?limit=abc").send().await.unwrap(), 400, None).await;
-    assert_problem(app.get("/api/images?cursor=zzz").send().await.unwrap(), 400, Some("cursor")).await;
+    assert_problem(
+        app.get("/api/images/img_nope").send().await.unwrap(),
+        404,
+        None,
+    )
+    .await;
+    assert_problem(
+        app.get("/api/images?limit=0").send().await.unwrap(),
+        400,
+        Some("limit"),
+    )
+    .await;
+    assert_problem(
+        app.get("/api/images?limit=abc").send().await.unwrap(),
+        400,
+        None,
+    )
+    .await;
+    assert_problem(
+        app.get("/api/images?cursor=zzz").send().await.unwrap(),
+        400,
+        Some("cursor"),
+    )
+    .await;
 }

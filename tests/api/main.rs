@@ -4,6 +4,7 @@
 mod helpers;
 
 mod auth;
+mod backends;
 mod images;
 mod instructions;
 mod jobs;

@@ -34,13 +34,22 @@ async fn openapi_document_describes_every_endpoint() {
         "/api/jobs/{id}/cancel",
         "/api/jobs/{id}/plan",
     ] {
-        assert!(paths.contains_key(p), "{p} missing from the OpenAPI document");
+        assert!(
+            paths.contains_key(p),
+            "{p} missing from the OpenAPI document"
+        );
     }
     for m in ["get", "put", "delete"] {
         assert!(paths["/api/instructions/{id}"].get(m).is_some(), "{m}");
     }
     let schemas = doc["components"]["schemas"].as_object().expect("schemas");
-    for s in ["Problem", "Instruction", "Stroke", "CameraCalibration", "Job"] {
+    for s in [
+        "Problem",
+        "Instruction",
+        "Stroke",
+        "CameraCalibration",
+        "Job",
+    ] {
         assert!(schemas.contains_key(s), "schema {s}");
     }
 }
@@ -51,17 +60,30 @@ async fn root_serves_html_with_strict_security_headers() {
     let r = app.client.get(app.url("/")).send().await.expect("get /");
     assert_eq!(r.status(), 200);
     let h = r.headers();
-    assert!(h["content-type"].to_str().unwrap_or("").starts_with("text/html"));
+    assert!(
+        h["content-type"]
+            .to_str()
+            .unwrap_or("")
+            .starts_with("text/html")
+    );
     assert_eq!(h["x-content-type-options"], "nosniff");
     let csp = h["content-security-policy"].to_str().unwrap_or("");
     assert!(csp.contains("default-src 'self'") && csp.contains("frame-ancestors 'none'"));
-    assert!(h.get("access-control-allow-origin").is_none(), "no CORS by default");
+    assert!(
+        h.get("access-control-allow-origin").is_none(),
+        "no CORS by default"
+    );
 }
 
 #[tokio::test]
 async fn unknown_routes_and_methods_are_problems() {
     let app = spawn_app().await;
-    assert_problem(app.get("/api/nothing-here").send().await.unwrap(), 404, None).await;
+    assert_problem(
+        app.get("/api/nothing-here").send().await.unwrap(),
+        404,
+        None,
+    )
+    .await;
     assert_problem(app.get("/no/such/page").send().await.unwrap(), 404, None).await;
     assert_problem(app.delete("/api/jobs").send().await.unwrap(), 405, None).await;
     app.assert_alive().await;
@@ -83,7 +105,10 @@ async fn sigterm_shuts_down_cleanly() {
             assert!(status.success(), "exit status {status}");
             break;
         }
-        assert!(start.elapsed() < Duration::from_secs(20), "did not stop on SIGTERM");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "did not stop on SIGTERM"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }

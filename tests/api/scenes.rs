@@ -17,12 +17,26 @@ async fn fixture_scenes_are_stored_listed_and_deleted() {
     let p1 = app.get_json("/api/scenes?limit=1").await;
     assert_eq!(p1["items"][0]["id"], b.as_str());
     let c = p1["next_cursor"].as_str().unwrap();
-    let p2 = app.get_json(&format!("/api/scenes?limit=1&cursor={c}")).await;
+    let p2 = app
+        .get_json(&format!("/api/scenes?limit=1&cursor={c}"))
+        .await;
     assert_eq!(p2["items"][0]["id"], a.as_str());
     assert!(p2["next_cursor"].is_null());
 
-    assert_eq!(app.delete(&format!("/api/scenes/{b}")).send().await.unwrap().status(), 204);
-    assert_problem(app.get(&format!("/api/scenes/{b}")).send().await.unwrap(), 404, None).await;
+    assert_eq!(
+        app.delete(&format!("/api/scenes/{b}"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        204
+    );
+    assert_problem(
+        app.get(&format!("/api/scenes/{b}")).send().await.unwrap(),
+        404,
+        None,
+    )
+    .await;
     assert_eq!(app.count("/api/scenes").await, 1);
 }
 
@@ -37,8 +51,12 @@ async fn bad_scenes_get_field_problems_and_nothing_is_written() {
     ], "workspace": {"min": [-1.0, -1.0, 0.0], "max": [1.0, 1.0, 1.0]}});
 
     let mut singular = good.clone();
-    singular["views"][0]["camera"]["world_from_camera"] =
-        json!([[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]);
+    singular["views"][0]["camera"]["world_from_camera"] = json!([
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0]
+    ]);
     let mut reflected = good.clone();
     reflected["views"][1]["camera"]["world_from_camera"][0][0] = json!(-1.0);
     let mut wrong_size = good.clone();
@@ -87,8 +105,18 @@ async fn bad_scenes_get_field_problems_and_nothing_is_written() {
     let r = app.post_json("/api/scenes", &good).await;
     assert_eq!(r.status(), 201);
     let _: Value = r.json().await.unwrap();
-    assert_problem(app.get("/api/scenes/scn_nope").send().await.unwrap(), 404, None).await;
-    assert_problem(app.delete("/api/scenes/scn_nope").send().await.unwrap(), 404, None).await;
+    assert_problem(
+        app.get("/api/scenes/scn_nope").send().await.unwrap(),
+        404,
+        None,
+    )
+    .await;
+    assert_problem(
+        app.delete("/api/scenes/scn_nope").send().await.unwrap(),
+        404,
+        None,
+    )
+    .await;
     assert_eq!(app.count("/api/scenes").await, 1);
     app.assert_alive().await;
 }

@@ -22,19 +22,27 @@ use crate::store::NewImage;
 
 /// Checks the bytes really are a whole image of the declared type, within the limits.
 fn decode(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<(u32, u32)> {
-    let name = if declared == ImageFormat::Png { "PNG" } else { "JPEG" };
+    let name = if declared == ImageFormat::Png {
+        "PNG"
+    } else {
+        "JPEG"
+    };
     match image::guess_format(bytes) {
         Ok(found) if found == declared => {}
         Ok(found) => {
             return Err(AppError::validation(
                 "body",
-                format!("the body is declared {name} but looks like {found:?}; send the right Content-Type"),
+                format!(
+                    "the body is declared {name} but looks like {found:?}; send the right Content-Type"
+                ),
             ));
         }
         Err(_) => {
             return Err(AppError::validation(
                 "body",
-                format!("the body is not a {name} image (its first bytes are not a {name} signature)"),
+                format!(
+                    "the body is not a {name} image (its first bytes are not a {name} signature)"
+                ),
             ));
         }
     }
@@ -57,9 +65,9 @@ fn decode(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<(u3
     decoder_limits.max_image_width = Some(limits.max_image_side);
     decoder_limits.max_image_height = Some(limits.max_image_side);
     reader.limits(decoder_limits);
-    reader
-        .decode()
-        .map_err(|e| AppError::validation("body", format!("the {name} image cannot be decoded: {e}")))?;
+    reader.decode().map_err(|e| {
+        AppError::validation("body", format!("the {name} image cannot be decoded: {e}"))
+    })?;
     Ok((w, h))
 }
 
@@ -72,7 +80,11 @@ fn decode(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<(u3
         (status = 415, body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "not a valid image", body = Problem, content_type = "application/problem+json"),
     ))]
-async fn upload(State(state): State<AppState>, headers: HeaderMap, body: Body) -> AppResult<Response> {
+async fn upload(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: Body,
+) -> AppResult<Response> {
     let content_type = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -93,22 +105,35 @@ async fn upload(State(state): State<AppState>, headers: HeaderMap, body: Body) -
         }
     };
     let max = state.limits.max_image_bytes;
-    let bytes = axum::body::to_bytes(body, max).await.map_err(|_| {
-        AppError::PayloadTooLarge(format!("images may be at most {max} bytes"))
-    })?;
+    let bytes = axum::body::to_bytes(body, max)
+        .await
+        .map_err(|_| AppError::PayloadTooLarge(format!("images may be at most {max} bytes")))?;
     if bytes.is_empty() {
-        return Err(AppError::validation("body", "the body is empty; send the image bytes"));
+        return Err(AppError::validation(
+            "body",
+            "the body is empty; send the image bytes",
+        ));
     }
     let limits = state.limits.clone();
     let image = tokio::task::spawn_blocking(move || -> AppResult<NewImage> {
         let (width, height) = decode(&bytes, format, &limits)?;
         let sha256 = hex(&Sha256::digest(&bytes));
-        Ok(NewImage { sha256, content_type, width, height, bytes: bytes.to_vec() })
+        Ok(NewImage {
+            sha256,
+            content_type,
+            width,
+            height,
+            bytes: bytes.to_vec(),
+        })
     })
     .await
     .map_err(AppError::internal)??;
     let (stored, created) = state.db.put_image(image).await?;
-    let status = if created { StatusCode::CREATED } else { StatusCode::OK };
+    let status = if created {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
     let mut response = (status, Json(&stored)).into_response();
     if let Ok(location) = HeaderValue::from_str(&format!("/api/images/{}", stored.id)) {
         response.headers_mut().insert(header::LOCATION, location);

@@ -33,7 +33,10 @@ async fn create(
     ApiJson(body): ApiJson<InstructionBody>,
 ) -> AppResult<Response> {
     let instruction = state.db.create_instruction(body).await?;
-    Ok(created(format!("/api/instructions/{}", instruction.id), instruction))
+    Ok(created(
+        format!("/api/instructions/{}", instruction.id),
+        instruction,
+    ))
 }
 
 #[utoipa::path(get, path = "/api/instructions", tag = "instructions",
@@ -52,7 +55,10 @@ async fn list(
 #[utoipa::path(get, path = "/api/instructions/{id}", tag = "instructions",
     params(("id" = String, Path)),
     responses((status = 200, body = Instruction), (status = 404, body = Problem, content_type = "application/problem+json")))]
-async fn get_one(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Json<Instruction>> {
+async fn get_one(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> AppResult<Json<Instruction>> {
     Ok(Json(state.db.get_instruction(id).await?))
 }
 

@@ -66,7 +66,10 @@ async fn submit(
             // The parsed body, re-serialised: the same request in other whitespace or key order
             // is the same request.
             let canonical = serde_json::to_vec(&serde_json::to_value(&request)?)?;
-            let sha: String = Sha256::digest(&canonical).iter().map(|b| format!("{b:02x}")).collect();
+            let sha: String = Sha256::digest(&canonical)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
             Some((key, sha))
         }
         None => None,
@@ -75,7 +78,11 @@ async fn submit(
         .db
         .submit_job(request, idempotency, state.limits.max_attempts)
         .await?;
-    let status = if submitted.created { StatusCode::ACCEPTED } else { StatusCode::OK };
+    let status = if submitted.created {
+        StatusCode::ACCEPTED
+    } else {
+        StatusCode::OK
+    };
     Ok(with_location(status, &submitted.job))
 }
 
@@ -93,7 +100,10 @@ struct JobListParams {
     params(JobListParams),
     responses((status = 200, description = "newest first", body = JobPage),
               (status = 400, body = Problem, content_type = "application/problem+json")))]
-async fn list(State(state): State<AppState>, ApiQuery(params): ApiQuery<JobListParams>) -> AppResult<Json<JobPage>> {
+async fn list(
+    State(state): State<AppState>,
+    ApiQuery(params): ApiQuery<JobListParams>,
+) -> AppResult<Json<JobPage>> {
     let status = params
         .status
         .as_deref()
@@ -101,12 +111,17 @@ async fn list(State(state): State<AppState>, ApiQuery(params): ApiQuery<JobListP
             JobStatus::parse(s).ok_or_else(|| {
                 AppError::bad_request(
                     Some("status".into()),
-                    format!("unknown status {s:?}; one of queued, running, succeeded, failed, cancelled"),
+                    format!(
+                        "unknown status {s:?}; one of queued, running, succeeded, failed, cancelled"
+                    ),
                 )
             })
         })
         .transpose()?;
-    let page = crate::routes::PageParams { limit: params.limit, cursor: params.cursor };
+    let page = crate::routes::PageParams {
+        limit: params.limit,
+        cursor: params.cursor,
+    };
     let (limit, before) = page.resolve()?;
     let (items, next_cursor) = state.db.list_jobs(status, limit, before).await?;
     Ok(Json(JobPage { items, next_cursor }))
@@ -141,7 +156,10 @@ async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> AppRes
 async fn plan(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Response> {
     match state.db.job_plan(id).await? {
         Ok(plan) => Ok((
-            [(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))],
+            [(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            )],
             plan,
         )
             .into_response()),
@@ -173,7 +191,11 @@ fn ends_stream(kind: &str, data: &str) -> bool {
     kind == "status"
         && serde_json::from_str::<serde_json::Value>(data)
             .ok()
-            .and_then(|v| v.get("status").and_then(|s| s.as_str()).and_then(JobStatus::parse))
+            .and_then(|v| {
+                v.get("status")
+                    .and_then(|s| s.as_str())
+                    .and_then(JobStatus::parse)
+            })
             .is_some_and(JobStatus::is_terminal)
 }
 
@@ -199,7 +221,13 @@ async fn wait_for(
     }
 }
 
-async fn pump(db: Db, job_id: String, mut last: i64, tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>, mut shutdown: tokio::sync::watch::Receiver<bool>) {
+async fn pump(
+    db: Db,
+    job_id: String,
+    mut last: i64,
+    tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>,
+    mut shutdown: tokio::sync::watch::Receiver<bool>,
+) {
     let mut rx = db.subscribe();
     loop {
         if *shutdown.borrow() {
@@ -216,7 +244,10 @@ async fn pump(db: Db, job_id: String, mut last: i64, tx: tokio::sync::mpsc::Send
         for e in events {
             last = e.id;
             let end = ends_stream(&e.kind, &e.data);
-            let event = Event::default().id(e.id.to_string()).event(e.kind).data(e.data);
+            let event = Event::default()
+                .id(e.id.to_string())
+                .event(e.kind)
+                .data(e.data);
             if tx.send(Ok(event)).await.is_err() {
                 return; // the client went away
             }
@@ -250,7 +281,10 @@ async fn events(
                 .ok()
                 .and_then(|s| s.trim().parse::<i64>().ok())
                 .ok_or_else(|| {
-                    AppError::bad_request(Some("Last-Event-ID".into()), "Last-Event-ID must be an event id this server sent")
+                    AppError::bad_request(
+                        Some("Last-Event-ID".into()),
+                        "Last-Event-ID must be an event id this server sent",
+                    )
                 })?,
         ),
         None => None,

@@ -21,7 +21,10 @@ use crate::state::AppState;
         (status = 400, description = "malformed JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "invalid content (e.g. a singular calibration); `field` names it", body = Problem, content_type = "application/problem+json"),
     ))]
-async fn create(State(state): State<AppState>, ApiJson(body): ApiJson<SceneBody>) -> AppResult<Response> {
+async fn create(
+    State(state): State<AppState>,
+    ApiJson(body): ApiJson<SceneBody>,
+) -> AppResult<Response> {
     let scene = state.db.create_scene(body).await?;
     Ok(created(format!("/api/scenes/{}", scene.id), scene))
 }
@@ -30,7 +33,10 @@ async fn create(State(state): State<AppState>, ApiJson(body): ApiJson<SceneBody>
     params(PageParams),
     responses((status = 200, description = "newest first", body = ScenePage),
               (status = 400, body = Problem, content_type = "application/problem+json")))]
-async fn list(State(state): State<AppState>, ApiQuery(params): ApiQuery<PageParams>) -> AppResult<Json<ScenePage>> {
+async fn list(
+    State(state): State<AppState>,
+    ApiQuery(params): ApiQuery<PageParams>,
+) -> AppResult<Json<ScenePage>> {
     let (limit, before) = params.resolve()?;
     let (items, next_cursor) = state.db.list_scenes(limit, before).await?;
     Ok(Json(ScenePage { items, next_cursor }))
