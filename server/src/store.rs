@@ -994,7 +994,7 @@ impl Db {
             .write(move |tx| {
                 let ids: Vec<(String, u32, u32)> = {
                     let mut stmt = tx.prepare(
-                        "SELECT id, attempts, max_attempts FROM jobs WHERE status = 'running' AND lease_expires_ms < ?1",
+                        "SELECT id, attempts, max_attempts FROM jobs WHERE status = 'running' AND coalesce(lease_expires_ms, 0) < ?1",
                     )?;
                     stmt.query_map(params![expired_before_ms], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?
                         .collect::<Result<Vec<_>, _>>()?

@@ -118,6 +118,17 @@ pub async fn spawn_with(options: Options) -> TestApp {
 }
 
 impl TestApp {
+    /// A client that does not keep connections: for requests the server answers without
+    /// reading the whole body (413), after which it closes the connection.
+    pub fn one_shot(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
+        install_tls_provider();
+        let client = reqwest::Client::builder()
+            .pool_max_idle_per_host(0)
+            .build()
+            .expect("client");
+        self.auth(client.request(method, self.url(path)))
+    }
+
     pub fn url(&self, path: &str) -> String {
         format!("{}{}", self.base, path)
     }

@@ -84,7 +84,14 @@ async fn bad_images_are_refused_and_nothing_is_stored() {
     .await;
     // Too many bytes.
     let big: Vec<u8> = (0..30_000u32).map(|i| (i * 7919 % 251) as u8).collect();
-    assert_problem(app.upload(big, "image/png").await, 413, None).await;
+    let r = app
+        .one_shot(reqwest::Method::POST, "/api/images")
+        .header("content-type", "image/png")
+        .body(big)
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 413, None).await;
 
     assert_eq!(app.count("/api/images").await, 0);
     app.assert_alive().await;

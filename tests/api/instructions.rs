@@ -195,7 +195,13 @@ async fn bad_instructions_get_field_problems_and_nothing_is_written() {
 
     // Oversized body (the JSON limit is 2 MiB by default).
     let huge = json!({"title": "x".repeat(3 * 1024 * 1024), "image_id": image});
-    assert_problem(app.post_json("/api/instructions", &huge).await, 413, None).await;
+    let r = app
+        .one_shot(reqwest::Method::POST, "/api/instructions")
+        .json(&huge)
+        .send()
+        .await
+        .unwrap();
+    assert_problem(r, 413, None).await;
 
     assert_eq!(app.count("/api/instructions").await, 0);
 

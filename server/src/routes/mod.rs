@@ -13,6 +13,7 @@ use axum::routing::get;
 use serde::Deserialize;
 use utoipa::IntoParams;
 use utoipa::openapi::OpenApi;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
 use utoipa_axum::router::OpenApiRouter;
 
 use crate::error::AppError;
@@ -55,6 +56,17 @@ pub fn api() -> (axum::Router<AppState>, OpenApi) {
         "Sketched instructions to robot motion. Errors are RFC 9457 application/problem+json."
             .into(),
     );
+    // The token is optional (only when the server has one): either no security or a bearer.
+    if let Some(components) = openapi.components.as_mut() {
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
+    }
+    openapi.security = Some(vec![
+        SecurityRequirement::default(),
+        SecurityRequirement::new("bearer", Vec::<String>::new()),
+    ]);
     let document = serde_json::to_value(&openapi).unwrap_or_default();
     let router = router.route(
         "/api/openapi.json",
