@@ -3,10 +3,12 @@
 //! kinematic success checks of plans. `crossinstruct eval` and the server's demo data use it.
 
 pub mod check;
+pub mod eval;
+pub mod fixtures;
 pub mod oracle;
 pub mod raster;
 pub mod tasks;
 pub mod world;
 
 pub use check::{Outcome, check};
-pub use tasks::{DEMO_SEED, Instruction, Scene, Task, generate, instruction};
+pub use tasks::{DEMO_SEED, Instruction, Scene, Task, generate, instruction, instruction_on};

@@ -426,7 +426,12 @@ pub struct Instruction {
 /// Draws the instruction for `task` on its demonstration scene, as an operator would: loops
 /// around what to act on, arrows for where it goes, a short word or two.
 pub fn instruction(task: Task) -> Instruction {
-    let scene = generate(task, DEMO_SEED, 2);
+    instruction_on(task, DEMO_SEED)
+}
+
+/// The instruction for `task` drawn on the scene of `seed`.
+pub fn instruction_on(task: Task, seed: u64) -> Instruction {
+    let scene = generate(task, seed, 2);
     let camera = &scene.cameras[0];
     let mut pen = Pen::new(camera, task as u64);
     let obj = |name: &str| {
@@ -535,7 +540,7 @@ pub fn instruction(task: Task) -> Instruction {
             let along = Vector3::new(c, s, 0.0) * 0.15;
             let (a, b) = (line.base() - along * 0.9, line.base() + along * 0.9);
             pen.arrow(&[up(a, 0.01), up(b, 0.01)]);
-            pen.text("saw 3×", line.base(), [0.0, 40.0]);
+            pen.text("3×", line.base(), [0.0, 40.0]);
         }
     }
     let frame = &scene.render()[0];

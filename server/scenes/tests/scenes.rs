@@ -129,3 +129,21 @@ fn every_instruction_is_a_valid_sketch_on_its_image() {
         assert!(ins.image_png.starts_with(b"\x89PNG"));
     }
 }
+
+#[test]
+fn committed_task_fixtures_match_the_generator() {
+    // If this fails after a deliberate change to the generator or an instruction, regenerate with
+    // `cargo run -p crossinstruct-scenes --example write_fixtures` and commit the result.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/tasks");
+    for task in Task::ALL {
+        for file in crossinstruct_scenes::fixtures::task_files(task) {
+            let committed = std::fs::read(root.join(&file.path))
+                .unwrap_or_else(|e| panic!("fixtures/tasks/{}: {e}", file.path));
+            assert!(
+                committed == file.bytes,
+                "fixtures/tasks/{} is stale",
+                file.path
+            );
+        }
+    }
+}

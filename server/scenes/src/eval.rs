@@ -1,0 +1,290 @@
+//! `crossinstruct eval`: the paper's Table I, end to end. For every task and held-out seed it
+//! renders the scene, plans with the task's instruction (drawn on the demonstration seed) through
+//! the same pipeline the server runs, and judges the plan with the task's kinematic check.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossinstruct_core::plan::{Mode, Plan};
+use crossinstruct_pipeline::{
+    ImageInput, InstructionInput, JobInput, Pipeline, PipelineError, PlanOptions, Progress,
+    ProgressSink, SceneInput, ViewInput,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::tasks::{Scene, Task, generate, instruction_on};
+use crate::{check, world};
+
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
+    pub tasks: Vec<Task>,
+    pub demo_seed: u64,
+    pub seeds: Vec<u64>,
+    pub modes: Vec<Mode>,
+    pub views: usize,
+}
+
+/// One plan of one task on one seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalRow {
+    pub task: Task,
+    pub mode: Mode,
+    pub seed: u64,
+    pub success: bool,
+    /// Why it failed: the check's reason, or the planner's error.
+    pub reason: String,
+    /// Mean distance of the plan's lifted keypoints to the nearest ground-truth point, mm.
+    pub keypoint_error_mm: Option<f64>,
+    pub plan_ms: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub rows: Vec<EvalRow>,
+    pub backends: String,
+    pub wall_seconds: f64,
+}
+
+struct Quiet;
+
+impl ProgressSink for Quiet {
+    fn report(&self, _: Progress) {}
+    fn is_cancelled(&self) -> bool {
+        false
+    }
+}
+
+fn image_input(png: Vec<u8>, width: u32, height: u32) -> ImageInput {
+    use sha2::Digest;
+    let sha256 = sha2::Sha256::digest(&png)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    ImageInput {
+        bytes: Arc::new(png),
+        sha256,
+        width,
+        height,
+    }
+}
+
+/// The job the server would run for `task` on `scene`.
+pub fn job_input(instruction: &crate::Instruction, scene: &Scene, mode: Mode) -> JobInput {
+    let views = scene
+        .render_png()
+        .into_iter()
+        .zip(&scene.cameras)
+        .map(|(png, camera)| ViewInput {
+            image: image_input(png, camera.width, camera.height),
+            camera: camera.to_calibration(crossinstruct_core::camera::Convention::Opencv),
+        })
+        .collect();
+    JobInput {
+        instructions: vec![InstructionInput {
+            title: instruction.title.clone(),
+            image: image_input(
+                instruction.image_png.clone(),
+                instruction.width,
+                instruction.height,
+            ),
+            sketch: instruction.sketch.clone(),
+        }],
+        scene: SceneInput {
+            views,
+            workspace: Some(world::workspace()),
+        },
+        mode,
+        options: PlanOptions::default(),
+    }
+}
+
+fn keypoint_error_mm(scene: &Scene, plan: &Plan) -> Option<f64> {
+    let truth = scene.truth_points();
+    let errors: Vec<f64> = plan
+        .keypoints
+        .iter()
+        .filter_map(|k| k.position)
+        .map(|p| {
+            truth
+                .iter()
+                .map(|(_, t)| {
+                    ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    (!errors.is_empty()).then(|| 1000.0 * errors.iter().sum::<f64>() / errors.len() as f64)
+}
+
+/// Runs the evaluation; `on_row` sees each result as it comes (for progress output).
+pub async fn run(
+    config: &EvalConfig,
+    pipeline: &Pipeline,
+    backends: String,
+    mut on_row: impl FnMut(&EvalRow),
+) -> EvalReport {
+    let start = Instant::now();
+    let mut rows = Vec::new();
+    for &task in &config.tasks {
+        let instruction = instruction_on(task, config.demo_seed);
+        for &seed in &config.seeds {
+            let scene = generate(task, seed, config.views);
+            let inputs: Vec<(Mode, JobInput)> = config
+                .modes
+                .iter()
+                .map(|&m| (m, job_input(&instruction, &scene, m)))
+                .collect();
+            for (mode, input) in inputs {
+                let t0 = Instant::now();
+                let result = pipeline.run(&input, &Quiet).await;
+                let plan_ms = t0.elapsed().as_secs_f64() * 1000.0;
+                let row = match result {
+                    Ok(plan) => {
+                        let outcome = check(&scene, &plan.waypoints);
+                        EvalRow {
+                            task,
+                            mode,
+                            seed,
+                            success: outcome.success,
+                            reason: outcome.reason,
+                            keypoint_error_mm: keypoint_error_mm(&scene, &plan),
+                            plan_ms,
+                        }
+                    }
+                    Err(e) => EvalRow {
+                        task,
+                        mode,
+                        seed,
+                        success: false,
+                        reason: match e {
+                            PipelineError::Permanent(m) | PipelineError::Transient(m) => {
+                                format!("planner: {}", first_clause(&m))
+                            }
+                            PipelineError::Cancelled => "cancelled".into(),
+                        },
+                        keypoint_error_mm: None,
+                        plan_ms,
+                    },
+                };
+                on_row(&row);
+                rows.push(row);
+            }
+        }
+    }
+    EvalReport {
+        rows,
+        backends,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// Failure messages often carry numbers; count them by their first clause.
+fn first_clause(message: &str) -> String {
+    let cut = message.find([':', ';', '(']).unwrap_or(message.len());
+    message[..cut].trim().to_string()
+}
+
+fn mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Crossinstruct => "crossinstruct",
+        Mode::VlmOnly => "vlm_only",
+    }
+}
+
+/// The report in the form of the paper's Table I: tasks × modes, success rate, then the failure
+/// reasons counted and the keypoint lifting error.
+pub fn table(report: &EvalReport, modes: &[Mode]) -> String {
+    let mut out = String::new();
+    let header: Vec<String> = modes
+        .iter()
+        .map(|m| format!("{} success", mode_name(*m)))
+        .collect();
+    let err_header: Vec<String> = modes
+        .iter()
+        .map(|m| format!("{} keypoint err mm", mode_name(*m)))
+        .collect();
+    out.push_str(&format!(
+        "| task | {} | {} |\n",
+        header.join(" | "),
+        err_header.join(" | ")
+    ));
+    out.push_str(&format!("|---|{}\n", "---|".repeat(2 * modes.len())));
+    let mut tasks: Vec<Task> = Vec::new();
+    for r in &report.rows {
+        if !tasks.contains(&r.task) {
+            tasks.push(r.task);
+        }
+    }
+    let mut totals: BTreeMap<&str, (usize, usize)> = BTreeMap::new();
+    for task in &tasks {
+        let mut cells = Vec::new();
+        let mut errs = Vec::new();
+        for &mode in modes {
+            let rows: Vec<&EvalRow> = report
+                .rows
+                .iter()
+                .filter(|r| r.task == *task && r.mode == mode)
+                .collect();
+            let ok = rows.iter().filter(|r| r.success).count();
+            let total = totals.entry(mode_name(mode)).or_default();
+            total.0 += ok;
+            total.1 += rows.len();
+            cells.push(format!(
+                "{:.2} ({ok}/{})",
+                ok as f64 / rows.len().max(1) as f64,
+                rows.len()
+            ));
+            let e: Vec<f64> = rows.iter().filter_map(|r| r.keypoint_error_mm).collect();
+            errs.push(if e.is_empty() {
+                "–".into()
+            } else {
+                format!("{:.1}", e.iter().sum::<f64>() / e.len() as f64)
+            });
+        }
+        out.push_str(&format!(
+            "| {} | {} | {} |\n",
+            task.name(),
+            cells.join(" | "),
+            errs.join(" | ")
+        ));
+    }
+    let mean: Vec<String> = modes
+        .iter()
+        .map(|m| {
+            let (ok, n) = totals.get(mode_name(*m)).copied().unwrap_or((0, 0));
+            format!("{:.2} ({ok}/{n})", ok as f64 / n.max(1) as f64)
+        })
+        .collect();
+    out.push_str(&format!(
+        "| **all** | {} |{}\n",
+        mean.join(" | "),
+        " |".repeat(modes.len())
+    ));
+
+    let mut reasons: BTreeMap<(String, &str, String), usize> = BTreeMap::new();
+    for r in report.rows.iter().filter(|r| !r.success) {
+        *reasons
+            .entry((
+                r.task.name().to_string(),
+                mode_name(r.mode),
+                r.reason.clone(),
+            ))
+            .or_default() += 1;
+    }
+    if !reasons.is_empty() {
+        out.push_str("\nfailures:\n");
+        for ((task, mode, reason), n) in reasons {
+            out.push_str(&format!("  {task} [{mode}] ×{n}: {reason}\n"));
+        }
+    }
+    let plan_ms: Vec<f64> = report.rows.iter().map(|r| r.plan_ms).collect();
+    out.push_str(&format!(
+        "\n{} plans in {:.1} s (mean plan {:.0} ms); backends: {}\n",
+        plan_ms.len(),
+        report.wall_seconds,
+        plan_ms.iter().sum::<f64>() / plan_ms.len().max(1) as f64,
+        report.backends
+    ));
+    out
+}
