@@ -17,6 +17,22 @@ use common::{Sink, TASKS, job};
 use crossinstruct_core::plan::{Mode, Stage};
 use crossinstruct_pipeline::{Pipeline, PipelineConfig, PlanOptions};
 
+/// CPU time (user + system) this process has used, from /proc (Linux; 10 ms ticks), so the
+/// figures can be read on a machine shared with other work.
+fn cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks * 10.0)
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
     sorted[i.min(sorted.len() - 1)]
@@ -29,15 +45,17 @@ fn main() {
         .expect("runtime");
     rt.block_on(async {
         println!("built-in backends, 2 views 480×480 (Meta-World fixtures, seed101), H = 50");
+        println!("load average at start: {}", load_average());
         println!(
-            "{:<26} {:>5} {:>9} {:>9} {:>9}",
-            "task", "runs", "p50 ms", "p95 ms", "max ms"
+            "{:<26} {:>5} {:>9} {:>9} {:>9} {:>12}",
+            "task", "runs", "p50 ms", "p95 ms", "max ms", "CPU ms/plan"
         );
         let pipeline = Pipeline::new(PipelineConfig::default()).expect("pipeline");
         let mut all = Vec::new();
         for task in TASKS {
             let input = job(task, "seed101", Mode::Crossinstruct);
             let _ = pipeline.run(&input, &Sink::default()).await.expect("plan");
+            let cpu0 = cpu_ms();
             let mut ms: Vec<f64> = (0..20)
                 .map(|_| {
                     let t = Instant::now();
@@ -45,10 +63,14 @@ fn main() {
                     t.elapsed().as_secs_f64() * 1e3
                 })
                 .collect();
+            let cpu = match (cpu0, cpu_ms()) {
+                (Some(a), Some(b)) => format!("{:.1}", (b - a) / 20.0),
+                _ => "n/a".into(),
+            };
             ms.sort_by(f64::total_cmp);
             all.extend(ms.iter().copied());
             println!(
-                "{task:<26} {:>5} {:>9.1} {:>9.1} {:>9.1}",
+                "{task:<26} {:>5} {:>9.1} {:>9.1} {:>9.1} {cpu:>12}",
                 ms.len(),
                 percentile(&ms, 0.5),
                 percentile(&ms, 0.95),
@@ -102,8 +124,9 @@ fn main() {
         }
         ratios.sort_by(f64::total_cmp);
         println!(
-            "median ratio {:.3}   (goal ≤ 1.25)",
-            percentile(&ratios, 0.5)
+            "median ratio {:.3}   (goal ≤ 1.25); load average at end: {}",
+            percentile(&ratios, 0.5),
+            load_average()
         );
     });
 }

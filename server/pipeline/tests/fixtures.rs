@@ -297,3 +297,15 @@ async fn plan_files_writes_the_plan() {
     assert_eq!(back.backends.reasoner, "builtin-reasoner");
     let _ = std::fs::remove_file(out);
 }
+
+#[test]
+fn the_pipeline_is_shareable_and_its_future_can_be_spawned() {
+    fn send_sync<T: Send + Sync>() {}
+    fn send<T: Send>(_: &T) {}
+    send_sync::<Pipeline>();
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let input = job("coffee-push-v3", "seed101", Mode::Crossinstruct);
+    let sink = Sink::default();
+    let fut = p.run(&input, &sink);
+    send(&fut);
+}
