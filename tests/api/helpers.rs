@@ -81,6 +81,12 @@ pub async fn spawn_with(options: Options) -> TestApp {
     if let Some(token) = &options.token {
         cmd.arg("--api-token").arg(token);
     }
+    // Built before the child starts: a panic here must not leave a server running.
+    install_tls_provider();
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .expect("client");
     let mut child = cmd.spawn().expect("start the crossinstruct binary");
     let stdout = child.stdout.take().expect("stdout");
     let (tx, rx) = std::sync::mpsc::channel();
@@ -104,13 +110,7 @@ pub async fn spawn_with(options: Options) -> TestApp {
     };
     TestApp {
         base,
-        client: {
-            install_tls_provider();
-            reqwest::Client::builder()
-        }
-        .timeout(Duration::from_secs(60))
-        .build()
-        .expect("client"),
+        client,
         dir,
         child,
         token: options.token,
