@@ -328,10 +328,10 @@ fn gauss_newton(
             return Err(LiftError::Degenerate("triangulation diverged"));
         }
         // stepᵀ H step is the step's length in standard deviations, squared. Gauss–Newton
-        // converges quadratically here (residuals are small against the curvature of the
-        // projection), so once a step is below 10⁻³ σ the remaining error is ~10⁻⁶ σ: far below
-        // the estimate's own uncertainty. H, taken that small step ago, is the information at
-        // the estimate to the same order.
+        // converges quadratically here: the projection bends on the scale of the depth (~1 m)
+        // while steps are millimetres, so after a step of δ the error left is about δ·(δ/depth).
+        // Once a step is below 10⁻² σ the estimate is within ~10⁻⁵ σ of the optimum, and H, taken
+        // that small step ago, is the information at the estimate to the same order.
         if step.dot(&g) <= CONVERGED_CHI2 {
             return Ok((x, cov));
         }
@@ -342,8 +342,8 @@ fn gauss_newton(
 }
 
 const MAX_ITERATIONS: usize = 20;
-/// In units of χ² (squared standard deviations): a step of 10⁻³ σ.
-const CONVERGED_CHI2: f64 = 1e-6;
+/// In units of χ² (squared standard deviations): a step of 10⁻² σ.
+const CONVERGED_CHI2: f64 = 1e-4;
 
 /// Inverse of a symmetric 3×3 information matrix by its adjugate, refusing matrices that are not
 /// positive definite (Sylvester's criterion) or too ill-conditioned to invert.
