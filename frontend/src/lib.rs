@@ -1,2 +1,13 @@
-//! CrossInstruct's browser app (Rust compiled to WASM). The canvas editor and review pages are
-//! built on the core crate's domain types; see the frontend issue for the plan.
+//! CrossInstruct's browser app, Rust compiled to WASM: the sketching editor, scene setup, live
+//! job progress and plan review.
+//!
+//! Everything that can be is pure Rust and tested natively: the editor's document model
+//! ([`document`]), the 3D views' geometry ([`view3d`]) and the API's JSON shapes ([`api`]). The
+//! `web` module (wasm32 only) is the thin web-sys layer that draws them and forwards events.
+
+pub mod api;
+pub mod document;
+pub mod view3d;
+
+#[cfg(target_arch = "wasm32")]
+mod web;

@@ -3,8 +3,10 @@
 //! - `cargo xtask test [ARGS]`: installs what the tests need (the wasm32 target, Debian's
 //!   `chromium` and `chromium-driver`), checks formatting and lints, builds the core for wasm32,
 //!   then runs `cargo test --workspace [ARGS]`.
-//! - `cargo xtask run [ARGS]`: builds everything in release mode and starts the application
-//!   (`crossinstruct serve [ARGS]`).
+//! - `cargo xtask run [ARGS]`: builds the WASM bundle and everything else in release mode and
+//!   starts the application (`crossinstruct serve [ARGS]`).
+//! - `cargo xtask bundle`: only (re)builds the browser bundle in `static/pkg/`. `test` and `run`
+//!   do this first; it is skipped when the bundle is newer than every source it is built from.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -17,9 +19,10 @@ fn main() -> ExitCode {
         Some("test") => test(&args[1..]),
         Some("run") => run(&args[1..]),
         Some("setup") => setup(),
+        Some("bundle") => ensure_wasm_target().and_then(|()| bundle()),
         _ => {
             eprintln!(
-                "usage: cargo xtask <command>\n\n  test [ARGS]  set up, lint, then run every test (ARGS go to cargo test)\n  run [ARGS]   build and start the application (ARGS go to `crossinstruct serve`)\n  setup        only install what the tests need"
+                "usage: cargo xtask <command>\n\n  test [ARGS]  set up, lint, then run every test (ARGS go to cargo test)\n  run [ARGS]   build and start the application (ARGS go to `crossinstruct serve`)\n  setup        only install what the tests need\n  bundle       only build the browser bundle (static/pkg/)"
             );
             Err("unknown command".into())
         }
@@ -140,9 +143,23 @@ fn test(extra: &[String]) -> Result {
         ]),
     )?;
     step(
+        "cargo clippy (frontend, wasm32)",
+        cargo().args([
+            "clippy",
+            "-p",
+            "crossinstruct-frontend",
+            "--target",
+            WASM_TARGET,
+            "--",
+            "-D",
+            "warnings",
+        ]),
+    )?;
+    step(
         "core builds for wasm32",
         cargo().args(["build", "-p", "crossinstruct-core", "--target", WASM_TARGET]),
     )?;
+    bundle()?;
     step(
         "cargo test --workspace",
         cargo().args(["test", "--workspace"]).args(extra),
@@ -151,10 +168,93 @@ fn test(extra: &[String]) -> Result {
 
 fn run(extra: &[String]) -> Result {
     ensure_wasm_target()?;
+    bundle()?;
     step(
         "crossinstruct serve",
         cargo()
             .args(["run", "--release", "-p", "crossinstruct", "--", "serve"])
             .args(extra),
     )
+}
+
+/// Where cargo puts build output: `CARGO_TARGET_DIR` when set (CI sets one), else `<root>/target`.
+fn target_dir() -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(dir) if !dir.is_empty() => {
+            let dir = PathBuf::from(dir);
+            if dir.is_absolute() {
+                dir
+            } else {
+                root().join(dir)
+            }
+        }
+        _ => root().join("target"),
+    }
+}
+
+/// The newest modification time of any file under `path` (or of `path` itself).
+fn newest_mtime(path: &Path) -> Option<std::time::SystemTime> {
+    let meta = std::fs::metadata(path).ok()?;
+    if meta.is_file() {
+        return meta.modified().ok();
+    }
+    std::fs::read_dir(path)
+        .ok()?
+        .filter_map(|entry| entry.ok())
+        .filter_map(|entry| newest_mtime(&entry.path()))
+        .max()
+}
+
+/// Builds `crossinstruct-frontend` for wasm32 (release) and runs wasm-bindgen on it, writing the
+/// ES module bundle the UI loads to `static/pkg/`. No wasm-opt: Debian's binaryen miscompiles.
+fn bundle() -> Result {
+    let root = root();
+    let out_dir = root.join("static").join("pkg");
+    let bundle_wasm = out_dir.join("crossinstruct_frontend_bg.wasm");
+    let sources = [
+        root.join("frontend"),
+        root.join("core").join("src"),
+        root.join("core").join("Cargo.toml"),
+        root.join("Cargo.lock"),
+    ];
+    let newest_source = sources.iter().filter_map(|p| newest_mtime(p)).max();
+    if let (Some(built), Some(source)) = (newest_mtime(&bundle_wasm), newest_source)
+        && out_dir.join("crossinstruct_frontend.js").exists()
+        && built > source
+    {
+        eprintln!("\n==> browser bundle is up to date ({})", out_dir.display());
+        return Ok(());
+    }
+    step(
+        "build crossinstruct-frontend for wasm32",
+        cargo().args([
+            "build",
+            "-p",
+            "crossinstruct-frontend",
+            "--lib",
+            "--release",
+            "--target",
+            WASM_TARGET,
+            // Size matters more than speed for a download; these apply to this build only.
+            "--config",
+            "profile.release.package.crossinstruct-frontend.opt-level=\"s\"",
+        ]),
+    )?;
+    let input = target_dir()
+        .join(WASM_TARGET)
+        .join("release")
+        .join("crossinstruct_frontend.wasm");
+    eprintln!("\n==> wasm-bindgen {} -> {}", input.display(), out_dir.display());
+    let mut bindgen = wasm_bindgen_cli_support::Bindgen::new();
+    bindgen
+        .input_path(&input)
+        .web(true)
+        .map_err(|e| format!("wasm-bindgen: {e}"))?
+        // `init()` without arguments then finds the .wasm next to the generated .js.
+        .omit_default_module_path(false)
+        .typescript(false);
+    bindgen
+        .generate(&out_dir)
+        .map_err(|e| format!("wasm-bindgen: {e:#}"))?;
+    Ok(())
 }

@@ -1,0 +1,55 @@
+//! Canvas drawing shared by the pages: sketch strokes and labels (in image pixels, under the
+//! context's current transform).
+
+use crossinstruct_core::domain::{Stroke, StrokeKind, TextLabel};
+use web_sys::CanvasRenderingContext2d;
+
+use crate::document::{arrow_base, arrowhead};
+
+pub fn stroke(ctx: &CanvasRenderingContext2d, s: &Stroke, alpha: f64) {
+    let Some(first) = s.points.first() else {
+        return;
+    };
+    ctx.set_global_alpha(alpha);
+    let color = s.color.to_string();
+    ctx.set_stroke_style_str(&color);
+    ctx.set_line_width(s.width);
+    ctx.set_line_cap("round");
+    ctx.set_line_join("round");
+    ctx.begin_path();
+    ctx.move_to(first[0], first[1]);
+    for p in &s.points[1..] {
+        ctx.line_to(p[0], p[1]);
+    }
+    if s.kind == StrokeKind::Ellipse {
+        ctx.close_path();
+    }
+    ctx.stroke();
+    if s.kind == StrokeKind::Arrow
+        && let (Some(tip), Some(base)) = (s.points.last(), arrow_base(&s.points, s.width))
+        && let Some([l, r]) = arrowhead(base, *tip, s.width)
+    {
+        ctx.set_fill_style_str(&color);
+        ctx.begin_path();
+        ctx.move_to(tip[0], tip[1]);
+        ctx.line_to(l[0], l[1]);
+        ctx.line_to(r[0], r[1]);
+        ctx.close_path();
+        ctx.fill();
+    }
+    ctx.set_global_alpha(1.0);
+}
+
+pub fn label(ctx: &CanvasRenderingContext2d, t: &TextLabel, alpha: f64) {
+    ctx.set_global_alpha(alpha);
+    ctx.set_font(&format!("600 {}px system-ui, sans-serif", t.size));
+    ctx.set_text_baseline("alphabetic");
+    // A dark halo keeps labels readable on any image.
+    ctx.set_line_width((t.size / 6.0).max(2.0));
+    ctx.set_stroke_style_str("rgba(0,0,0,0.7)");
+    ctx.set_line_join("round");
+    let _ = ctx.stroke_text(&t.text, t.at[0], t.at[1]);
+    ctx.set_fill_style_str(&t.color.to_string());
+    let _ = ctx.fill_text(&t.text, t.at[0], t.at[1]);
+    ctx.set_global_alpha(1.0);
+}

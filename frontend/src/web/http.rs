@@ -1,0 +1,208 @@
+//! The API client: `fetch` with the bearer token (asked for once, kept in localStorage) and
+//! problem+json errors turned into the server's own sentence.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use wasm_bindgen::JsCast;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen_futures::JsFuture;
+use web_sys::{HtmlImageElement, Request, RequestInit, Response};
+
+use super::dom;
+use crate::api::Problem;
+
+const TOKEN_KEY: &str = "crossinstruct.api_token";
+
+/// A failed call: the HTTP status (0 when the network failed) and a sentence for a person.
+#[derive(Debug, Clone)]
+pub struct ApiError {
+    pub status: u16,
+    pub message: String,
+}
+
+impl std::fmt::Display for ApiError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+pub type ApiResult<T> = Result<T, ApiError>;
+
+fn network(e: JsValue) -> ApiError {
+    ApiError {
+        status: 0,
+        message: format!(
+            "could not reach the server ({})",
+            e.as_string()
+                .or_else(|| js_sys::JSON::stringify(&e).ok().and_then(|s| s.as_string()))
+                .unwrap_or_else(|| "network error".into())
+        ),
+    }
+}
+
+pub fn token() -> Option<String> {
+    dom::window()
+        .local_storage()
+        .ok()
+        .flatten()?
+        .get_item(TOKEN_KEY)
+        .ok()
+        .flatten()
+        .filter(|t| !t.is_empty())
+}
+
+pub fn set_token(token: &str) {
+    if let Some(storage) = dom::window().local_storage().ok().flatten() {
+        let _ = storage.set_item(TOKEN_KEY, token.trim());
+    }
+}
+
+/// The body of a request.
+pub enum Body<'a> {
+    None,
+    Json(String),
+    /// Raw bytes with their content type (an image upload).
+    Blob(&'a web_sys::Blob, String),
+}
+
+async fn send(method: &str, path: &str, body: Body<'_>) -> ApiResult<Response> {
+    let init = RequestInit::new();
+    init.set_method(method);
+    let headers = web_sys::Headers::new().map_err(network)?;
+    if let Some(t) = token() {
+        headers
+            .set("Authorization", &format!("Bearer {t}"))
+            .map_err(network)?;
+    }
+    match body {
+        Body::None => {}
+        Body::Json(s) => {
+            headers
+                .set("Content-Type", "application/json")
+                .map_err(network)?;
+            init.set_body(&JsValue::from_str(&s));
+        }
+        Body::Blob(blob, content_type) => {
+            headers.set("Content-Type", &content_type).map_err(network)?;
+            init.set_body(blob);
+        }
+    }
+    init.set_headers(&headers);
+    let request = Request::new_with_str_and_init(path, &init).map_err(network)?;
+    let response: Response = JsFuture::from(dom::window().fetch_with_request(&request))
+        .await
+        .map_err(network)?
+        .dyn_into()
+        .map_err(network)?;
+    if response.ok() {
+        return Ok(response);
+    }
+    let status = response.status();
+    let text = text_of(&response).await.unwrap_or_default();
+    let problem: Problem = serde_json::from_str(&text).unwrap_or(Problem {
+        status,
+        ..Problem::default()
+    });
+    if status == 401 {
+        ask_for_token();
+    }
+    Err(ApiError {
+        status,
+        message: problem.message(),
+    })
+}
+
+async fn text_of(response: &Response) -> ApiResult<String> {
+    let promise = response.text().map_err(network)?;
+    Ok(JsFuture::from(promise)
+        .await
+        .map_err(network)?
+        .as_string()
+        .unwrap_or_default())
+}
+
+/// Calls the API and returns the body text.
+pub async fn call(method: &str, path: &str, body: Body<'_>) -> ApiResult<String> {
+    let response = send(method, path, body).await?;
+    text_of(&response).await
+}
+
+fn parse<T: DeserializeOwned>(text: &str) -> ApiResult<T> {
+    serde_json::from_str(text).map_err(|e| ApiError {
+        status: 0,
+        message: format!("the server's answer was not understood: {e}"),
+    })
+}
+
+pub async fn get<T: DeserializeOwned>(path: &str) -> ApiResult<T> {
+    parse(&call("GET", path, Body::None).await?)
+}
+
+pub async fn post<T: DeserializeOwned, B: Serialize>(path: &str, body: &B) -> ApiResult<T> {
+    let json = serde_json::to_string(body).map_err(|e| ApiError {
+        status: 0,
+        message: e.to_string(),
+    })?;
+    parse(&call("POST", path, Body::Json(json)).await?)
+}
+
+pub async fn put<T: DeserializeOwned, B: Serialize>(path: &str, body: &B) -> ApiResult<T> {
+    let json = serde_json::to_string(body).map_err(|e| ApiError {
+        status: 0,
+        message: e.to_string(),
+    })?;
+    parse(&call("PUT", path, Body::Json(json)).await?)
+}
+
+pub async fn upload_image(file: &web_sys::File) -> ApiResult<crate::api::Image> {
+    let kind = match file.type_().as_str() {
+        "" => "image/png".to_string(),
+        t => t.to_string(),
+    };
+    parse(&call("POST", "/api/images", Body::Blob(file, kind)).await?)
+}
+
+thread_local! {
+    static IMAGES: RefCell<HashMap<String, HtmlImageElement>> = RefCell::new(HashMap::new());
+}
+
+/// A stored image, loaded into an `<img>` (fetched with the token, shown from a blob URL, so it
+/// works when the API needs authorisation). Cached for the page's lifetime.
+pub async fn image(id: &str) -> ApiResult<HtmlImageElement> {
+    if let Some(img) = IMAGES.with(|m| m.borrow().get(id).cloned()) {
+        return Ok(img);
+    }
+    let response = send("GET", &format!("/api/images/{id}"), Body::None).await?;
+    let blob: web_sys::Blob = JsFuture::from(response.blob().map_err(network)?)
+        .await
+        .map_err(network)?
+        .dyn_into()
+        .map_err(network)?;
+    let url = web_sys::Url::create_object_url_with_blob(&blob).map_err(network)?;
+    let img = HtmlImageElement::new().map_err(network)?;
+    let loaded = js_sys::Promise::new(&mut |resolve, reject| {
+        img.set_onload(Some(&resolve));
+        img.set_onerror(Some(&reject));
+    });
+    img.set_src(&url);
+    JsFuture::from(loaded).await.map_err(|_| ApiError {
+        status: 0,
+        message: format!("image {id} could not be decoded"),
+    })?;
+    img.set_onload(None);
+    img.set_onerror(None);
+    IMAGES.with(|m| m.borrow_mut().insert(id.to_string(), img.clone()));
+    Ok(img)
+}
+
+/// Opens the token dialog (once per 401 burst); saving it reloads the current page's data.
+pub fn ask_for_token() {
+    if let Some(dialog) = dom::by_id::<web_sys::HtmlDialogElement>("token-dialog")
+        && !dialog.open()
+    {
+        let _ = dialog.show_modal();
+    }
+}

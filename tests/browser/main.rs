@@ -1,0 +1,658 @@
+//! Browser tests of the web UI: the real server (port 0, fresh data directory) driven through
+//! headless Debian Chromium with chromedriver and fantoccini. Real pointer and key events draw
+//! in the editor; jobs run on the fixture scene with the built-in planner. Screenshots go to
+//! `target/screenshots/` so anyone can see what a user sees.
+//!
+//! Needs the WASM bundle in `static/pkg/` (`cargo xtask test` and `cargo xtask bundle` build it)
+//! and `/usr/bin/chromium` + `/usr/bin/chromedriver` (`cargo xtask setup` installs them).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fantoccini::actions::{
+    InputSource, KeyAction, KeyActions, MOUSE_BUTTON_LEFT, MouseActions, PointerAction,
+};
+use fantoccini::key::Key;
+use fantoccini::{Client, ClientBuilder, Locator};
+use serde_json::{Value, json};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+fn fixtures() -> PathBuf {
+    root().join("../shared/fixtures/metaworld/coffee-push-v3")
+}
+
+/// Browser sessions are heavy on a small machine: one test at a time.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+struct Harness {
+    base: String,
+    http: reqwest::Client,
+    browser: Client,
+    _server: Killed,
+    _driver: Killed,
+    _dir: tempfile::TempDir,
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+fn start_server(dir: &Path) -> (Killed, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_crossinstruct"))
+        .arg("serve")
+        .arg("--addr")
+        .arg("127.0.0.1:0")
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .env_remove("CROSSINSTRUCT_API_TOKEN")
+        .env("CROSSINSTRUCT_STATIC_DIR", root().join("static"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(
+            std::fs::File::create(dir.join("server.log")).expect("log file"),
+        ))
+        .spawn()
+        .expect("start crossinstruct");
+    let stdout = child.stdout.take().expect("stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if let Some(url) = line.strip_prefix("listening on ") {
+                let _ = tx.send(url.trim().to_string());
+            }
+        }
+    });
+    let base = rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the server printed its URL");
+    (Killed(child), base)
+}
+
+async fn start() -> Harness {
+    let bundle = root().join("static/pkg/crossinstruct_frontend_bg.wasm");
+    assert!(
+        bundle.exists(),
+        "no WASM bundle at {}: run `cargo xtask bundle` (cargo xtask test does)",
+        bundle.display()
+    );
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (server, base) = start_server(dir.path());
+    let port = free_port();
+    let driver = Command::new("/usr/bin/chromedriver")
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start chromedriver (apt-get install chromium-driver)");
+    let driver = Killed(driver);
+    let profile = dir.path().join("chromium-profile");
+    let caps: serde_json::Map<String, Value> = serde_json::from_value(json!({
+        "browserName": "chrome",
+        "goog:chromeOptions": {
+            "binary": "/usr/bin/chromium",
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--disable-quic", "--no-first-run", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync", "--window-size=1280,800",
+                format!("--user-data-dir={}", profile.display()),
+            ]
+        }
+    }))
+    .expect("capabilities");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let browser = loop {
+        let attempt = ClientBuilder::rustls()
+            .expect("rustls")
+            .capabilities(caps.clone())
+            .connect(&format!("http://127.0.0.1:{port}"))
+            .await;
+        match attempt {
+            Ok(c) => break c,
+            Err(e) if Instant::now() < deadline => {
+                let _ = e;
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Err(e) => panic!("could not start a browser session: {e}"),
+        }
+    };
+    Harness {
+        base,
+        http: reqwest::Client::new(),
+        browser,
+        _server: server,
+        _driver: driver,
+        _dir: dir,
+    }
+}
+
+impl Harness {
+    fn url(&self, path: &str) -> String {
+        format!("{}{}", self.base, path)
+    }
+
+    async fn api(&self, method: reqwest::Method, path: &str, body: Option<Value>) -> (u16, Value) {
+        let mut rb = self.http.request(method, self.url(path));
+        if let Some(b) = body {
+            rb = rb.json(&b);
+        }
+        let r = rb.send().await.expect("api call");
+        let status = r.status().as_u16();
+        let text = r.text().await.unwrap_or_default();
+        (status, serde_json::from_str(&text).unwrap_or(Value::Null))
+    }
+
+    async fn upload(&self, path: &Path) -> Value {
+        let bytes = std::fs::read(path).expect("fixture image");
+        let r = self
+            .http
+            .post(self.url("/api/images"))
+            .header("content-type", "image/png")
+            .body(bytes)
+            .send()
+            .await
+            .expect("upload");
+        assert_eq!(r.status().as_u16(), 201, "image upload");
+        r.json().await.expect("image json")
+    }
+
+    /// The fixture scene and demo instruction, created through the API.
+    async fn fixture_scene_and_instruction(&self) -> (String, String) {
+        let seed = fixtures().join("seed101");
+        let mut scene: Value = serde_json::from_str(
+            &std::fs::read_to_string(seed.join("scene.json")).expect("scene.json"),
+        )
+        .expect("scene json");
+        if let Some(views) = scene["views"].as_array_mut() {
+            for view in views {
+                let file = view["image"].as_str().expect("image name").to_string();
+                let image = self.upload(&seed.join(file)).await;
+                let obj = view.as_object_mut().expect("view");
+                obj.remove("image");
+                obj.insert("image_id".into(), image["id"].clone());
+            }
+        }
+        let (status, scene) = self
+            .api(reqwest::Method::POST, "/api/scenes", Some(scene))
+            .await;
+        assert_eq!(status, 201, "scene: {scene}");
+        let demo = fixtures().join("demo");
+        let mut ins: Value = serde_json::from_str(
+            &std::fs::read_to_string(demo.join("instruction.json")).expect("instruction.json"),
+        )
+        .expect("instruction json");
+        let image = self.upload(&demo.join("instruction.png")).await;
+        let obj = ins.as_object_mut().expect("instruction");
+        obj.remove("image");
+        obj.insert("image_id".into(), image["id"].clone());
+        let (status, ins) = self
+            .api(reqwest::Method::POST, "/api/instructions", Some(ins))
+            .await;
+        assert_eq!(status, 201, "instruction: {ins}");
+        (
+            scene["id"].as_str().expect("scene id").to_string(),
+            ins["id"].as_str().expect("instruction id").to_string(),
+        )
+    }
+
+    async fn open(&self, hash: &str) {
+        self.browser
+            .goto(&self.url(&format!("/{hash}")))
+            .await
+            .expect("goto");
+        self.wait_js("return document.body.dataset.ready === 'true'", 30)
+            .await;
+    }
+
+    async fn js(&self, script: &str) -> Value {
+        self.browser
+            .execute(script, vec![])
+            .await
+            .unwrap_or_else(|e| panic!("script {script:?}: {e}"))
+    }
+
+    /// Waits until `script` returns true.
+    async fn wait_js(&self, script: &str, seconds: u64) {
+        let deadline = Instant::now() + Duration::from_secs(seconds);
+        loop {
+            if self.js(script).await == Value::Bool(true) {
+                return;
+            }
+            if Instant::now() > deadline {
+                let status = self
+                    .js("return document.getElementById('status')?.textContent || ''")
+                    .await;
+                panic!("timed out waiting for {script:?}; status line: {status}");
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    async fn attr(&self, id: &str, name: &str) -> String {
+        self.js(&format!(
+            "return document.getElementById('{id}')?.getAttribute('{name}') || ''"
+        ))
+        .await
+        .as_str()
+        .unwrap_or_default()
+        .to_string()
+    }
+
+    async fn click(&self, css: &str) {
+        self.browser
+            .find(Locator::Css(css))
+            .await
+            .unwrap_or_else(|e| panic!("find {css}: {e}"))
+            .click()
+            .await
+            .unwrap_or_else(|e| panic!("click {css}: {e}"));
+    }
+
+    /// A real pointer drag on the editor canvas, between offsets from its centre.
+    async fn drag_on_canvas(&self, from: (f64, f64), to: (f64, f64)) {
+        let canvas = self
+            .browser
+            .find(Locator::Id("editor-canvas"))
+            .await
+            .expect("canvas");
+        let mut mouse = MouseActions::new("mouse".into())
+            .then(PointerAction::MoveToElement {
+                element: canvas,
+                duration: None,
+                x: from.0,
+                y: from.1,
+            })
+            .then(PointerAction::Down {
+                button: MOUSE_BUTTON_LEFT,
+            });
+        let steps = 12;
+        for _ in 0..steps {
+            mouse = mouse.then(PointerAction::MoveBy {
+                duration: Some(Duration::from_millis(10)),
+                x: ((to.0 - from.0) / f64::from(steps)).round(),
+                y: ((to.1 - from.1) / f64::from(steps)).round(),
+            });
+        }
+        mouse = mouse.then(PointerAction::Up {
+            button: MOUSE_BUTTON_LEFT,
+        });
+        self.browser.perform_actions(mouse).await.expect("drag");
+    }
+
+    async fn click_on_canvas(&self, at: (f64, f64)) {
+        let canvas = self
+            .browser
+            .find(Locator::Id("editor-canvas"))
+            .await
+            .expect("canvas");
+        let mouse = MouseActions::new("mouse".into())
+            .then(PointerAction::MoveToElement {
+                element: canvas,
+                duration: None,
+                x: at.0,
+                y: at.1,
+            })
+            .then(PointerAction::Down {
+                button: MOUSE_BUTTON_LEFT,
+            })
+            .then(PointerAction::Up {
+                button: MOUSE_BUTTON_LEFT,
+            });
+        self.browser.perform_actions(mouse).await.expect("click");
+    }
+
+    async fn keys(&self, chord: &[char]) {
+        let mut k = KeyActions::new("keyboard".into());
+        for c in chord {
+            k = k.then(KeyAction::Down { value: *c });
+        }
+        for c in chord.iter().rev() {
+            k = k.then(KeyAction::Up { value: *c });
+        }
+        self.browser.perform_actions(k).await.expect("keys");
+    }
+
+    async fn screenshot(&self, name: &str) {
+        let dir = root().join("target/screenshots");
+        std::fs::create_dir_all(&dir).expect("screenshot dir");
+        let png = self.browser.screenshot().await.expect("screenshot");
+        std::fs::write(dir.join(name), png).expect("write screenshot");
+    }
+}
+
+/// Counts pixels of a canvas within `tolerance` of an RGB colour.
+async fn count_colour(h: &Harness, canvas_id: &str, rgb: [u8; 3], tolerance: u8) -> u64 {
+    let script = format!(
+        "const c = document.getElementById('{canvas_id}'); if (!c) return -1;
+         const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data; let n = 0;
+         for (let i = 0; i < d.length; i += 4) {{
+           if (Math.abs(d[i] - {r}) <= {t} && Math.abs(d[i+1] - {g}) <= {t} && Math.abs(d[i+2] - {b}) <= {t}) n++;
+         }} return n;",
+        r = rgb[0],
+        g = rgb[1],
+        b = rgb[2],
+        t = tolerance
+    );
+    h.js(&script).await.as_i64().unwrap_or(-1).max(0) as u64
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
+    let _serial = SERIAL.lock().await;
+    let h = start().await;
+    let image = h.upload(&fixtures().join("demo/instruction.png")).await;
+    h.open("#/editor").await;
+    h.click("#new-instruction").await;
+    h.wait_js("return !!document.querySelector('#image-grid [data-image-id]')", 20)
+        .await;
+    h.click(&format!("#image-grid [data-image-id='{}']", image["id"].as_str().expect("id")))
+        .await;
+    h.wait_js("return document.getElementById('editor-empty').hidden", 10)
+        .await;
+
+    // Arrow with the A shortcut, label with the T tool: real pointer and key events.
+    h.keys(&['a']).await;
+    assert_eq!(h.attr("editor-canvas", "data-tool").await, "arrow");
+    h.drag_on_canvas((-120.0, 40.0), (60.0, -30.0)).await;
+    h.wait_js("return document.getElementById('editor-canvas').dataset.strokes === '1'", 5)
+        .await;
+    h.click("#tool-text").await;
+    h.click_on_canvas((-60.0, -100.0)).await;
+    h.wait_js("return !document.getElementById('text-input').hidden", 5)
+        .await;
+    let input = h
+        .browser
+        .find(Locator::Id("text-input"))
+        .await
+        .expect("text field");
+    input
+        .send_keys(&format!("push the mug{}", char::from(Key::Enter)))
+        .await
+        .expect("type");
+    h.wait_js("return document.getElementById('editor-canvas').dataset.texts === '1'", 5)
+        .await;
+
+    // Undo removes the label, redo brings it back (Ctrl+Z, Ctrl+Shift+Z).
+    let ctrl = char::from(Key::Control);
+    let shift = char::from(Key::Shift);
+    h.click_on_canvas((200.0, 200.0)).await; // focus the canvas (the text tool opens a field…)
+    h.keys(&[char::from(Key::Escape)]).await;
+    h.js("document.getElementById('editor-canvas').focus(); return true").await;
+    h.wait_js("return document.getElementById('text-input').hidden", 5)
+        .await;
+    h.keys(&[ctrl, 'z']).await;
+    h.wait_js("return document.getElementById('editor-canvas').dataset.texts === '0'", 5)
+        .await;
+    assert_eq!(h.attr("editor-canvas", "data-strokes").await, "1");
+    h.keys(&[ctrl, shift, 'z']).await;
+    h.wait_js("return document.getElementById('editor-canvas').dataset.texts === '1'", 5)
+        .await;
+
+    // Save; the API has exactly what was drawn.
+    h.js("const t = document.getElementById('instruction-title'); t.value = 'Push the mug right'; return true")
+        .await;
+    h.click("#save").await;
+    h.wait_js("return location.hash.startsWith('#/editor/')", 10).await;
+    let (status, list) = h
+        .api(reqwest::Method::GET, "/api/instructions", None)
+        .await;
+    assert_eq!(status, 200);
+    let items = list["items"].as_array().expect("items");
+    assert_eq!(items.len(), 1, "{list}");
+    let ins = &items[0];
+    assert_eq!(ins["title"], "Push the mug right");
+    assert_eq!(ins["strokes"].as_array().map(Vec::len), Some(1));
+    assert_eq!(ins["strokes"][0]["kind"], "arrow");
+    let points = ins["strokes"][0]["points"].as_array().expect("points");
+    assert!(points.len() >= 2, "{points:?}");
+    // The arrow went right and up on screen, so in the image too.
+    let (first, last) = (&points[0], &points[points.len() - 1]);
+    assert!(last[0].as_f64() > first[0].as_f64() && last[1].as_f64() < first[1].as_f64());
+    assert_eq!(ins["texts"][0]["text"], "push the mug");
+    h.wait_js("return document.getElementById('editor-dirty').textContent === ''", 5)
+        .await;
+    h.screenshot("editor.png").await;
+
+    // Reload: the instruction comes back from the server.
+    h.browser.refresh().await.expect("reload");
+    h.wait_js("return document.body.dataset.ready === 'true'", 30).await;
+    h.wait_js(
+        "const c = document.getElementById('editor-canvas'); return c.dataset.strokes === '1' && c.dataset.texts === '1'",
+        15,
+    )
+    .await;
+    h.wait_js(
+        "return !!document.querySelector('#instruction-list a.current') || document.querySelectorAll('#instruction-list a').length === 1",
+        10,
+    )
+    .await;
+
+    // Tablet size still shows the whole toolbar and canvas.
+    h.browser.set_window_size(1024, 768).await.expect("resize");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let fits = h
+        .js("const s = document.getElementById('save').getBoundingClientRect(); return s.right <= window.innerWidth && s.bottom <= window.innerHeight")
+        .await;
+    assert_eq!(fits, Value::Bool(true), "the Save button is on screen at 1024×768");
+    h.screenshot("editor-1024x768.png").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
+    let _serial = SERIAL.lock().await;
+    let h = start().await;
+    let (scene_id, _instruction_id) = h.fixture_scene_and_instruction().await;
+    // Two clicks: the Jobs page preselects the newest instruction and scene; press Plan.
+    h.open("#/jobs").await;
+    h.wait_js(
+        &format!("return document.getElementById('job-scene').value === '{scene_id}' && !!document.querySelector('#job-instructions input:checked')"),
+        15,
+    )
+    .await;
+    h.click("#job-submit").await;
+    h.wait_js("return location.hash.startsWith('#/jobs/')", 10).await;
+    let job_id = h
+        .js("return location.hash.split('/')[2]")
+        .await
+        .as_str()
+        .expect("job id")
+        .to_string();
+
+    // Watch the stages until the job ends, remembering every state shown.
+    let mut seen = std::collections::BTreeSet::new();
+    let deadline = Instant::now() + Duration::from_secs(240);
+    let status = loop {
+        let states = h
+            .js("return Array.from(document.querySelectorAll('#review-stages li')).map(l => l.dataset.stage + ':' + l.dataset.state)")
+            .await;
+        for s in states.as_array().into_iter().flatten() {
+            seen.insert(s.as_str().unwrap_or_default().to_string());
+        }
+        let status = h.attr("page-review", "data-status").await;
+        if matches!(status.as_str(), "succeeded" | "failed" | "cancelled") {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "job still {status}; seen {seen:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(
+        seen.iter().any(|s| s.starts_with("reasoning:")),
+        "stages are listed: {seen:?}"
+    );
+    let (_, job) = h
+        .api(reqwest::Method::GET, &format!("/api/jobs/{job_id}"), None)
+        .await;
+    assert_eq!(job["status"].as_str(), Some(status.as_str()));
+    if status != "succeeded" {
+        // The page says why, in the server's words.
+        let shown = h
+            .js("return document.getElementById('review-error').textContent")
+            .await;
+        let error = job["error"].as_str().unwrap_or_default();
+        h.screenshot("review.png").await;
+        assert!(
+            shown.as_str().unwrap_or_default().contains(error),
+            "shown {shown} vs error {error}"
+        );
+        panic!("the built-in planner failed on the fixture scene: {error}");
+    }
+    assert!(
+        seen.iter().all(|s| s.ends_with(":done")) || seen.len() > 5,
+        "progress went through states: {seen:?}"
+    );
+
+    // The plan is drawn in every view and in 3D.
+    h.wait_js("return !document.getElementById('plan-section').hidden", 20)
+        .await;
+    h.wait_js("return document.querySelectorAll('#plan-views canvas').length === 2", 10)
+        .await;
+    h.wait_js(
+        "return Array.from(document.querySelectorAll('#plan-views canvas')).every(c => +c.dataset.trajectory > 0)",
+        10,
+    )
+    .await;
+    for view in 0..2 {
+        let id = format!("plan-view-{view}");
+        let keypoints: u32 = h.attr(&id, "data-keypoints").await.parse().unwrap_or(0);
+        assert!(keypoints > 0, "view {view} shows keypoints");
+        let trajectory_pixels = count_colour(&h, &id, [0x00, 0xe5, 0xff], 12).await;
+        let keypoint_pixels = count_colour(&h, &id, [0xff, 0x17, 0x44], 12).await;
+        assert!(trajectory_pixels > 50, "view {view}: {trajectory_pixels} trajectory pixels");
+        assert!(keypoint_pixels > 10, "view {view}: {keypoint_pixels} keypoint pixels");
+    }
+    let drawn: u32 = h.attr("plan-3d", "data-drawn").await.parse().unwrap_or(0);
+    assert!(drawn > 1, "3D view draws the waypoints ({drawn})");
+    let path_pixels = count_colour(&h, "plan-3d", [0xff, 0xd5, 0x4f], 10).await;
+    assert!(path_pixels > 30, "3D path pixels: {path_pixels}");
+
+    // The time slider moves the highlight in every view at once.
+    let before = h.js("return document.getElementById('plan-view-0').toDataURL()").await;
+    h.js("const s = document.getElementById('time-slider'); s.value = String(Math.floor(s.max / 2)); s.dispatchEvent(new Event('input')); return true").await;
+    let after = h.js("return document.getElementById('plan-view-0').toDataURL()").await;
+    assert_ne!(before, after, "the highlighted step moved");
+    assert!(
+        h.js("return document.getElementById('time-label').textContent").await.as_str().unwrap_or_default().starts_with("step "),
+    );
+    h.screenshot("review.png").await;
+
+    // Approve with a comment.
+    h.js("document.getElementById('decision').value = 'approve'; document.getElementById('reviewer').value = 'Ana'; document.getElementById('comment').value = 'Looks right'; return true").await;
+    h.click("#review-submit").await;
+    h.wait_js("return document.getElementById('review-form-message').textContent !== ''", 10)
+        .await;
+    let (status, reviews) = h
+        .api(reqwest::Method::GET, &format!("/api/jobs/{job_id}/reviews"), None)
+        .await;
+    if status == 404 || status == 405 {
+        let shown = h.js("return document.getElementById('review-form-message').textContent").await;
+        assert!(
+            shown.as_str().unwrap_or_default().contains("does not record reviews"),
+            "{shown}"
+        );
+        eprintln!("note: the server has no reviews endpoint yet; the form reported it");
+    } else {
+        assert_eq!(status, 200, "{reviews}");
+        let text = reviews.to_string();
+        assert!(text.contains("approve") && text.contains("Looks right"), "{text}");
+        h.wait_js("return document.getElementById('review-history').dataset.count === '1'", 10)
+            .await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
+    let _serial = SERIAL.lock().await;
+    let h = start().await;
+    h.open("#/scenes").await;
+    let good = {
+        let scene: Value = serde_json::from_str(
+            &std::fs::read_to_string(fixtures().join("seed101/scene.json")).expect("scene"),
+        )
+        .expect("json");
+        scene["views"][0]["camera"].clone()
+    };
+    let mut bad = good.clone();
+    bad["fx"] = json!(-5.0);
+    for (i, cal) in [&good, &bad].iter().enumerate() {
+        let image = fixtures().join(format!("seed101/view{i}.png"));
+        h.browser
+            .find(Locator::Id(&format!("scene-image-{i}")))
+            .await
+            .expect("file input")
+            .send_keys(&image.display().to_string())
+            .await
+            .expect("choose file");
+        h.wait_js(
+            &format!("return document.getElementById('scene-image-state-{i}').textContent.includes('uploaded')"),
+            15,
+        )
+        .await;
+        let ta = h
+            .browser
+            .find(Locator::Id(&format!("scene-calibration-{i}")))
+            .await
+            .expect("textarea");
+        ta.send_keys(&cal.to_string()).await.expect("paste");
+    }
+    // Checked right away with core's camera model…
+    h.wait_js(
+        "return document.getElementById('scene-calibration-check-1').textContent.includes('fx')",
+        5,
+    )
+    .await;
+    assert!(
+        h.js("return document.getElementById('scene-calibration-check-0').textContent").await.as_str().unwrap_or_default().starts_with('✓')
+    );
+    let cameras = h.attr("scene-3d", "data-cameras").await;
+    assert_eq!(cameras, "1", "the valid camera is drawn");
+    // …and the server's own message is shown when creating.
+    h.js("document.getElementById('scene-name').value = 'bench'; return true").await;
+    h.click("#scene-form button[type=submit]").await;
+    h.wait_js(
+        "return document.getElementById('scene-form-message').textContent.startsWith('Not created')",
+        10,
+    )
+    .await;
+    let message = h
+        .js("return document.getElementById('scene-form-message').textContent")
+        .await;
+    assert!(message.as_str().unwrap_or_default().contains("views[1]"), "{message}");
+    let (_, scenes) = h.api(reqwest::Method::GET, "/api/scenes", None).await;
+    assert_eq!(scenes["items"].as_array().map(Vec::len), Some(0));
+}
+
+/// Not a pass/fail figure (tests check behaviour, not time): prints the editor's frame time
+/// with 2,000 strokes on screen, and checks the benchmark really drew them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn editor_frame_time_with_2000_strokes() {
+    let _serial = SERIAL.lock().await;
+    let h = start().await;
+    h.open("#/editor").await;
+    let ms = h
+        .js("return window.crossinstruct.bench_editor_frame(2000, 30)")
+        .await
+        .as_f64()
+        .expect("a number");
+    assert_eq!(h.attr("editor-canvas", "data-strokes").await, "2000");
+    assert!(ms.is_finite() && ms > 0.0, "{ms}");
+    eprintln!("editor frame time with 2000 strokes: {ms:.2} ms (mean of 30 redraws, 1280×800)");
+    h.screenshot("editor-2000-strokes.png").await;
+}
