@@ -218,7 +218,10 @@ mod tests {
     fn stage_states_follow_the_job() {
         let stages = ["reasoning", "pointing", "drawing"];
         use StageState::*;
-        assert_eq!(stage_states(&stages, "queued", None), [Waiting, Waiting, Waiting]);
+        assert_eq!(
+            stage_states(&stages, "queued", None),
+            [Waiting, Waiting, Waiting]
+        );
         assert_eq!(
             stage_states(&stages, "running", Some("pointing")),
             [Done, Running, Waiting]
@@ -227,7 +230,10 @@ mod tests {
             stage_states(&stages, "failed", Some("drawing")),
             [Done, Done, Failed]
         );
-        assert_eq!(stage_states(&stages, "succeeded", Some("drawing")), [Done, Done, Done]);
+        assert_eq!(
+            stage_states(&stages, "succeeded", Some("drawing")),
+            [Done, Done, Done]
+        );
     }
 
     #[test]

@@ -422,11 +422,7 @@ pub fn distance_to_polyline(p: [f64; 2], points: &[[f64; 2]], closed: bool) -> f
                 .map(|w| distance_to_segment(p, w[0], w[1]))
                 .fold(f64::INFINITY, f64::min);
             if closed {
-                open.min(distance_to_segment(
-                    p,
-                    points[points.len() - 1],
-                    points[0],
-                ))
+                open.min(distance_to_segment(p, points[points.len() - 1], points[0]))
             } else {
                 open
             }
@@ -950,7 +946,11 @@ mod tests {
         assert_eq!(s.len(), 4);
         assert_eq!(s[0].points.len(), 11, "freehand keeps its samples");
         assert_eq!(s[1].points.first(), Some(&[100.0, 100.0]));
-        assert_eq!(s[1].points.last(), Some(&[200.0, 150.0]), "arrow ends at the tip");
+        assert_eq!(
+            s[1].points.last(),
+            Some(&[200.0, 150.0]),
+            "arrow ends at the tip"
+        );
         assert_eq!(s[2].points, vec![[100.0, 100.0], [200.0, 150.0]]);
         assert_eq!(s[3].points.len(), ELLIPSE_SAMPLES);
         // The outline touches the box's sides: centre (150, 125), radii 50 and 25.
@@ -1073,7 +1073,11 @@ mod tests {
         assert_eq!(doc.hit([50.0, 51.0], 1.0), Some(Item::Stroke(1)));
         assert_eq!(doc.hit([50.0, 47.0], 1.0), Some(Item::Stroke(0)));
         assert_eq!(doc.hit([50.0, 60.0], 1.0), None);
-        assert_eq!(doc.hit([110.0, 50.0], 1.0), None, "past the end of the line");
+        assert_eq!(
+            doc.hit([110.0, 50.0], 1.0),
+            None,
+            "past the end of the line"
+        );
         doc.apply(Edit::AddText(TextLabel {
             text: "here".into(),
             at: [40.0, 55.0],

@@ -203,7 +203,8 @@ pub struct Frustum {
 /// `length`, placed at `origin`.
 pub fn triad(origin: [f64; 3], q: [f64; 4], length: f64) -> Option<[[f64; 3]; 3]> {
     let quat = Quaternion::new(q[3], q[0], q[1], q[2]);
-    if !(quat.norm() > 1e-9) {
+    // NaN components fail this test too.
+    if quat.norm().is_nan() || quat.norm() <= 1e-9 {
         return None;
     }
     let rot = UnitQuaternion::from_quaternion(quat);
@@ -244,7 +245,10 @@ mod tests {
         let above = o.project([0.5, 0.2, 0.3], 400.0, 300.0).expect("in front");
         assert!(above.y < c.y, "z up is up on the canvas");
         let behind = o.eye() * 2.0 - Vector3::from(o.target);
-        assert!(o.project([behind.x, behind.y, behind.z], 400.0, 300.0).is_none());
+        assert!(
+            o.project([behind.x, behind.y, behind.z], 400.0, 300.0)
+                .is_none()
+        );
     }
 
     #[test]
@@ -253,7 +257,10 @@ mod tests {
         let o = Orbit::framing(&pts);
         for p in pts {
             let q = o.project(p, 300.0, 300.0).expect("in front");
-            assert!((0.0..=300.0).contains(&q.x) && (0.0..=300.0).contains(&q.y), "{q:?}");
+            assert!(
+                (0.0..=300.0).contains(&q.x) && (0.0..=300.0).contains(&q.y),
+                "{q:?}"
+            );
         }
     }
 
@@ -266,10 +273,15 @@ mod tests {
             [0.0, sigma * sigma, 0.0],
             [0.0, 0.0, sigma * sigma],
         ];
-        let e = o.ellipse(o.target, cov, 2.0, 400.0, 400.0).expect("ellipse");
+        let e = o
+            .ellipse(o.target, cov, 2.0, 400.0, 400.0)
+            .expect("ellipse");
         let f = 200.0 / (o.fov / 2.0).tan();
         let expected = 2.0 * sigma * f / o.distance;
-        assert!((e.semi_major - expected).abs() < 1e-9, "{e:?} vs {expected}");
+        assert!(
+            (e.semi_major - expected).abs() < 1e-9,
+            "{e:?} vs {expected}"
+        );
         assert!((e.semi_minor - expected).abs() < 1e-9);
         assert!((e.centre[0] - 200.0).abs() < 1e-9);
     }
@@ -306,7 +318,11 @@ mod tests {
         let cam = Camera::from_calibration(&calibration).expect("camera");
         let f = frustum(&cam, 640.0, 480.0, 0.5).expect("frustum");
         assert_eq!(f.centre, [0.1, 0.2, 0.3]);
-        for (c, px) in f.corners.iter().zip([[0.0, 0.0], [639.0, 0.0], [639.0, 479.0], [0.0, 479.0]]) {
+        for (c, px) in
+            f.corners
+                .iter()
+                .zip([[0.0, 0.0], [639.0, 0.0], [639.0, 479.0], [0.0, 479.0]])
+        {
             assert!((c[2] - 0.8).abs() < 1e-9, "depth along +z");
             let back = cam.project(&Point3::from(*c)).expect("projects");
             assert!((back.x - px[0]).abs() < 1e-6 && (back.y - px[1]).abs() < 1e-6);

@@ -361,10 +361,16 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     let image = h.upload(&fixtures().join("demo/instruction.png")).await;
     h.open("#/editor").await;
     h.click("#new-instruction").await;
-    h.wait_js("return !!document.querySelector('#image-grid [data-image-id]')", 20)
-        .await;
-    h.click(&format!("#image-grid [data-image-id='{}']", image["id"].as_str().expect("id")))
-        .await;
+    h.wait_js(
+        "return !!document.querySelector('#image-grid [data-image-id]')",
+        20,
+    )
+    .await;
+    h.click(&format!(
+        "#image-grid [data-image-id='{}']",
+        image["id"].as_str().expect("id")
+    ))
+    .await;
     h.wait_js("return document.getElementById('editor-empty').hidden", 10)
         .await;
 
@@ -372,8 +378,11 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     h.keys(&['a']).await;
     assert_eq!(h.attr("editor-canvas", "data-tool").await, "arrow");
     h.drag_on_canvas((-120.0, 40.0), (60.0, -30.0)).await;
-    h.wait_js("return document.getElementById('editor-canvas').dataset.strokes === '1'", 5)
-        .await;
+    h.wait_js(
+        "return document.getElementById('editor-canvas').dataset.strokes === '1'",
+        5,
+    )
+    .await;
     h.click("#tool-text").await;
     h.click_on_canvas((-60.0, -100.0)).await;
     h.wait_js("return !document.getElementById('text-input').hidden", 5)
@@ -387,33 +396,42 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
         .send_keys(&format!("push the mug{}", char::from(Key::Enter)))
         .await
         .expect("type");
-    h.wait_js("return document.getElementById('editor-canvas').dataset.texts === '1'", 5)
-        .await;
+    h.wait_js(
+        "return document.getElementById('editor-canvas').dataset.texts === '1'",
+        5,
+    )
+    .await;
 
     // Undo removes the label, redo brings it back (Ctrl+Z, Ctrl+Shift+Z).
     let ctrl = char::from(Key::Control);
     let shift = char::from(Key::Shift);
     h.click_on_canvas((200.0, 200.0)).await; // focus the canvas (the text tool opens a field…)
     h.keys(&[char::from(Key::Escape)]).await;
-    h.js("document.getElementById('editor-canvas').focus(); return true").await;
+    h.js("document.getElementById('editor-canvas').focus(); return true")
+        .await;
     h.wait_js("return document.getElementById('text-input').hidden", 5)
         .await;
     h.keys(&[ctrl, 'z']).await;
-    h.wait_js("return document.getElementById('editor-canvas').dataset.texts === '0'", 5)
-        .await;
+    h.wait_js(
+        "return document.getElementById('editor-canvas').dataset.texts === '0'",
+        5,
+    )
+    .await;
     assert_eq!(h.attr("editor-canvas", "data-strokes").await, "1");
     h.keys(&[ctrl, shift, 'z']).await;
-    h.wait_js("return document.getElementById('editor-canvas').dataset.texts === '1'", 5)
-        .await;
+    h.wait_js(
+        "return document.getElementById('editor-canvas').dataset.texts === '1'",
+        5,
+    )
+    .await;
 
     // Save; the API has exactly what was drawn.
     h.js("const t = document.getElementById('instruction-title'); t.value = 'Push the mug right'; return true")
         .await;
     h.click("#save").await;
-    h.wait_js("return location.hash.startsWith('#/editor/')", 10).await;
-    let (status, list) = h
-        .api(reqwest::Method::GET, "/api/instructions", None)
+    h.wait_js("return location.hash.startsWith('#/editor/')", 10)
         .await;
+    let (status, list) = h.api(reqwest::Method::GET, "/api/instructions", None).await;
     assert_eq!(status, 200);
     let items = list["items"].as_array().expect("items");
     assert_eq!(items.len(), 1, "{list}");
@@ -427,13 +445,17 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     let (first, last) = (&points[0], &points[points.len() - 1]);
     assert!(last[0].as_f64() > first[0].as_f64() && last[1].as_f64() < first[1].as_f64());
     assert_eq!(ins["texts"][0]["text"], "push the mug");
-    h.wait_js("return document.getElementById('editor-dirty').textContent === ''", 5)
-        .await;
+    h.wait_js(
+        "return document.getElementById('editor-dirty').textContent === ''",
+        5,
+    )
+    .await;
     h.screenshot("editor.png").await;
 
     // Reload: the instruction comes back from the server.
     h.browser.refresh().await.expect("reload");
-    h.wait_js("return document.body.dataset.ready === 'true'", 30).await;
+    h.wait_js("return document.body.dataset.ready === 'true'", 30)
+        .await;
     h.wait_js(
         "const c = document.getElementById('editor-canvas'); return c.dataset.strokes === '1' && c.dataset.texts === '1'",
         15,
@@ -451,7 +473,11 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     let fits = h
         .js("const s = document.getElementById('save').getBoundingClientRect(); return s.right <= window.innerWidth && s.bottom <= window.innerHeight")
         .await;
-    assert_eq!(fits, Value::Bool(true), "the Save button is on screen at 1024×768");
+    assert_eq!(
+        fits,
+        Value::Bool(true),
+        "the Save button is on screen at 1024×768"
+    );
     h.screenshot("editor-1024x768.png").await;
 }
 
@@ -468,7 +494,8 @@ async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
     )
     .await;
     h.click("#job-submit").await;
-    h.wait_js("return location.hash.startsWith('#/jobs/')", 10).await;
+    h.wait_js("return location.hash.startsWith('#/jobs/')", 10)
+        .await;
     let job_id = h
         .js("return location.hash.split('/')[2]")
         .await
@@ -490,7 +517,10 @@ async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
         if matches!(status.as_str(), "succeeded" | "failed" | "cancelled") {
             break status;
         }
-        assert!(Instant::now() < deadline, "job still {status}; seen {seen:?}");
+        assert!(
+            Instant::now() < deadline,
+            "job still {status}; seen {seen:?}"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     };
     assert!(
@@ -522,8 +552,11 @@ async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
     // The plan is drawn in every view and in 3D.
     h.wait_js("return !document.getElementById('plan-section').hidden", 20)
         .await;
-    h.wait_js("return document.querySelectorAll('#plan-views canvas').length === 2", 10)
-        .await;
+    h.wait_js(
+        "return document.querySelectorAll('#plan-views canvas').length === 2",
+        10,
+    )
+    .await;
     h.wait_js(
         "return Array.from(document.querySelectorAll('#plan-views canvas')).every(c => +c.dataset.trajectory > 0)",
         10,
@@ -535,8 +568,14 @@ async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
         assert!(keypoints > 0, "view {view} shows keypoints");
         let trajectory_pixels = count_colour(&h, &id, [0x00, 0xe5, 0xff], 12).await;
         let keypoint_pixels = count_colour(&h, &id, [0xff, 0x17, 0x44], 12).await;
-        assert!(trajectory_pixels > 50, "view {view}: {trajectory_pixels} trajectory pixels");
-        assert!(keypoint_pixels > 10, "view {view}: {keypoint_pixels} keypoint pixels");
+        assert!(
+            trajectory_pixels > 50,
+            "view {view}: {trajectory_pixels} trajectory pixels"
+        );
+        assert!(
+            keypoint_pixels > 10,
+            "view {view}: {keypoint_pixels} keypoint pixels"
+        );
     }
     let drawn: u32 = h.attr("plan-3d", "data-drawn").await.parse().unwrap_or(0);
     assert!(drawn > 1, "3D view draws the waypoints ({drawn})");
@@ -544,36 +583,62 @@ async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
     assert!(path_pixels > 30, "3D path pixels: {path_pixels}");
 
     // The time slider moves the highlight in every view at once.
-    let before = h.js("return document.getElementById('plan-view-0').toDataURL()").await;
+    let before = h
+        .js("return document.getElementById('plan-view-0').toDataURL()")
+        .await;
     h.js("const s = document.getElementById('time-slider'); s.value = String(Math.floor(s.max / 2)); s.dispatchEvent(new Event('input')); return true").await;
-    let after = h.js("return document.getElementById('plan-view-0').toDataURL()").await;
+    let after = h
+        .js("return document.getElementById('plan-view-0').toDataURL()")
+        .await;
     assert_ne!(before, after, "the highlighted step moved");
     assert!(
-        h.js("return document.getElementById('time-label').textContent").await.as_str().unwrap_or_default().starts_with("step "),
+        h.js("return document.getElementById('time-label').textContent")
+            .await
+            .as_str()
+            .unwrap_or_default()
+            .starts_with("step "),
     );
     h.screenshot("review.png").await;
 
     // Approve with a comment.
     h.js("document.getElementById('decision').value = 'approve'; document.getElementById('reviewer').value = 'Ana'; document.getElementById('comment').value = 'Looks right'; return true").await;
     h.click("#review-submit").await;
-    h.wait_js("return document.getElementById('review-form-message').textContent !== ''", 10)
-        .await;
+    h.wait_js(
+        "return document.getElementById('review-form-message').textContent !== ''",
+        10,
+    )
+    .await;
     let (status, reviews) = h
-        .api(reqwest::Method::GET, &format!("/api/jobs/{job_id}/reviews"), None)
+        .api(
+            reqwest::Method::GET,
+            &format!("/api/jobs/{job_id}/reviews"),
+            None,
+        )
         .await;
     if status == 404 || status == 405 {
-        let shown = h.js("return document.getElementById('review-form-message').textContent").await;
+        let shown = h
+            .js("return document.getElementById('review-form-message').textContent")
+            .await;
         assert!(
-            shown.as_str().unwrap_or_default().contains("does not record reviews"),
+            shown
+                .as_str()
+                .unwrap_or_default()
+                .contains("does not record reviews"),
             "{shown}"
         );
         eprintln!("note: the server has no reviews endpoint yet; the form reported it");
     } else {
         assert_eq!(status, 200, "{reviews}");
         let text = reviews.to_string();
-        assert!(text.contains("approve") && text.contains("Looks right"), "{text}");
-        h.wait_js("return document.getElementById('review-history').dataset.count === '1'", 10)
-            .await;
+        assert!(
+            text.contains("approve") && text.contains("Looks right"),
+            "{text}"
+        );
+        h.wait_js(
+            "return document.getElementById('review-history').dataset.count === '1'",
+            10,
+        )
+        .await;
     }
 }
 
@@ -619,12 +684,17 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
     )
     .await;
     assert!(
-        h.js("return document.getElementById('scene-calibration-check-0').textContent").await.as_str().unwrap_or_default().starts_with('✓')
+        h.js("return document.getElementById('scene-calibration-check-0').textContent")
+            .await
+            .as_str()
+            .unwrap_or_default()
+            .starts_with('✓')
     );
     let cameras = h.attr("scene-3d", "data-cameras").await;
     assert_eq!(cameras, "1", "the valid camera is drawn");
     // …and the server's own message is shown when creating.
-    h.js("document.getElementById('scene-name').value = 'bench'; return true").await;
+    h.js("document.getElementById('scene-name').value = 'bench'; return true")
+        .await;
     h.click("#scene-form button[type=submit]").await;
     h.wait_js(
         "return document.getElementById('scene-form-message').textContent.startsWith('Not created')",
@@ -634,7 +704,10 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
     let message = h
         .js("return document.getElementById('scene-form-message').textContent")
         .await;
-    assert!(message.as_str().unwrap_or_default().contains("views[1]"), "{message}");
+    assert!(
+        message.as_str().unwrap_or_default().contains("views[1]"),
+        "{message}"
+    );
     let (_, scenes) = h.api(reqwest::Method::GET, "/api/scenes", None).await;
     assert_eq!(scenes["items"].as_array().map(Vec::len), Some(0));
 }

@@ -238,13 +238,19 @@ fn bundle() -> Result {
             // Size matters more than speed for a download; these apply to this build only.
             "--config",
             "profile.release.package.crossinstruct-frontend.opt-level=\"s\"",
+            "--config",
+            "profile.release.debug=false",
         ]),
     )?;
     let input = target_dir()
         .join(WASM_TARGET)
         .join("release")
         .join("crossinstruct_frontend.wasm");
-    eprintln!("\n==> wasm-bindgen {} -> {}", input.display(), out_dir.display());
+    eprintln!(
+        "\n==> wasm-bindgen {} -> {}",
+        input.display(),
+        out_dir.display()
+    );
     let mut bindgen = wasm_bindgen_cli_support::Bindgen::new();
     bindgen
         .input_path(&input)

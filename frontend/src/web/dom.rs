@@ -100,13 +100,6 @@ pub fn next_frame(f: impl FnOnce() + 'static) {
     let _ = window().request_animation_frame(closure.unchecked_ref());
 }
 
-/// Runs `f` after `ms` milliseconds.
-pub fn after(ms: i32, f: impl FnOnce() + 'static) {
-    let closure = Closure::once_into_js(f);
-    let _ = window()
-        .set_timeout_with_callback_and_timeout_and_arguments_0(closure.unchecked_ref(), ms);
-}
-
 pub fn now_ms() -> f64 {
     window().performance().map(|p| p.now()).unwrap_or(0.0)
 }
@@ -117,7 +110,11 @@ pub fn route() -> Vec<String> {
     hash.trim_start_matches('#')
         .split('/')
         .filter(|s| !s.is_empty())
-        .map(|s| js_sys::decode_uri_component(s).map(String::from).unwrap_or_else(|_| s.to_string()))
+        .map(|s| {
+            js_sys::decode_uri_component(s)
+                .map(String::from)
+                .unwrap_or_else(|_| s.to_string())
+        })
         .collect()
 }
 

@@ -35,7 +35,7 @@ pub struct EditorPage {
     space: bool,
     drawing_pointer: Option<i32>,
     frame_pending: bool,
-    /// Fit the image to the canvas at the next draw (after a load, once the canvas has a size).
+    /// Keep the image fitted to the canvas (as it resizes) until the user zooms or pans.
     fit_pending: bool,
     /// Duration of the last full redraw, ms (shown to tests as `data-frame-ms`).
     pub last_frame_ms: f64,
@@ -77,7 +77,6 @@ impl EditorPage {
         let (w, h, dpr) = dom::fit_canvas(&self.canvas);
         if self.fit_pending && self.image_id.is_some() {
             self.view = Viewport::fit(self.editor.doc.width, self.editor.doc.height, w, h);
-            self.fit_pending = false;
         }
         let ctx = &self.ctx;
         let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
@@ -240,12 +239,14 @@ impl EditorPage {
         self.fit_pending = true;
         spawn_local(async move {
             match http::image(&image_id).await {
-                Ok(img) => with(|p| {
-                    if p.image_id.as_deref() == Some(&image_id) {
-                        p.image = Some(img);
-                        p.request_draw();
-                    }
-                }),
+                Ok(img) => {
+                    with(|p| {
+                        if p.image_id.as_deref() == Some(&image_id) {
+                            p.image = Some(img);
+                            p.request_draw();
+                        }
+                    });
+                }
                 Err(e) => dom::error(&format!("The image could not be loaded: {e}")),
             }
         });
@@ -261,7 +262,7 @@ impl EditorPage {
             with(|p| {
                 p.frame_pending = false;
                 p.draw();
-            })
+            });
         });
     }
 }
@@ -271,9 +272,19 @@ fn bounds(doc: &Document, item: Item) -> Option<[f64; 4]> {
     match item {
         Item::Stroke(i) => {
             let s = doc.strokes().get(i)?;
-            let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            let mut b = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
             for p in &s.points {
-                b = [b[0].min(p[0]), b[1].min(p[1]), b[2].max(p[0]), b[3].max(p[1])];
+                b = [
+                    b[0].min(p[0]),
+                    b[1].min(p[1]),
+                    b[2].max(p[0]),
+                    b[3].max(p[1]),
+                ];
             }
             b[0].is_finite().then_some(b)
         }
@@ -317,7 +328,10 @@ pub fn init() -> Option<()> {
                 return;
             }
             e.prevent_default();
-            if let Some(t) = e.target().and_then(|t| t.dyn_into::<web_sys::Element>().ok()) {
+            if let Some(t) = e
+                .target()
+                .and_then(|t| t.dyn_into::<web_sys::Element>().ok())
+            {
                 let _ = t.set_pointer_capture(e.pointer_id());
             }
             // The canvas takes keyboard focus so shortcuts work after drawing.
@@ -348,6 +362,7 @@ pub fn init() -> Option<()> {
             {
                 let now = [f64::from(e.client_x()), f64::from(e.client_y())];
                 p.view.pan(now[0] - last[0], now[1] - last[1]);
+                p.fit_pending = false;
                 p.panning = Some((id, now));
                 p.request_draw();
                 return;
@@ -405,6 +420,7 @@ pub fn init() -> Option<()> {
             let factor = (-e.delta_y() * 0.0015).exp().clamp(0.5, 2.0);
             p.view
                 .zoom_at([f64::from(e.offset_x()), f64::from(e.offset_y())], factor);
+            p.fit_pending = false;
             p.request_draw();
         });
     });
@@ -503,8 +519,12 @@ pub fn init() -> Option<()> {
             e.prevent_default();
             return;
         }
-        let Some(c) = command_for_key(&e.key(), e.ctrl_key() || e.meta_key(), e.shift_key(), e.alt_key())
-        else {
+        let Some(c) = command_for_key(
+            &e.key(),
+            e.ctrl_key() || e.meta_key(),
+            e.shift_key(),
+            e.alt_key(),
+        ) else {
             return;
         };
         e.prevent_default();
@@ -528,9 +548,15 @@ pub fn init() -> Option<()> {
     dom::on_id("new-instruction", "click", |_: web_sys::Event| {
         open_image_dialog()
     });
-    dom::on_id("editor-empty", "click", |_: web_sys::Event| open_image_dialog());
-    dom::on_id("save", "click", |_: web_sys::Event| spawn_local(save(false)));
-    dom::on_id("duplicate", "click", |_: web_sys::Event| spawn_local(save(true)));
+    dom::on_id("editor-empty", "click", |_: web_sys::Event| {
+        open_image_dialog()
+    });
+    dom::on_id("save", "click", |_: web_sys::Event| {
+        spawn_local(save(false))
+    });
+    dom::on_id("duplicate", "click", |_: web_sys::Event| {
+        spawn_local(save(true))
+    });
     dom::on_id("delete-instruction", "click", |_: web_sys::Event| {
         spawn_local(delete_current())
     });
@@ -607,6 +633,7 @@ fn zoom(factor: f64) {
         let rect = p.canvas.get_bounding_client_rect();
         p.view
             .zoom_at([rect.width() / 2.0, rect.height() / 2.0], factor);
+        p.fit_pending = false;
         p.request_draw();
     });
 }
@@ -678,11 +705,7 @@ pub async fn refresh_list() {
                 let meta = dom::create(
                     "span",
                     "muted small",
-                    &format!(
-                        "{} strokes · {} labels",
-                        ins.strokes.len(),
-                        ins.texts.len()
-                    ),
+                    &format!("{} strokes · {} labels", ins.strokes.len(), ins.texts.len()),
                 );
                 dom::append(&li, &a);
                 dom::append(&li, &meta);
@@ -709,14 +732,18 @@ fn open_image_dialog() {
         match http::get::<Page<Image>>("/api/images?limit=50").await {
             Ok(page) => {
                 if page.items.is_empty() {
-                    dom::append(&grid, &dom::create("p", "muted", "No stored images yet: upload one."));
+                    dom::append(
+                        &grid,
+                        &dom::create("p", "muted", "No stored images yet: upload one."),
+                    );
                 }
                 for img in page.items {
                     let button = dom::create("button", "thumb", "");
                     let _ = button.set_attribute("type", "button");
                     let _ = button.set_attribute("data-image-id", &img.id);
                     let _ = button.set_attribute("title", &format!("{}×{}", img.width, img.height));
-                    let caption = dom::create("span", "small", &format!("{}×{}", img.width, img.height));
+                    let caption =
+                        dom::create("span", "small", &format!("{}×{}", img.width, img.height));
                     dom::append(&grid, &button);
                     let (id, w, h) = (img.id.clone(), img.width, img.height);
                     dom::on(&button, "click", move |_: web_sys::Event| {
@@ -782,7 +809,10 @@ async fn save(as_copy: bool) {
         if as_copy {
             title = format!("{title} (copy)");
         }
-        Some((p.editor.doc.to_body(title.trim(), &image_id), p.instruction_id.clone()))
+        Some((
+            p.editor.doc.to_body(title.trim(), &image_id),
+            p.instruction_id.clone(),
+        ))
     })
     .flatten() else {
         return;
@@ -791,7 +821,9 @@ async fn save(as_copy: bool) {
         return;
     }
     let result = match (&id, as_copy) {
-        (Some(id), false) => http::put::<Instruction, _>(&format!("/api/instructions/{id}"), &body).await,
+        (Some(id), false) => {
+            http::put::<Instruction, _>(&format!("/api/instructions/{id}"), &body).await
+        }
         _ => http::post::<Instruction, _>("/api/instructions", &body).await,
     };
     match result {
@@ -828,7 +860,13 @@ async fn delete_current() {
     if !dom::confirm("Delete this instruction? This cannot be undone.") {
         return;
     }
-    match http::call("DELETE", &format!("/api/instructions/{id}"), http::Body::None).await {
+    match http::call(
+        "DELETE",
+        &format!("/api/instructions/{id}"),
+        http::Body::None,
+    )
+    .await
+    {
         Ok(_) => {
             with(|p| {
                 p.editor = Editor {

@@ -86,7 +86,9 @@ async fn send(method: &str, path: &str, body: Body<'_>) -> ApiResult<Response> {
             init.set_body(&JsValue::from_str(&s));
         }
         Body::Blob(blob, content_type) => {
-            headers.set("Content-Type", &content_type).map_err(network)?;
+            headers
+                .set("Content-Type", &content_type)
+                .map_err(network)?;
             init.set_body(blob);
         }
     }

@@ -61,7 +61,11 @@ async fn fill_form() {
         let keep = select.value();
         dom::clear(&select);
         for scene in &page.items {
-            let option = dom::create("option", "", &format!("{} ({} views)", scene.name, scene.views.len()));
+            let option = dom::create(
+                "option",
+                "",
+                &format!("{} ({} views)", scene.name, scene.views.len()),
+            );
             let _ = option.set_attribute("value", &scene.id);
             dom::append(&select, &option);
         }
@@ -83,7 +87,10 @@ fn checked_instructions() -> Vec<String> {
     let mut out = Vec::new();
     if let Ok(nodes) = dom::document().query_selector_all("#job-instructions input:checked") {
         for i in 0..nodes.length() {
-            if let Some(input) = nodes.item(i).and_then(|n| n.dyn_into::<HtmlInputElement>().ok()) {
+            if let Some(input) = nodes
+                .item(i)
+                .and_then(|n| n.dyn_into::<HtmlInputElement>().ok())
+            {
                 out.push(input.value());
             }
         }
@@ -96,7 +103,10 @@ async fn submit() {
     let scene_id = dom::by_id::<HtmlSelectElement>("job-scene")
         .map(|s| s.value())
         .unwrap_or_default();
-    let mode = match dom::by_id::<HtmlSelectElement>("job-mode").map(|s| s.value()).as_deref() {
+    let mode = match dom::by_id::<HtmlSelectElement>("job-mode")
+        .map(|s| s.value())
+        .as_deref()
+    {
         Some("vlm_only") => Mode::VlmOnly,
         _ => Mode::Crossinstruct,
     };

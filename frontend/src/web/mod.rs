@@ -8,8 +8,8 @@ mod editor;
 mod http;
 mod jobs;
 mod review;
-mod scenes;
 mod scene3d;
+mod scenes;
 
 use std::cell::{Cell, RefCell};
 
@@ -109,7 +109,10 @@ fn route() {
     let nav = if page == "review" { "jobs" } else { page };
     if let Ok(links) = dom::document().query_selector_all("[data-nav]") {
         for i in 0..links.length() {
-            if let Some(el) = links.item(i).and_then(|n| n.dyn_into::<web_sys::Element>().ok()) {
+            if let Some(el) = links
+                .item(i)
+                .and_then(|n| n.dyn_into::<web_sys::Element>().ok())
+            {
                 let on = el.get_attribute("data-nav").as_deref() == Some(nav);
                 dom::set_class(&el, "current", on);
             }

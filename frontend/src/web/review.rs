@@ -17,9 +17,7 @@ use web_sys::{
 
 use super::scene3d::{View3d, view_color};
 use super::{dom, http};
-use crate::api::{
-    Job, JobEvent, ReviewBody, Scene, StageState, parse_reviews, stage_states,
-};
+use crate::api::{Job, JobEvent, ReviewBody, Scene, StageState, parse_reviews, stage_states};
 
 const TRAJECTORY: &str = "#00e5ff";
 const KEYPOINT: &str = "#ff1744";
@@ -128,7 +126,10 @@ pub fn show(job_id: String) {
                 }
             }
             Err(e) => {
-                dom::set_text("review-error", &format!("This job could not be loaded: {e}"));
+                dom::set_text(
+                    "review-error",
+                    &format!("This job could not be loaded: {e}"),
+                );
             }
         }
     });
@@ -256,7 +257,10 @@ fn show_job(job: &Job) {
     if let Some(b) = dom::by_id::<web_sys::HtmlButtonElement>("review-cancel") {
         b.set_hidden(job.is_finished());
     }
-    let stages: Vec<&str> = Stage::for_mode(job.mode).iter().map(|s| s.as_str()).collect();
+    let stages: Vec<&str> = Stage::for_mode(job.mode)
+        .iter()
+        .map(|s| s.as_str())
+        .collect();
     let states = stage_states(&stages, &job.status, job.stage.as_deref());
     if let Some(list) = dom::by_id::<HtmlElement>("review-stages") {
         dom::clear(&list);
@@ -267,16 +271,21 @@ fn show_job(job: &Job) {
                 StageState::Done => ("done", "●"),
                 StageState::Failed => ("failed", "✕"),
             };
-            let li = dom::create("li", &format!("stage stage-{class}"), &format!("{mark} {name}"));
+            let li = dom::create(
+                "li",
+                &format!("stage stage-{class}"),
+                &format!("{mark} {name}"),
+            );
             let _ = li.set_attribute("data-stage", name);
             let _ = li.set_attribute("data-state", class);
             dom::append(&list, &li);
         }
     }
     if let Some(bar) = dom::by_id::<HtmlElement>("review-progress-bar") {
-        let _ = bar
-            .style()
-            .set_property("width", &format!("{:.1}%", (job.progress * 100.0).clamp(0.0, 100.0)));
+        let _ = bar.style().set_property(
+            "width",
+            &format!("{:.1}%", (job.progress * 100.0).clamp(0.0, 100.0)),
+        );
     }
     dom::set_text("review-percent", &format!("{:.0}%", job.progress * 100.0));
     dom::set_text("review-message", job.message.as_deref().unwrap_or(""));
@@ -284,7 +293,9 @@ fn show_job(job: &Job) {
         ("failed", Some(e)) => format!("The job failed: {e}"),
         ("failed", None) => "The job failed.".into(),
         ("cancelled", _) => "The job was cancelled.".into(),
-        ("queued" | "running", Some(e)) => format!("The last attempt failed and will be retried: {e}"),
+        ("queued" | "running", Some(e)) => {
+            format!("The last attempt failed and will be retried: {e}")
+        }
         _ => String::new(),
     };
     dom::set_text("review-error", &error);
@@ -316,7 +327,10 @@ async fn finish(job: Job) {
     let (plan, scene) = match (plan, scene) {
         (Ok(p), Ok(s)) => (p, s),
         (Err(e), _) | (_, Err(e)) => {
-            dom::set_text("review-error", &format!("The plan could not be loaded: {e}"));
+            dom::set_text(
+                "review-error",
+                &format!("The plan could not be loaded: {e}"),
+            );
             return;
         }
     };
@@ -349,7 +363,14 @@ async fn finish(job: Job) {
     fill_keypoints(&plan);
     fill_transcript(&plan);
     if let Some(slider) = dom::by_id::<HtmlInputElement>("time-slider") {
-        slider.set_max(&plan.waypoints.len().saturating_sub(1).max(plan.horizon.saturating_sub(1)).to_string());
+        slider.set_max(
+            &plan
+                .waypoints
+                .len()
+                .saturating_sub(1)
+                .max(plan.horizon.saturating_sub(1))
+                .to_string(),
+        );
         slider.set_value("0");
     }
     dom::set_text(
@@ -386,7 +407,9 @@ fn build_views(plan: &Plan, scene: &Scene) {
         let _ = canvas.set_attribute("data-view", &i.to_string());
         if let Some(v) = scene.views.get(i) {
             let aspect = f64::from(v.camera.height) / f64::from(v.camera.width.max(1));
-            let _ = canvas.style().set_property("aspect-ratio", &format!("{} / {}", 1.0, aspect));
+            let _ = canvas
+                .style()
+                .set_property("aspect-ratio", &format!("{} / {}", 1.0, aspect));
         }
         let caption = dom::create("figcaption", "", &format!("View {}", i + 1));
         let _ = caption.style().set_property("border-color", view_color(i));
@@ -406,7 +429,14 @@ fn draw_plan() {
         for (i, image) in s.images.iter().enumerate() {
             draw_view(i, image.as_ref(), plan, t);
         }
-        dom::set_text("time-label", &format!("step {} of {}", t + 1, plan.waypoints.len().max(plan.horizon)));
+        dom::set_text(
+            "time-label",
+            &format!(
+                "step {} of {}",
+                t + 1,
+                plan.waypoints.len().max(plan.horizon)
+            ),
+        );
         if let Some(wp) = plan.waypoints.get(t) {
             let sd = |k: usize| wp.cov[k][k].max(0.0).sqrt() * 100.0;
             dom::set_text(
@@ -442,7 +472,12 @@ fn draw_view(i: usize, image: Option<&HtmlImageElement>, plan: &Plan, t: usize) 
     };
     let (w, h, dpr) = dom::fit_canvas(&canvas);
     let (iw, ih) = image
-        .map(|im| (f64::from(im.natural_width()), f64::from(im.natural_height())))
+        .map(|im| {
+            (
+                f64::from(im.natural_width()),
+                f64::from(im.natural_height()),
+            )
+        })
         .unwrap_or((w, h));
     let scale = (w / iw.max(1.0)).min(h / ih.max(1.0));
     let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
@@ -512,7 +547,10 @@ fn fill_keypoints(plan: &Plan) {
     dom::clear(&body);
     for (k, kp) in plan.keypoints.iter().enumerate() {
         let tr = dom::create("tr", "", "");
-        dom::append(&tr, &dom::create("td", "", &format!("{} {}", k + 1, kp.label)));
+        dom::append(
+            &tr,
+            &dom::create("td", "", &format!("{} {}", k + 1, kp.label)),
+        );
         let seen: Vec<String> = kp
             .pixels
             .iter()
@@ -548,7 +586,10 @@ fn fill_transcript(plan: &Plan) {
     };
     dom::clear(&list);
     if plan.transcript.is_empty() {
-        dom::append(&list, &dom::create("p", "muted", "No backend calls were recorded."));
+        dom::append(
+            &list,
+            &dom::create("p", "muted", "No backend calls were recorded."),
+        );
     }
     for entry in &plan.transcript {
         let details = dom::create("details", "transcript-entry", "");
@@ -596,10 +637,23 @@ async fn submit_review() {
         comment,
     };
     let json = serde_json::to_string(&body).unwrap_or_default();
-    match http::call("POST", &format!("/api/jobs/{id}/reviews"), http::Body::Json(json)).await {
+    match http::call(
+        "POST",
+        &format!("/api/jobs/{id}/reviews"),
+        http::Body::Json(json),
+    )
+    .await
+    {
         Ok(_) => {
-            let done = if decision == "approve" { "Approved" } else { "Rejected" };
-            dom::set_text("review-form-message", &format!("{done}. The review is recorded."));
+            let done = if decision == "approve" {
+                "Approved"
+            } else {
+                "Rejected"
+            };
+            dom::set_text(
+                "review-form-message",
+                &format!("{done}. The review is recorded."),
+            );
             if let Some(c) = dom::by_id::<HtmlTextAreaElement>("comment") {
                 c.set_value("");
             }
@@ -629,7 +683,10 @@ async fn refresh_reviews(id: String) {
             for r in reviews.iter().rev() {
                 let li = dom::create("li", &format!("review review-{}", r.decision), "");
                 dom::append(&li, &dom::create("strong", "", &r.decision));
-                dom::append(&li, &dom::create("span", "", &format!(" by {} ", r.reviewer)));
+                dom::append(
+                    &li,
+                    &dom::create("span", "", &format!(" by {} ", r.reviewer)),
+                );
                 dom::append(&li, &dom::create("span", "muted small", &r.created_at));
                 if !r.comment.is_empty() {
                     dom::append(&li, &dom::create("p", "", &r.comment));
@@ -640,7 +697,14 @@ async fn refresh_reviews(id: String) {
         }
         Err(e) if e.status == 404 || e.status == 405 => {
             dom::clear(&list);
-            dom::append(&list, &dom::create("li", "muted", "Review history is not available on this server yet."));
+            dom::append(
+                &list,
+                &dom::create(
+                    "li",
+                    "muted",
+                    "Review history is not available on this server yet.",
+                ),
+            );
         }
         Err(e) => {
             dom::clear(&list);

@@ -33,7 +33,9 @@ pub struct View3d {
 
 pub type Shared = Rc<RefCell<View3d>>;
 
-const VIEW_COLORS: [&str; 6] = ["#4fc3f7", "#ffb74d", "#81c784", "#ba68c8", "#e57373", "#fff176"];
+const VIEW_COLORS: [&str; 6] = [
+    "#4fc3f7", "#ffb74d", "#81c784", "#ba68c8", "#e57373", "#fff176",
+];
 
 pub fn view_color(i: usize) -> &'static str {
     VIEW_COLORS[i % VIEW_COLORS.len()]
@@ -54,7 +56,11 @@ impl View3d {
         dom::on(&canvas, "pointerdown", move |e: PointerEvent| {
             if let Ok(mut v) = v.try_borrow_mut() {
                 let _ = v.canvas.set_pointer_capture(e.pointer_id());
-                v.drag = Some((e.pointer_id(), f64::from(e.client_x()), f64::from(e.client_y())));
+                v.drag = Some((
+                    e.pointer_id(),
+                    f64::from(e.client_x()),
+                    f64::from(e.client_y()),
+                ));
             }
         });
         let v = view.clone();
@@ -90,15 +96,17 @@ impl View3d {
         Some(view)
     }
 
-    /// Frames everything in the content.
+    /// Frames the content: the waypoints and keypoints when there are any (what a reviewer
+    /// looks at; the cameras are a wheel-turn away), else the workspace and cameras.
     pub fn frame(&mut self) {
         let mut pts: Vec<[f64; 3]> = self.content.waypoints.iter().map(|w| w.mean).collect();
         pts.extend(self.content.keypoints.iter().map(|k| k.1));
-        if let Some(ws) = &self.content.workspace {
-            pts.push(ws.min);
-            pts.push(ws.max);
-        }
-        if pts.is_empty() {
+        let focus_on_plan = !pts.is_empty();
+        if !focus_on_plan {
+            if let Some(ws) = &self.content.workspace {
+                pts.push(ws.min);
+                pts.push(ws.max);
+            }
             pts.extend(self.content.cameras.iter().map(|c| {
                 let p = c.centre();
                 [p.x, p.y, p.z]
@@ -107,8 +115,7 @@ impl View3d {
         let keep = (self.orbit.yaw, self.orbit.pitch);
         self.orbit = Orbit::framing(&pts);
         (self.orbit.yaw, self.orbit.pitch) = keep;
-        // Leave room for the cameras, which usually sit outside the workspace.
-        self.orbit.distance *= if self.content.cameras.is_empty() { 1.1 } else { 1.6 };
+        self.orbit.distance *= if focus_on_plan { 1.4 } else { 1.1 };
     }
 
     fn line(&self, a: [f64; 3], b: [f64; 3], w: f64, h: f64) -> bool {
@@ -134,7 +141,10 @@ impl View3d {
         ctx.set_line_width(1.0);
         ctx.set_stroke_style_str("rgba(255,255,255,0.08)");
         let span = (o.distance * 0.8).clamp(0.3, 5.0);
-        let (cx, cy) = ((o.target[0] * 10.0).round() / 10.0, (o.target[1] * 10.0).round() / 10.0);
+        let (cx, cy) = (
+            (o.target[0] * 10.0).round() / 10.0,
+            (o.target[1] * 10.0).round() / 10.0,
+        );
         let n = (span / 0.1).ceil() as i32;
         for i in -n..=n {
             let d = f64::from(i) * 0.1;
@@ -143,7 +153,11 @@ impl View3d {
         }
         // World axes at the origin, 10 cm.
         ctx.set_line_width(2.0);
-        for (axis, color) in [([0.1, 0.0, 0.0], "#e53935"), ([0.0, 0.1, 0.0], "#43a047"), ([0.0, 0.0, 0.1], "#1e88e5")] {
+        for (axis, color) in [
+            ([0.1, 0.0, 0.0], "#e53935"),
+            ([0.0, 0.1, 0.0], "#43a047"),
+            ([0.0, 0.0, 0.1], "#1e88e5"),
+        ] {
             ctx.set_stroke_style_str(color);
             self.line([0.0; 3], axis, w, h);
         }
@@ -151,7 +165,13 @@ impl View3d {
             ctx.set_stroke_style_str("rgba(255,255,255,0.35)");
             ctx.set_line_width(1.0);
             let (a, b) = (ws.min, ws.max);
-            let c = |i: usize| [if i & 1 == 0 { a[0] } else { b[0] }, if i & 2 == 0 { a[1] } else { b[1] }, if i & 4 == 0 { a[2] } else { b[2] }];
+            let c = |i: usize| {
+                [
+                    if i & 1 == 0 { a[0] } else { b[0] },
+                    if i & 2 == 0 { a[1] } else { b[1] },
+                    if i & 4 == 0 { a[2] } else { b[2] },
+                ]
+            };
             for i in 0..8usize {
                 for bit in [1usize, 2, 4] {
                     if i & bit == 0 {
@@ -161,7 +181,7 @@ impl View3d {
             }
         }
         // Camera frusta, each in its view's colour and numbered like the view.
-        let depth = (o.distance * 0.15).clamp(0.05, 0.4);
+        let depth = (o.distance * 0.08).clamp(0.03, 0.3);
         for (i, cam) in self.content.cameras.iter().enumerate() {
             let Some(f) = frustum(cam, f64::from(cam.width), f64::from(cam.height), depth) else {
                 continue;
@@ -189,7 +209,15 @@ impl View3d {
             if let Some(e) = o.ellipse(wp.mean, wp.cov, 2.0, w, h) {
                 ctx.set_stroke_style_str("rgba(255, 213, 79, 0.35)");
                 ctx.begin_path();
-                let _ = ctx.ellipse(e.centre[0], e.centre[1], e.semi_major.min(2000.0), e.semi_minor.min(2000.0), e.angle, 0.0, std::f64::consts::TAU);
+                let _ = ctx.ellipse(
+                    e.centre[0],
+                    e.centre[1],
+                    e.semi_major.min(2000.0),
+                    e.semi_minor.min(2000.0),
+                    e.angle,
+                    0.0,
+                    std::f64::consts::TAU,
+                );
                 ctx.stroke();
             }
         }
@@ -256,7 +284,15 @@ impl View3d {
                 ctx.set_stroke_style_str("#ffffff");
                 ctx.set_line_width(2.0);
                 ctx.begin_path();
-                let _ = ctx.ellipse(e.centre[0], e.centre[1], e.semi_major.clamp(4.0, 2000.0), e.semi_minor.clamp(4.0, 2000.0), e.angle, 0.0, std::f64::consts::TAU);
+                let _ = ctx.ellipse(
+                    e.centre[0],
+                    e.centre[1],
+                    e.semi_major.clamp(4.0, 2000.0),
+                    e.semi_minor.clamp(4.0, 2000.0),
+                    e.angle,
+                    0.0,
+                    std::f64::consts::TAU,
+                );
                 ctx.stroke();
             }
             if let Some(p) = o.project(wp.mean, w, h) {

@@ -56,7 +56,10 @@ fn add_row() {
     });
     let row = dom::create("fieldset", "view-row", "");
     let _ = row.set_attribute("data-row", &index.to_string());
-    dom::append(&row, &dom::create("legend", "", &format!("View {}", index + 1)));
+    dom::append(
+        &row,
+        &dom::create("legend", "", &format!("View {}", index + 1)),
+    );
     let image_label = dom::create("label", "", "Image ");
     let image: HtmlInputElement = dom::create("input", "", "").unchecked_into();
     image.set_type("file");
@@ -143,7 +146,10 @@ fn preview_form() {
         }
         match parse_calibration(&text) {
             Ok((c, cam)) => {
-                dom::set_text(&id, &format!("✓ {}×{} camera, f = {:.0} px", c.width, c.height, c.fx));
+                dom::set_text(
+                    &id,
+                    &format!("✓ {}×{} camera, f = {:.0} px", c.width, c.height, c.fx),
+                );
                 if let Some(el) = dom::by_id::<HtmlElement>(&id) {
                     el.set_class_name("small calibration-check ok");
                 }
@@ -189,7 +195,10 @@ async fn create() {
             continue; // an unused row
         }
         let Some(image_id) = image.clone() else {
-            dom::set_text("scene-form-message", &format!("View {}: choose its image.", i + 1));
+            dom::set_text(
+                "scene-form-message",
+                &format!("View {}: choose its image.", i + 1),
+            );
             return;
         };
         // The server checks the calibration too; parsing here only to build the body, so a bad
@@ -199,7 +208,10 @@ async fn create() {
             Err(e) => {
                 dom::set_text(
                     "scene-form-message",
-                    &format!("View {}: the calibration is not valid JSON of a calibration: {e}", i + 1),
+                    &format!(
+                        "View {}: the calibration is not valid JSON of a calibration: {e}",
+                        i + 1
+                    ),
                 );
                 return;
             }
@@ -207,13 +219,20 @@ async fn create() {
         views.push(View { image_id, camera });
     }
     let body = SceneBody {
-        name: if name.is_empty() { "Untitled scene".into() } else { name },
+        name: if name.is_empty() {
+            "Untitled scene".into()
+        } else {
+            name
+        },
         views,
         workspace: None,
     };
     match http::post::<Scene, _>("/api/scenes", &body).await {
         Ok(scene) => {
-            dom::set_text("scene-form-message", &format!("Scene “{}” created.", scene.name));
+            dom::set_text(
+                "scene-form-message",
+                &format!("Scene “{}” created.", scene.name),
+            );
             refresh_list().await;
             show_scene(&scene);
         }
@@ -233,9 +252,15 @@ async fn refresh_list() {
             }
             for scene in page.items {
                 let li = dom::create("li", "", "");
-                let button = dom::create("button", "link", &format!("{} · {} views", scene.name, scene.views.len()));
+                let button = dom::create(
+                    "button",
+                    "link",
+                    &format!("{} · {} views", scene.name, scene.views.len()),
+                );
                 let _ = button.set_attribute("type", "button");
-                dom::on(&button, "click", move |_: web_sys::Event| show_scene(&scene));
+                dom::on(&button, "click", move |_: web_sys::Event| {
+                    show_scene(&scene)
+                });
                 dom::append(&li, &button);
                 dom::append(&list, &li);
             }
@@ -262,7 +287,9 @@ fn show_scene(scene: &Scene) {
     for (i, v) in scene.views.iter().enumerate() {
         let figure = dom::create("figure", "thumb", "");
         let caption = dom::create("figcaption", "", &format!("View {}", i + 1));
-        let _ = caption.style().set_property("border-color", super::scene3d::view_color(i));
+        let _ = caption
+            .style()
+            .set_property("border-color", super::scene3d::view_color(i));
         dom::append(&strip, &figure);
         let (f2, id) = (figure.clone(), v.image_id.clone());
         dom::append(&figure, &caption);
