@@ -6,6 +6,13 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use crossinstruct_core::lift_request::LiftRequest;
 
+use std::path::PathBuf;
+
+use crossinstruct_core::plan::Mode;
+use crossinstruct_pipeline::{Pipeline, PipelineConfig};
+use crossinstruct_scenes::eval::EvalConfig;
+use crossinstruct_scenes::{DEMO_SEED, Task};
+
 use crate::config::ServeArgs;
 
 #[derive(Debug, Parser)]
@@ -29,6 +36,73 @@ pub enum Command {
     Serve(ServeArgs),
     /// Lift per-view pixel tracks to 3D Gaussians: JSON request on stdin, JSON result on stdout.
     Lift,
+    /// Plan one job from files, without the server (backends from the environment).
+    Plan(PlanArgs),
+    /// Run the demo tasks over held-out seeds and print the paper's Table I.
+    Eval(EvalArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    Crossinstruct,
+    VlmOnly,
+    Both,
+}
+
+impl ModeArg {
+    fn modes(self) -> Vec<Mode> {
+        match self {
+            ModeArg::Crossinstruct => vec![Mode::Crossinstruct],
+            ModeArg::VlmOnly => vec![Mode::VlmOnly],
+            ModeArg::Both => vec![Mode::Crossinstruct, Mode::VlmOnly],
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    /// Instruction JSON: the body of `POST /api/instructions` with `"image": "file.png"`
+    /// (relative to the JSON file) in place of `image_id`, e.g. fixtures/tasks/saw/instruction.json.
+    #[arg(long)]
+    pub instruction: PathBuf,
+    /// Scene JSON: the body of `POST /api/scenes` with `"image"` per view in place of `image_id`.
+    #[arg(long)]
+    pub scene: PathBuf,
+    #[arg(long, value_enum, default_value = "crossinstruct")]
+    pub mode: PlanMode,
+    /// Where to write the plan (JSON); standard output if absent.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlanMode {
+    Crossinstruct,
+    VlmOnly,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Comma-separated task names (default: all ten).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// The seed whose scene each instruction is drawn on.
+    #[arg(long, default_value_t = DEMO_SEED)]
+    pub demo_seed: u64,
+    /// Number of held-out seeds per task (seeds 1..=N, skipping the demo seed).
+    #[arg(long, default_value_t = 20)]
+    pub seeds: u64,
+    #[arg(long, value_enum, default_value = "both")]
+    pub mode: ModeArg,
+    /// `builtin` (default), or `configured` for the backends set in the environment.
+    #[arg(long, default_value = "builtin")]
+    pub backends: String,
+    /// Cameras per scene (2 or 3).
+    #[arg(long, default_value_t = 2)]
+    pub views: usize,
+    /// Also write every result as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -36,7 +110,109 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         None => serve(cli.serve),
         Some(Command::Serve(args)) => serve(args),
         Some(Command::Lift) => lift(std::io::stdin().lock(), std::io::stdout().lock()),
+        Some(Command::Plan(args)) => plan(args),
+        Some(Command::Eval(args)) => eval(args),
     }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+/// `crossinstruct plan`: one job from files, printed or written as JSON.
+pub fn plan(args: PlanArgs) -> anyhow::Result<()> {
+    let mode = match args.mode {
+        PlanMode::Crossinstruct => Mode::Crossinstruct,
+        PlanMode::VlmOnly => Mode::VlmOnly,
+    };
+    let plan = runtime()?.block_on(crossinstruct_pipeline::files::plan_files(
+        &args.instruction,
+        &args.scene,
+        mode,
+        args.out.as_deref(),
+    ))?;
+    if args.out.is_none() {
+        println!("{}", serde_json::to_string_pretty(&plan)?);
+    } else {
+        eprintln!(
+            "planned {} waypoints, {} keypoints",
+            plan.waypoints.len(),
+            plan.keypoints.len()
+        );
+    }
+    Ok(())
+}
+
+/// `crossinstruct eval`: tasks × held-out seeds × modes through the pipeline; Table I.
+pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let tasks = if args.tasks.is_empty() {
+        Task::ALL.to_vec()
+    } else {
+        args.tasks
+            .iter()
+            .map(|name| {
+                Task::parse(name.trim()).with_context(|| {
+                    let known: Vec<&str> = Task::ALL.iter().map(|t| t.name()).collect();
+                    format!("unknown task {name:?}; known: {}", known.join(", "))
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?
+    };
+    anyhow::ensure!(
+        args.views == 2 || args.views == 3,
+        "--views must be 2 or 3, got {}",
+        args.views
+    );
+    let config = match args.backends.as_str() {
+        "builtin" => PipelineConfig::default(),
+        "configured" => PipelineConfig::from_env().map_err(anyhow::Error::msg)?,
+        other => anyhow::bail!("--backends must be `builtin` or `configured`, got {other:?}"),
+    };
+    let backends = format!(
+        "reasoner {:?}, pointer {:?}",
+        config.reasoner, config.pointer
+    );
+    let pipeline = Pipeline::new(config).map_err(anyhow::Error::msg)?;
+    let seeds: Vec<u64> = (1..=args.seeds + 1)
+        .filter(|s| *s != args.demo_seed)
+        .take(args.seeds as usize)
+        .collect();
+    let eval_config = EvalConfig {
+        tasks,
+        demo_seed: args.demo_seed,
+        seeds,
+        modes: args.mode.modes(),
+        views: args.views,
+    };
+    let total = eval_config.tasks.len() * eval_config.seeds.len() * eval_config.modes.len();
+    let mut done = 0;
+    let report = runtime()?.block_on(crossinstruct_scenes::eval::run(
+        &eval_config,
+        &pipeline,
+        backends,
+        |row| {
+            done += 1;
+            eprint!(
+                "\r[{done}/{total}] {} seed {} {}        ",
+                row.task.name(),
+                row.seed,
+                if row.success { "ok" } else { "failed" }
+            );
+        },
+    ));
+    eprintln!();
+    println!(
+        "{}",
+        crossinstruct_scenes::eval::table(&report, &eval_config.modes)
+    );
+    if let Some(path) = args.json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// `crossinstruct serve`: runs until SIGINT or SIGTERM.

@@ -87,6 +87,9 @@ pub struct ServeArgs {
         value_delimiter = ','
     )]
     pub cors_origins: Vec<String>,
+    /// Do not load the demo tasks' instructions and scenes into an empty data directory.
+    #[arg(long, env = "CROSSINSTRUCT_NO_DEMO")]
+    pub no_demo: bool,
 }
 
 impl ServeArgs {

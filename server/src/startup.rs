@@ -85,6 +85,13 @@ impl Application {
             tracing::info!(jobs = requeued.len(), "queued interrupted jobs again");
         }
 
+        if !args.no_demo {
+            let loaded = crate::demo::load_if_empty(&db).await?;
+            if loaded > 0 {
+                tracing::info!(tasks = loaded, "loaded demo instructions and scenes");
+            }
+        }
+
         let config = crossinstruct_pipeline::PipelineConfig::from_env()
             .map_err(|e| anyhow::anyhow!("pipeline configuration: {e}"))?;
         let backends = describe_backends(&config);

@@ -25,6 +25,8 @@ pub struct TestApp {
 
 #[derive(Default, Clone)]
 pub struct Options {
+    /// Load the demo data (off by default so tests start from an empty store).
+    pub demo: bool,
     pub workers: Option<usize>,
     pub token: Option<String>,
     pub args: Vec<String>,
@@ -70,6 +72,11 @@ pub async fn spawn_with(options: Options) -> TestApp {
         .arg(dir.path().join("data"))
         .arg("--workers")
         .arg(options.workers.unwrap_or(2).to_string())
+        .args(if options.demo {
+            &[][..]
+        } else {
+            &["--no-demo"][..]
+        })
         .args(&options.args)
         .env_remove("CROSSINSTRUCT_API_TOKEN")
         .env("RUST_LOG", "info")

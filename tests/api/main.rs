@@ -5,6 +5,7 @@ mod helpers;
 
 mod auth;
 mod backends;
+mod demo;
 mod images;
 mod instructions;
 mod jobs;
