@@ -37,8 +37,26 @@ pub struct EditorPage {
     frame_pending: bool,
     /// Keep the image fitted to the canvas (as it resizes) until the user zooms or pans.
     fit_pending: bool,
-    /// Duration of the last full redraw, ms (shown to tests as `data-frame-ms`).
+    /// Duration of the last redraw, ms (shown to tests as `data-frame-ms`).
     pub last_frame_ms: f64,
+    /// Offscreen copy of the committed document, and what it was drawn for.
+    layer: HtmlCanvasElement,
+    layer_ctx: CanvasRenderingContext2d,
+    layer_key: Option<LayerKey>,
+    /// Bumped by every load: a new document starts at version 0 again.
+    loads: u32,
+}
+
+/// Everything the offscreen layer depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LayerKey {
+    loads: u32,
+    version: u64,
+    zoom: f64,
+    offset: [f64; 2],
+    size: (u32, u32),
+    image: bool,
+    editing: Option<Option<usize>>,
 }
 
 pub type Shared = Rc<RefCell<EditorPage>>;
@@ -71,18 +89,42 @@ impl EditorPage {
             .to_image([f64::from(e.offset_x()), f64::from(e.offset_y())])
     }
 
-    /// Draws everything now.
+    /// Draws everything now. The committed document (image, strokes, labels) is rendered to an
+    /// offscreen layer that is reused while only the gesture changes, so drawing a stroke over
+    /// thousands of others costs one image copy per frame.
     pub fn draw(&mut self) {
         let start = dom::now_ms();
         let (w, h, dpr) = dom::fit_canvas(&self.canvas);
         if self.fit_pending && self.image_id.is_some() {
             self.view = Viewport::fit(self.editor.doc.width, self.editor.doc.height, w, h);
         }
-        let ctx = &self.ctx;
-        let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
-        ctx.set_fill_style_str("#2b2f36");
-        ctx.fill_rect(0.0, 0.0, w, h);
         let v = self.view;
+        let live = !self.editor.erasing().is_empty() || self.editor.drag_offset().is_some();
+        let key = LayerKey {
+            loads: self.loads,
+            version: self.editor.doc.version(),
+            zoom: v.zoom,
+            offset: v.offset,
+            size: (self.canvas.width(), self.canvas.height()),
+            image: self.image.is_some(),
+            editing: self.editor.text_prompt.as_ref().map(|p| p.index),
+        };
+        let ctx = &self.ctx;
+        let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        if live {
+            // The drawing itself changes (faded or moving items): draw it directly.
+            self.layer_key = None;
+            self.paint_document(ctx, dpr, w, h, true);
+        } else {
+            if self.layer_key != Some(key) {
+                self.layer.set_width(self.canvas.width());
+                self.layer.set_height(self.canvas.height());
+                self.paint_document(&self.layer_ctx, dpr, w, h, false);
+                self.layer_key = Some(key);
+            }
+            let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+            let _ = ctx.draw_image_with_html_canvas_element(&self.layer, 0.0, 0.0);
+        }
         let _ = ctx.set_transform(
             dpr * v.zoom,
             0.0,
@@ -92,46 +134,7 @@ impl EditorPage {
             dpr * v.offset[1],
         );
         let doc = &self.editor.doc;
-        if let Some(img) = &self.image {
-            let _ = ctx.draw_image_with_html_image_element_and_dw_and_dh(
-                img, 0.0, 0.0, doc.width, doc.height,
-            );
-        } else if self.image_id.is_some() {
-            ctx.set_fill_style_str("#444");
-            ctx.fill_rect(0.0, 0.0, doc.width, doc.height);
-        }
-        let erasing = self.editor.erasing();
         let drag = self.editor.drag_offset();
-        for (i, s) in doc.strokes().iter().enumerate() {
-            let item = Item::Stroke(i);
-            let alpha = if erasing.contains(&item) { 0.25 } else { 1.0 };
-            match drag {
-                Some((d, dx, dy)) if d == item => {
-                    ctx.save();
-                    let _ = ctx.translate(dx, dy);
-                    draw::stroke(ctx, s, alpha);
-                    ctx.restore();
-                }
-                _ => draw::stroke(ctx, s, alpha),
-            }
-        }
-        let editing = self.editor.text_prompt.as_ref().and_then(|p| p.index);
-        for (i, t) in doc.texts().iter().enumerate() {
-            let item = Item::Text(i);
-            if editing == Some(i) {
-                continue; // the text field shows it
-            }
-            let alpha = if erasing.contains(&item) { 0.25 } else { 1.0 };
-            match drag {
-                Some((d, dx, dy)) if d == item => {
-                    ctx.save();
-                    let _ = ctx.translate(dx, dy);
-                    draw::label(ctx, t, alpha);
-                    ctx.restore();
-                }
-                _ => draw::label(ctx, t, alpha),
-            }
-        }
         if let Some(preview) = self.editor.preview() {
             draw::stroke(ctx, &preview, 0.85);
         }
@@ -154,6 +157,68 @@ impl EditorPage {
         }
         self.last_frame_ms = dom::now_ms() - start;
         self.sync_controls();
+    }
+
+    /// Background, image, strokes and labels (with the eraser's and the drag's effects when
+    /// `live`) onto `ctx`.
+    fn paint_document(&self, ctx: &CanvasRenderingContext2d, dpr: f64, w: f64, h: f64, live: bool) {
+        let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
+        ctx.set_fill_style_str("#2b2f36");
+        ctx.fill_rect(0.0, 0.0, w, h);
+        let v = self.view;
+        let _ = ctx.set_transform(
+            dpr * v.zoom,
+            0.0,
+            0.0,
+            dpr * v.zoom,
+            dpr * v.offset[0],
+            dpr * v.offset[1],
+        );
+        let doc = &self.editor.doc;
+        if let Some(img) = &self.image {
+            let _ = ctx.draw_image_with_html_image_element_and_dw_and_dh(
+                img, 0.0, 0.0, doc.width, doc.height,
+            );
+        } else if self.image_id.is_some() {
+            ctx.set_fill_style_str("#444");
+            ctx.fill_rect(0.0, 0.0, doc.width, doc.height);
+        }
+        let erasing = if live { self.editor.erasing() } else { &[] };
+        let drag = if live {
+            self.editor.drag_offset()
+        } else {
+            None
+        };
+        let editing = self.editor.text_prompt.as_ref().and_then(|p| p.index);
+        let items = doc
+            .strokes()
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (Item::Stroke(i), Some(s), None))
+            .chain(
+                doc.texts()
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| editing != Some(*i)) // the text field shows it
+                    .map(|(i, t)| (Item::Text(i), None, Some(t))),
+            );
+        for (item, stroke, text) in items {
+            let alpha = if erasing.contains(&item) { 0.25 } else { 1.0 };
+            let moved = drag.filter(|(d, _, _)| *d == item);
+            if let Some((_, dx, dy)) = moved {
+                ctx.save();
+                let _ = ctx.translate(dx, dy);
+            }
+            if let Some(s) = stroke {
+                draw::stroke(ctx, s, alpha);
+            }
+            if let Some(t) = text {
+                draw::label(ctx, t, alpha);
+            }
+            if moved.is_some() {
+                ctx.restore();
+            }
+        }
     }
 
     /// Toolbar state, test hooks and the text field's position.
@@ -237,6 +302,7 @@ impl EditorPage {
         self.image = None;
         self.image_id = Some(image_id.clone());
         self.fit_pending = true;
+        self.loads += 1;
         spawn_local(async move {
             match http::image(&image_id).await {
                 Ok(img) => {
@@ -304,6 +370,12 @@ pub fn with<R>(f: impl FnOnce(&mut EditorPage) -> R) -> Option<R> {
 pub fn init() -> Option<()> {
     let canvas: HtmlCanvasElement = dom::by_id("editor-canvas")?;
     let ctx = dom::context2d(&canvas)?;
+    let layer: HtmlCanvasElement = dom::document()
+        .create_element("canvas")
+        .ok()?
+        .dyn_into()
+        .ok()?;
+    let layer_ctx = dom::context2d(&layer)?;
     let page = Rc::new(RefCell::new(EditorPage {
         editor: Editor::default(),
         view: Viewport::default(),
@@ -319,6 +391,10 @@ pub fn init() -> Option<()> {
         frame_pending: false,
         fit_pending: false,
         last_frame_ms: 0.0,
+        layer,
+        layer_ctx,
+        layer_key: None,
+        loads: 0,
     }));
     PAGE.with(|p| *p.borrow_mut() = Some(page));
 
@@ -887,9 +963,11 @@ async fn delete_current() {
     }
 }
 
-/// Benchmark hook: draws `strokes` synthetic strokes `frames` times and returns the mean frame
-/// time in ms (the editor's real draw path, on its real canvas).
-pub fn bench(strokes: usize, frames: usize) -> f64 {
+/// Benchmark hook: loads `strokes` synthetic strokes and redraws `frames` times through the
+/// editor's real draw path on its real canvas; returns the mean frame time in ms. `drawing`
+/// measures frames while a new pen stroke is being drawn over them (the interactive case, the
+/// committed strokes come from the cached layer); otherwise every frame redraws everything.
+pub fn bench(strokes: usize, frames: usize, drawing: bool) -> f64 {
     use crossinstruct_core::domain::{Stroke, StrokeKind};
     with(|p| {
         let (w, h) = (1280.0, 960.0);
@@ -912,11 +990,29 @@ pub fn bench(strokes: usize, frames: usize) -> f64 {
         p.image_id = Some(String::new());
         p.image = None;
         p.fit_pending = true;
-        let mut total = 0.0;
-        for _ in 0..frames.max(1) {
-            p.draw();
-            total += p.last_frame_ms;
+        p.loads += 1;
+        p.draw();
+        if drawing {
+            p.editor.set_tool(Tool::Pen);
+            p.editor.pointer_down([100.0, 100.0], 1.0, false);
         }
+        let mut total = 0.0;
+        for f in 0..frames.max(1) {
+            if drawing {
+                let t = f as f64;
+                p.editor
+                    .pointer_move([100.0 + 5.0 * t, 100.0 + 3.0 * t], 1.0, false);
+            } else {
+                p.layer_key = None;
+            }
+            // Reading a pixel back forces the canvas to rasterise what was recorded, so the
+            // time includes the painting, not only the recording of draw calls.
+            let start = dom::now_ms();
+            p.draw();
+            let _ = p.ctx.get_image_data(0.0, 0.0, 1.0, 1.0);
+            total += dom::now_ms() - start;
+        }
+        p.editor.cancel_gesture();
         total / frames.max(1) as f64
     })
     .unwrap_or(f64::NAN)

@@ -129,9 +129,10 @@ fn route() {
     }
 }
 
-/// Frame time of the editor with `strokes` strokes on screen, mean over `frames` redraws (ms).
-/// Called by the browser benchmark test.
+/// Frame time of the editor with `strokes` strokes on screen, mean over `frames` redraws (ms):
+/// full redraws, or (`drawing`) frames while a pen stroke is drawn over them. Called by the
+/// browser benchmark test.
 #[wasm_bindgen]
-pub fn bench_editor_frame(strokes: usize, frames: usize) -> f64 {
-    editor::bench(strokes, frames)
+pub fn bench_editor_frame(strokes: usize, frames: usize, drawing: bool) -> f64 {
+    editor::bench(strokes, frames, drawing)
 }
