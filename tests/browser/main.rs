@@ -140,17 +140,41 @@ async fn start() -> Harness {
             Err(e) => panic!("could not start a browser session: {e}"),
         }
     };
-    Harness {
+    let h = Harness {
         base,
         http: reqwest::Client::new(),
         browser,
         _server: server,
         _driver: driver,
         _dir: dir,
-    }
+    };
+    h.set_viewport(1280, 800).await;
+    h
 }
 
 impl Harness {
+    /// Sizes the window so the page itself (the viewport) is `width × height`: the window size
+    /// includes the browser's own frame, even headless.
+    async fn set_viewport(&self, width: u32, height: u32) {
+        self.browser
+            .set_window_size(width, height)
+            .await
+            .expect("window size");
+        let frame = self
+            .browser
+            .execute(
+                "return [window.outerWidth - window.innerWidth, window.outerHeight - window.innerHeight]",
+                vec![],
+            )
+            .await
+            .expect("frame size");
+        let extra = |i: usize| frame[i].as_u64().unwrap_or(0) as u32;
+        self.browser
+            .set_window_size(width + extra(0), height + extra(1))
+            .await
+            .expect("window size");
+    }
+
     fn url(&self, path: &str) -> String {
         format!("{}{}", self.base, path)
     }
@@ -483,7 +507,7 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     .await;
 
     // Tablet size still shows the whole toolbar and canvas.
-    h.browser.set_window_size(1024, 768).await.expect("resize");
+    h.set_viewport(1024, 768).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     let fits = h
         .js("const s = document.getElementById('save').getBoundingClientRect(); return s.right <= window.innerWidth && s.bottom <= window.innerHeight")

@@ -792,6 +792,14 @@ pub async fn refresh_list() {
     }
 }
 
+fn plural(n: usize, word: &str) -> String {
+    if n == 1 {
+        format!("1 {word}")
+    } else {
+        format!("{n} {word}s")
+    }
+}
+
 fn open_image_dialog() {
     if !confirm_discard() {
         return;
@@ -915,10 +923,10 @@ async fn save(as_copy: bool) {
             });
             dom::status(
                 &format!(
-                    "Saved “{}” ({} strokes, {} labels).",
+                    "Saved “{}” ({}, {}).",
                     saved.title,
-                    saved.strokes.len(),
-                    saved.texts.len()
+                    plural(saved.strokes.len(), "stroke"),
+                    plural(saved.texts.len(), "label")
                 ),
                 "ok",
             );
