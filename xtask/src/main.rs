@@ -235,9 +235,14 @@ fn bundle() -> Result {
             "--release",
             "--target",
             WASM_TARGET,
-            // Size matters more than speed for a download; these apply to this build only.
+            // Size matters more than speed for a download; these apply to this build only (the
+            // wasm32 artifacts live apart from the native ones, so nothing else rebuilds).
             "--config",
-            "profile.release.package.crossinstruct-frontend.opt-level=\"s\"",
+            "profile.release.opt-level=\"s\"",
+            "--config",
+            "profile.release.lto=true",
+            "--config",
+            "profile.release.codegen-units=1",
             "--config",
             "profile.release.debug=false",
         ]),
