@@ -25,9 +25,27 @@ fn root() -> PathBuf {
         .to_path_buf()
 }
 
-fn fixtures() -> PathBuf {
-    // Canonical: chromedriver only accepts canonical paths for file inputs.
-    let dir = root().join("../shared/fixtures/metaworld/coffee-push-v3");
+/// The fixture scene (scene.json, view0.png, view1.png) and demo instruction (instruction.json,
+/// instruction.png): the shared MetaWorld coffee-push fixture when it is there, else the
+/// repository's own push-button task. Canonical, since chromedriver only accepts canonical
+/// paths for file inputs.
+fn scene_dir() -> PathBuf {
+    let shared = root().join("../shared/fixtures/metaworld/coffee-push-v3/seed101");
+    let dir = if shared.exists() {
+        shared
+    } else {
+        root().join("fixtures/tasks/push-button/scene")
+    };
+    dir.canonicalize().unwrap_or(dir)
+}
+
+fn instruction_dir() -> PathBuf {
+    let shared = root().join("../shared/fixtures/metaworld/coffee-push-v3/demo");
+    let dir = if shared.exists() {
+        shared
+    } else {
+        root().join("fixtures/tasks/push-button")
+    };
     dir.canonicalize().unwrap_or(dir)
 }
 
@@ -206,7 +224,7 @@ impl Harness {
 
     /// The fixture scene and demo instruction, created through the API.
     async fn fixture_scene_and_instruction(&self) -> (String, String) {
-        let seed = fixtures().join("seed101");
+        let seed = scene_dir();
         let mut scene: Value = serde_json::from_str(
             &std::fs::read_to_string(seed.join("scene.json")).expect("scene.json"),
         )
@@ -224,7 +242,7 @@ impl Harness {
             .api(reqwest::Method::POST, "/api/scenes", Some(scene))
             .await;
         assert_eq!(status, 201, "scene: {scene}");
-        let demo = fixtures().join("demo");
+        let demo = instruction_dir();
         let mut ins: Value = serde_json::from_str(
             &std::fs::read_to_string(demo.join("instruction.json")).expect("instruction.json"),
         )
@@ -388,7 +406,7 @@ async fn count_colour(h: &Harness, canvas_id: &str, rgb: [u8; 3], tolerance: u8)
 async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     let _serial = SERIAL.lock().await;
     let h = start().await;
-    let image = h.upload(&fixtures().join("demo/instruction.png")).await;
+    let image = h.upload(&instruction_dir().join("instruction.png")).await;
     h.open("#/editor").await;
     h.click("#new-instruction").await;
     h.wait_js(
@@ -695,7 +713,7 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
     h.open("#/scenes").await;
     let good = {
         let scene: Value = serde_json::from_str(
-            &std::fs::read_to_string(fixtures().join("seed101/scene.json")).expect("scene"),
+            &std::fs::read_to_string(scene_dir().join("scene.json")).expect("scene"),
         )
         .expect("json");
         scene["views"][0]["camera"].clone()
@@ -703,7 +721,7 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
     let mut bad = good.clone();
     bad["fx"] = json!(-5.0);
     for (i, cal) in [&good, &bad].iter().enumerate() {
-        let image = fixtures().join(format!("seed101/view{i}.png"));
+        let image = scene_dir().join(format!("view{i}.png"));
         h.browser
             .find(Locator::Id(&format!("scene-image-{i}")))
             .await
