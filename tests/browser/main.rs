@@ -7,6 +7,7 @@
 //! and `/usr/bin/chromium` + `/usr/bin/chromedriver` (`cargo xtask setup` installs them).
 
 use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -61,12 +62,26 @@ impl Drop for Killed {
     }
 }
 
+/// chromedriver in its own process group: Chromium is its child, and killing only chromedriver
+/// (a test that panicked never closed its session) would leave the browser running.
+struct DriverGroup(Child);
+
+impl Drop for DriverGroup {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-TERM", "--", &format!("-{}", self.0.id())])
+            .status();
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 struct Harness {
     base: String,
     http: reqwest::Client,
     browser: Client,
     _server: Killed,
-    _driver: Killed,
+    _driver: DriverGroup,
     _dir: tempfile::TempDir,
 }
 
@@ -122,12 +137,13 @@ async fn start() -> Harness {
     let (server, base) = start_server(dir.path());
     let port = free_port();
     let driver = Command::new("/usr/bin/chromedriver")
+        .process_group(0)
         .arg(format!("--port={port}"))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .expect("start chromedriver (apt-get install chromium-driver)");
-    let driver = Killed(driver);
+    let driver = DriverGroup(driver);
     let profile = dir.path().join("chromium-profile");
     let caps: serde_json::Map<String, Value> = serde_json::from_value(json!({
         "browserName": "chrome",
@@ -191,6 +207,11 @@ impl Harness {
             .set_window_size(width + extra(0), height + extra(1))
             .await
             .expect("window size");
+    }
+
+    /// Ends the browser session cleanly (the process group kill is the fallback).
+    async fn finish(self) {
+        let _ = self.browser.clone().close().await;
     }
 
     fn url(&self, path: &str) -> String {
@@ -536,6 +557,7 @@ async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
         "the Save button is on screen at 1024×768"
     );
     h.screenshot("editor-1024x768.png").await;
+    h.finish().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -704,6 +726,7 @@ async fn a_job_shows_its_stages_draws_its_plan_and_records_the_review() {
         )
         .await;
     }
+    h.finish().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -780,6 +803,7 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
         .filter(|s| s["name"] == "bench")
         .count();
     assert_eq!(named_bench, 0, "nothing was stored: {scenes}");
+    h.finish().await;
 }
 
 /// Not a pass/fail figure (tests check behaviour, not time): prints the editor's frame time
@@ -808,4 +832,5 @@ async fn editor_frame_time_with_2000_strokes() {
          redraw (mean of 30)"
     );
     h.screenshot("editor-2000-strokes.png").await;
+    h.finish().await;
 }
