@@ -713,7 +713,10 @@ fn draw_builtin(
         // Found consistently in the views: trust the pointer; else the sketch, transferred.
         // A horizontal motion keeps its height: a "destination" found far above or below the
         // object is something else seen through the empty space at the arrow's end.
-        let plausible = |p: &[f64; 3]| vertical || (p[2] - anchor[2]).abs() <= 0.05;
+        // A place target is a surface or opening at any height (a bin, a hoop, a peg).
+        let plausible = |p: &[f64; 3]| {
+            vertical || roles.verb == Verb::Place || (p[2] - anchor[2]).abs() <= 0.05
+        };
         let chosen = match (pointed.filter(plausible), transferred) {
             (Some(p), _) => Some((p, "pointed")),
             (None, Some(q)) => Some((q, "transferred")),
