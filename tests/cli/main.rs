@@ -173,3 +173,58 @@ fn lift_names_the_bad_field_of_a_calibration() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_short_eval_prints_table_one_and_writes_json() {
+    let dir = std::env::temp_dir().join(format!("crossinstruct-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let json_path = dir.join("eval.json");
+    let out = run(
+        &[
+            "eval",
+            "--tasks",
+            "push-button,lift-block",
+            "--seeds",
+            "2",
+            "--mode",
+            "both",
+            "--json",
+            json_path.to_str().expect("utf-8 path"),
+        ],
+        "",
+    );
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("| task | crossinstruct success | vlm_only success"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| push-button |") && table.contains("| lift-block |"),
+        "{table}"
+    );
+    let report: Value = read_json(json_path);
+    let rows = report["rows"].as_array().expect("rows");
+    // 2 tasks × 2 held-out seeds × 2 modes, none on the demo seed.
+    assert_eq!(rows.len(), 8);
+    assert!(rows.iter().all(|r| r["seed"] != 0));
+    for r in rows {
+        assert!(r["success"].is_boolean() && r["reason"].is_string());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn eval_refuses_an_unknown_task_by_name() {
+    let out = run(&["eval", "--tasks", "juggle"], "");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("unknown task \"juggle\"") && stderr.contains("slide-block"),
+        "{stderr}"
+    );
+}
