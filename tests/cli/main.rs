@@ -21,6 +21,19 @@ fn read_json(path: PathBuf) -> Value {
         .expect("fixture parses")
 }
 
+/// The calibrations and ground truth of one Meta-World fixture scene, e.g. `coffee-push-v3/seed101`.
+fn fixture_cameras_and_truth(scene_dir: &str) -> (Vec<Value>, Value) {
+    let dir = fixtures().join(scene_dir);
+    let scene = read_json(dir.join("scene.json"));
+    let cameras = scene["views"]
+        .as_array()
+        .expect("views")
+        .iter()
+        .map(|v| v["camera"].clone())
+        .collect();
+    (cameras, read_json(dir.join("truth.json")))
+}
+
 fn run(args: &[&str], stdin: &str) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_crossinstruct"))
         .args(args)
@@ -40,15 +53,7 @@ fn run(args: &[&str], stdin: &str) -> Output {
 
 #[test]
 fn lift_recovers_fixture_points_from_their_pixels() {
-    let dir = fixtures().join("coffee-push-v3/seed101");
-    let scene = read_json(dir.join("scene.json"));
-    let truth = read_json(dir.join("truth.json"));
-    let cameras: Vec<Value> = scene["views"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v["camera"].clone())
-        .collect();
+    let (cameras, truth) = fixture_cameras_and_truth("coffee-push-v3/seed101");
     let points = truth["points"].as_array().unwrap();
     let tracks: Vec<Value> = points
         .iter()
@@ -95,15 +100,7 @@ fn lift_recovers_fixture_points_from_their_pixels() {
 
 #[test]
 fn lift_raycast_method_runs_from_the_command_line() {
-    let dir = fixtures().join("plate-slide-v3/seed102");
-    let scene = read_json(dir.join("scene.json"));
-    let truth = read_json(dir.join("truth.json"));
-    let cameras: Vec<Value> = scene["views"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v["camera"].clone())
-        .collect();
+    let (cameras, truth) = fixture_cameras_and_truth("plate-slide-v3/seed102");
     let plate = &truth["points"]
         .as_array()
         .unwrap()
@@ -227,4 +224,43 @@ fn eval_refuses_an_unknown_task_by_name() {
         stderr.contains("unknown task \"juggle\"") && stderr.contains("slide-block"),
         "{stderr}"
     );
+}
+
+#[test]
+fn plan_runs_a_committed_task_fixture_from_files() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/push-button");
+    let out_path =
+        std::env::temp_dir().join(format!("crossinstruct-plan-{}.json", std::process::id()));
+    let out = run(
+        &[
+            "plan",
+            "--instruction",
+            root.join("instruction.json").to_str().expect("utf-8 path"),
+            "--scene",
+            root.join("scene/scene.json").to_str().expect("utf-8 path"),
+            "--out",
+            out_path.to_str().expect("utf-8 path"),
+        ],
+        "",
+    );
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let plan = read_json(out_path.clone());
+    assert_eq!(
+        plan["waypoints"].as_array().map(Vec::len),
+        Some(50),
+        "H = 50 by default"
+    );
+    assert!(!plan["keypoints"].as_array().expect("keypoints").is_empty());
+    let _ = std::fs::remove_file(out_path);
+
+    let missing = run(
+        &["plan", "--instruction", "nope.json", "--scene", "nope.json"],
+        "",
+    );
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.json"));
 }
