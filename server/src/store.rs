@@ -198,6 +198,27 @@ pub fn check_limit(limit: Option<u32>) -> AppResult<u32> {
     }
 }
 
+/// One page of `table`, newest first, before cursor position `before`: rows are read by `read`
+/// (whose first column is `seq`) and turned into API values by `parse`.
+fn newest_first<R, T>(
+    c: &Connection,
+    columns: &str,
+    table: &str,
+    limit: u32,
+    before: Option<i64>,
+    read: impl FnMut(&rusqlite::Row<'_>) -> rusqlite::Result<R>,
+    parse: impl FnMut(R) -> AppResult<(i64, T)>,
+) -> AppResult<(Vec<T>, Option<String>)> {
+    let mut stmt = c.prepare(&format!(
+        "SELECT {columns} FROM {table} WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
+    ))?;
+    let rows = stmt
+        .query_map(params![before.unwrap_or(i64::MAX), limit + 1], read)?
+        .collect::<Result<Vec<_>, _>>()?;
+    let rows = rows.into_iter().map(parse).collect::<AppResult<Vec<_>>>()?;
+    Ok(page(rows, limit))
+}
+
 fn page<T>(mut rows: Vec<(i64, T)>, limit: u32) -> (Vec<T>, Option<String>) {
     let more = rows.len() > limit as usize;
     rows.truncate(limit as usize);
@@ -316,15 +337,9 @@ impl Db {
         before: Option<i64>,
     ) -> AppResult<(Vec<Image>, Option<String>)> {
         self.call(move |c| {
-            let mut stmt = c.prepare(&format!(
-                "SELECT seq, {IMAGE_COLS} FROM images WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
-            ))?;
-            let rows = stmt
-                .query_map(params![before.unwrap_or(i64::MAX), limit + 1], |r| {
-                    Ok((r.get(0)?, image_row_offset(r)?))
-                })?
-                .collect::<Result<Vec<_>, _>>()?;
-            Ok(page(rows, limit))
+            let columns = format!("seq, {IMAGE_COLS}");
+            let read = |r: &rusqlite::Row<'_>| Ok((r.get(0)?, image_row_offset(r)?));
+            newest_first(c, &columns, "images", limit, before, read, Ok)
         })
         .await
     }
@@ -496,14 +511,15 @@ impl Db {
         before: Option<i64>,
     ) -> AppResult<(Vec<Instruction>, Option<String>)> {
         self.call(move |c| {
-            let mut stmt = c.prepare(&format!(
-                "SELECT {INSTRUCTION_COLS} FROM instructions WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
-            ))?;
-            let rows = stmt
-                .query_map(params![before.unwrap_or(i64::MAX), limit + 1], instruction_row)?
-                .collect::<Result<Vec<_>, _>>()?;
-            let rows = rows.into_iter().map(instruction_from).collect::<AppResult<Vec<_>>>()?;
-            Ok(page(rows, limit))
+            newest_first(
+                c,
+                INSTRUCTION_COLS,
+                "instructions",
+                limit,
+                before,
+                instruction_row,
+                instruction_from,
+            )
         })
         .await
     }
@@ -658,17 +674,9 @@ impl Db {
         before: Option<i64>,
     ) -> AppResult<(Vec<Scene>, Option<String>)> {
         self.call(move |c| {
-            let mut stmt = c.prepare(&format!(
-                "SELECT {SCENE_COLS} FROM scenes WHERE seq < ?1 ORDER BY seq DESC LIMIT ?2"
-            ))?;
-            let rows = stmt
-                .query_map(params![before.unwrap_or(i64::MAX), limit + 1], scene_row)?
-                .collect::<Result<Vec<_>, _>>()?;
-            let rows = rows
-                .into_iter()
-                .map(scene_from)
-                .collect::<AppResult<Vec<_>>>()?;
-            Ok(page(rows, limit))
+            newest_first(
+                c, SCENE_COLS, "scenes", limit, before, scene_row, scene_from,
+            )
         })
         .await
     }
