@@ -341,8 +341,10 @@ impl TrajectoryDistribution {
     }
 }
 
-/// A square root `L` with `L Lᵀ = Σ` for a symmetric positive semi-definite `Σ` (eigen-based, so
-/// rank-deficient covariances, such as a fixed start point, work too).
+/// The symmetric square root `L = V √Λ Vᵀ` (so `L Lᵀ = Σ`) of a symmetric positive semi-definite
+/// `Σ`. Eigen-based, so rank-deficient covariances (a fixed start point) work too; symmetric
+/// rather than `V √Λ` because it is unique and continuous in `Σ`: an eigenvector basis may flip
+/// sign or order between neighbouring steps, which would turn smooth correlated noise rough.
 pub fn cov_factor(cov: &[[f64; 3]; 3]) -> Matrix3<f64> {
     let m = Matrix3::from_fn(|r, c| 0.5 * (cov[r][c] + cov[c][r]));
     if !m.iter().all(|v| v.is_finite()) {
@@ -350,7 +352,7 @@ pub fn cov_factor(cov: &[[f64; 3]; 3]) -> Matrix3<f64> {
     }
     let eig = m.symmetric_eigen();
     let sqrt_values = eig.eigenvalues.map(|v| v.max(0.0).sqrt());
-    eig.eigenvectors * Matrix3::from_diagonal(&sqrt_values)
+    eig.eigenvectors * Matrix3::from_diagonal(&sqrt_values) * eig.eigenvectors.transpose()
 }
 
 /// Lower Cholesky factor of the H×H squared-exponential correlation matrix (unit diagonal, so

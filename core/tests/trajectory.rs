@@ -199,6 +199,64 @@ fn correlated_samples_are_smoother_than_independent_ones() {
     );
 }
 
+/// Real plans' covariances change along the trajectory: here the ellipsoid turns by 90° about z
+/// and its two horizontal axes swap length half-way. Correlated samples must stay smooth; a
+/// per-step square root that is not continuous in Σ (an eigenvector basis flipping sign or order)
+/// would make them as rough as white noise.
+#[test]
+fn correlated_samples_stay_smooth_when_the_covariance_turns() {
+    let h = 50;
+    let d = TrajectoryDistribution {
+        waypoints: (0..h)
+            .map(|t| {
+                let s = t as f64 / (h - 1) as f64;
+                let r = nalgebra::Rotation3::from_axis_angle(
+                    &Vector3::z_axis(),
+                    s * std::f64::consts::FRAC_PI_2,
+                );
+                let c = (std::f64::consts::PI * s).cos();
+                let diag = nalgebra::Matrix3::from_diagonal(&Vector3::new(
+                    2e-4 + 1e-4 * c,
+                    2e-4 - 1e-4 * c,
+                    2.5e-5,
+                ));
+                let cov = r.matrix() * diag * r.matrix().transpose();
+                Waypoint {
+                    t,
+                    mean: [s, 0.5, 0.1],
+                    cov: [0, 1, 2].map(|i| [0, 1, 2].map(|j| cov[(i, j)])),
+                    orientation: [0.0, 0.0, 0.0, 1.0],
+                    gripper: 0.0,
+                }
+            })
+            .collect(),
+    };
+    let ratio = |noise| {
+        // Mean squared second difference of the deviation over its mean square: 6 for white
+        // noise; ≈ 3/ℓ⁴ plus the covariance's own change for correlated noise.
+        let samples = d.sample(400, noise, 5);
+        let (mut second, mut total) = (0.0, 0.0);
+        for s in &samples {
+            let dev = |k: usize| Vector3::from(s[k]) - Vector3::from(d.waypoints[k].mean);
+            for t in 1..h - 1 {
+                second += (dev(t + 1) - 2.0 * dev(t) + dev(t - 1)).norm_squared();
+                total += dev(t).norm_squared();
+            }
+        }
+        second / total
+    };
+    let independent = ratio(SampleNoise::Independent);
+    let correlated = ratio(SampleNoise::Correlated { length_scale: 5.0 });
+    assert!(
+        (5.0..7.0).contains(&independent),
+        "white noise: {independent}"
+    );
+    assert!(
+        correlated < 0.05,
+        "correlated: {correlated} (white noise {independent})"
+    );
+}
+
 #[test]
 fn sampling_is_reproducible_for_a_seed() {
     let d = distribution(20);

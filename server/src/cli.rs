@@ -40,6 +40,74 @@ pub enum Command {
     Plan(PlanArgs),
     /// Run the demo tasks over held-out seeds and print the paper's Table I.
     Eval(EvalArgs),
+    /// Write a plan on disk in a robot or dataset format (as `GET /api/jobs/{id}/export`).
+    Export(ExportArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FormatArg {
+    Json,
+    Csv,
+    Ros2,
+    Rlbench,
+    Npz,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EncodingArg {
+    Json,
+    Yaml,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MessageArg {
+    Both,
+    Path,
+    #[value(name = "multi_dof")]
+    MultiDof,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// A plan from `crossinstruct plan`, or a `json` export from the server (which carries its
+    /// review status).
+    #[arg(long)]
+    pub plan: PathBuf,
+    #[arg(long, value_enum)]
+    pub format: FormatArg,
+    /// Where to write; standard output if absent.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write csv, ros2 or rlbench although the plan is not approved.
+    #[arg(long)]
+    pub allow_unapproved: bool,
+    /// ros2: JSON or YAML.
+    #[arg(long, value_enum, default_value = "json")]
+    pub encoding: EncodingArg,
+    /// ros2: both messages, or only one (for `ros2 topic pub`).
+    #[arg(long, value_enum, default_value = "both")]
+    pub message: MessageArg,
+    /// ros2: end-effector speed for `time_from_start` (m/s).
+    #[arg(long, default_value_t = 0.1)]
+    pub speed: f64,
+    /// ros2: rotation speed for `time_from_start` (rad/s).
+    #[arg(long, default_value_t = 0.5)]
+    pub angular_speed: f64,
+    /// ros2: `header.frame_id`.
+    #[arg(long, default_value = "world")]
+    pub frame_id: String,
+    /// npz: trajectories to sample.
+    #[arg(long, default_value_t = 100)]
+    pub samples: usize,
+    /// npz: sampler seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// npz: temporally correlated (smooth) noise instead of independent per step.
+    #[arg(long)]
+    pub correlated: bool,
+    /// npz: length scale of the correlated noise (steps).
+    #[arg(long, default_value_t = 5.0)]
+    pub length_scale: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -112,7 +180,86 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Lift) => lift(std::io::stdin().lock(), std::io::stdout().lock()),
         Some(Command::Plan(args)) => plan(args),
         Some(Command::Eval(args)) => eval(args),
+        Some(Command::Export(args)) => export(args),
     }
+}
+
+fn export(args: ExportArgs) -> anyhow::Result<()> {
+    use crate::export::{Encoding, ExportOptions, Format, PlanExport, Provenance, RosMessage};
+    let text = std::fs::read_to_string(&args.plan)
+        .with_context(|| format!("cannot read {}", args.plan.display()))?;
+    let value: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not JSON", args.plan.display()))?;
+    let (plan, provenance) =
+        if value.get("format").and_then(|f| f.as_str()) == Some(crate::export::EXPORT_FORMAT) {
+            let e: PlanExport = serde_json::from_value(value)
+                .with_context(|| format!("{} is not a valid plan export", args.plan.display()))?;
+            (e.plan, e.provenance)
+        } else {
+            let plan: crossinstruct_core::plan::Plan =
+                serde_json::from_value(value).with_context(|| {
+                    format!(
+                        "{} is neither a plan nor a plan export",
+                        args.plan.display()
+                    )
+                })?;
+            let provenance = Provenance {
+                job_id: None,
+                revision: 1,
+                parent_revision: None,
+                instruction_ids: Vec::new(),
+                scene_id: None,
+                mode: plan.mode,
+                backends: plan.backends.clone(),
+                // Planned outside the server: nobody has reviewed it.
+                review_status: "pending".into(),
+                review: None,
+                generator: format!("crossinstruct {}", env!("CARGO_PKG_VERSION")),
+            };
+            (plan, provenance)
+        };
+    let format = match args.format {
+        FormatArg::Json => Format::Json,
+        FormatArg::Csv => Format::Csv,
+        FormatArg::Ros2 => Format::Ros2,
+        FormatArg::Rlbench => Format::Rlbench,
+        FormatArg::Npz => Format::Npz,
+    };
+    if format.is_robot_facing() && provenance.review_status != "approved" && !args.allow_unapproved
+    {
+        anyhow::bail!(
+            "this plan is {} (not approved); {} is for a robot. Approve it in the server and export \
+             it from there, or pass --allow-unapproved",
+            provenance.review_status,
+            format.as_str()
+        );
+    }
+    let options = ExportOptions {
+        encoding: match args.encoding {
+            EncodingArg::Json => Encoding::Json,
+            EncodingArg::Yaml => Encoding::Yaml,
+        },
+        message: match args.message {
+            MessageArg::Both => RosMessage::Both,
+            MessageArg::Path => RosMessage::Path,
+            MessageArg::MultiDof => RosMessage::MultiDof,
+        },
+        speed: args.speed,
+        angular_speed: args.angular_speed,
+        frame_id: args.frame_id,
+        samples: args.samples,
+        seed: args.seed,
+        correlated: args.correlated,
+        length_scale: args.length_scale,
+    };
+    let exported = crate::export::export(&plan, &provenance, format, &options)
+        .map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.detail))?;
+    match &args.out {
+        Some(path) => std::fs::write(path, &exported.bytes)
+            .with_context(|| format!("cannot write {}", path.display()))?,
+        None => std::io::stdout().lock().write_all(&exported.bytes)?,
+    }
+    Ok(())
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

@@ -156,6 +156,10 @@ pub struct Job {
     pub updated_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
+    /// The latest revision of the plan (`null` until the job has succeeded).
+    pub revision: Option<u32>,
+    /// The review standing of the latest revision (`null` until the job has succeeded).
+    pub review_status: Option<ReviewStatus>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -181,6 +185,134 @@ pub struct ScenePage {
 pub struct JobPage {
     pub items: Vec<Job>,
     pub next_cursor: Option<String>,
+}
+
+// ---- reviews and revisions ---------------------------------------------------------------------
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Decision {
+    Approve,
+    Reject,
+}
+
+impl Decision {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Decision::Approve => "approve",
+            Decision::Reject => "reject",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Decision> {
+        match s {
+            "approve" => Some(Decision::Approve),
+            "reject" => Some(Decision::Reject),
+            _ => None,
+        }
+    }
+}
+
+/// A revision's standing: its latest review decides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum ReviewStatus {
+    Pending,
+    Approved,
+    Rejected,
+}
+
+impl ReviewStatus {
+    pub fn of(latest: Option<Decision>) -> ReviewStatus {
+        match latest {
+            None => ReviewStatus::Pending,
+            Some(Decision::Approve) => ReviewStatus::Approved,
+            Some(Decision::Reject) => ReviewStatus::Rejected,
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ReviewStatus::Pending => "pending",
+            ReviewStatus::Approved => "approved",
+            ReviewStatus::Rejected => "rejected",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ReviewBody {
+    pub decision: Decision,
+    /// Who decides: 1 to 100 characters.
+    pub reviewer: String,
+    /// Why, up to 4000 characters.
+    #[serde(default)]
+    pub comment: Option<String>,
+    /// The revision reviewed; the latest when omitted.
+    #[serde(default)]
+    pub revision: Option<u32>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Review {
+    pub id: String,
+    pub job_id: String,
+    pub revision: u32,
+    pub decision: Decision,
+    pub reviewer: String,
+    pub comment: Option<String>,
+    pub created_at: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct ReviewPage {
+    pub items: Vec<Review>,
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RevisionBody {
+    /// The revision the edits apply to; the latest when omitted.
+    #[serde(default)]
+    pub parent: Option<u32>,
+    /// Who made the edits: 1 to 100 characters.
+    pub author: String,
+    #[serde(default)]
+    pub comment: Option<String>,
+    /// 1 to 100 edits, applied in order.
+    pub edits: Vec<crate::revise::Edit>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct RevisionSummary {
+    pub job_id: String,
+    /// 1 is the plan the pipeline made; each edit adds one.
+    pub revision: u32,
+    /// The revision this one was edited from (`null` for revision 1).
+    pub parent: Option<u32>,
+    pub author: Option<String>,
+    pub comment: Option<String>,
+    pub edits: Vec<crate::revise::Edit>,
+    pub status: ReviewStatus,
+    pub latest_review: Option<Review>,
+    pub created_at: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct RevisionPage {
+    pub items: Vec<RevisionSummary>,
+    pub next_cursor: Option<String>,
+}
+
+/// A revision with its plan.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RevisionDetail {
+    #[serde(flatten)]
+    pub summary: RevisionSummary,
+    #[schema(value_type = PlanSchema)]
+    pub plan: serde_json::Value,
 }
 
 // ---- OpenAPI mirrors of core types -------------------------------------------------------------
@@ -283,14 +415,92 @@ pub struct PlanOptionsSchema {
 pub struct PlanSchema {
     #[schema(value_type = ModeSchema)]
     mode: String,
+    /// Steps per trajectory (H).
     horizon: u32,
-    #[schema(value_type = Vec<Object>)]
-    keypoints: Vec<()>,
-    trajectories_2d: Vec<Vec<Vec<f64>>>,
-    #[schema(value_type = Vec<Object>)]
-    waypoints: Vec<()>,
-    #[schema(value_type = Vec<Object>)]
-    transcript: Vec<()>,
+    keypoints: Vec<KeypointSchema>,
+    /// One 2D trajectory per view, each of `horizon` pixels `[u, v]`.
+    #[schema(value_type = Vec<Vec<Vec<f64>>>)]
+    trajectories_2d: Vec<()>,
+    /// p(τ): one Gaussian, orientation and gripper state per step.
+    waypoints: Vec<WaypointSchema>,
+    transcript: Vec<TranscriptEntrySchema>,
+    backends: BackendsSchema,
+}
+
+#[derive(ToSchema)]
+#[schema(as = Keypoint)]
+pub struct KeypointSchema {
+    /// A short description the pointer can find, e.g. "the red button".
+    label: String,
     #[schema(value_type = Object)]
-    backends: (),
+    metadata: (),
+    /// One entry per view: the pixel, or `null` where the keypoint is not visible.
+    pixels: Vec<Option<PointedPixelSchema>>,
+    /// The lifted world position (m), when seen in two or more views.
+    #[schema(min_items = 3, max_items = 3)]
+    position: Option<Vec<f64>>,
+}
+
+#[derive(ToSchema)]
+#[schema(as = PointedPixel)]
+pub struct PointedPixelSchema {
+    /// Pixel `[u, v]` (DESIGN §3: origin at the top-left corner of the top-left pixel).
+    #[schema(min_items = 2, max_items = 2)]
+    uv: Vec<f64>,
+    /// 0..1, how sure the pointer is.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    confidence: f64,
+}
+
+#[derive(ToSchema)]
+#[schema(as = Waypoint)]
+pub struct WaypointSchema {
+    /// Step index.
+    #[schema(minimum = 0)]
+    t: u32,
+    /// World position (m).
+    #[schema(min_items = 3, max_items = 3)]
+    mean: Vec<f64>,
+    /// 3×3 position covariance, row-major (m²).
+    #[schema(value_type = Vec<Vec<f64>>, min_items = 3, max_items = 3)]
+    cov: Vec<()>,
+    /// Unit quaternion `[x, y, z, w]`.
+    #[schema(min_items = 4, max_items = 4)]
+    orientation: Vec<f64>,
+    /// 0 open, 1 closed.
+    #[schema(minimum = 0.0, maximum = 1.0)]
+    gripper: f64,
+}
+
+#[derive(ToSchema)]
+#[schema(as = TranscriptEntry)]
+pub struct TranscriptEntrySchema {
+    /// `reasoning`, `pointing`, `drawing`, `lifting` or `orienting`.
+    stage: String,
+    backend: String,
+    #[schema(value_type = Object)]
+    request: (),
+    #[schema(value_type = Object)]
+    response: (),
+    duration_ms: f64,
+    cached: bool,
+}
+
+#[derive(ToSchema)]
+#[schema(as = Backends)]
+pub struct BackendsSchema {
+    reasoner: String,
+    pointer: String,
+}
+
+/// The `json` export: the plan of one revision with where it came from.
+#[derive(ToSchema)]
+#[schema(as = PlanExport)]
+pub struct PlanExportSchema {
+    /// Always `crossinstruct.plan`.
+    format: String,
+    /// 1 for this layout.
+    format_version: u32,
+    provenance: crate::export::Provenance,
+    plan: PlanSchema,
 }

@@ -11,4 +11,5 @@ mod instructions;
 mod jobs;
 mod misc;
 mod restart;
+mod reviews;
 mod scenes;

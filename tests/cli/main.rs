@@ -255,6 +255,7 @@ fn plan_runs_a_committed_task_fixture_from_files() {
         "H = 50 by default"
     );
     assert!(!plan["keypoints"].as_array().expect("keypoints").is_empty());
+    exports_a_plan_on_disk(&out_path, &plan);
     let _ = std::fs::remove_file(out_path);
 
     let missing = run(
@@ -263,4 +264,96 @@ fn plan_runs_a_committed_task_fixture_from_files() {
     );
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.json"));
+}
+
+/// `crossinstruct export` on a plan from `crossinstruct plan`: nobody has approved it, so the
+/// robot formats need `--allow-unapproved`; the JSON export carries the plan and reads back.
+fn exports_a_plan_on_disk(plan_path: &std::path::Path, plan: &Value) {
+    let plan_arg = plan_path.to_str().expect("utf-8 path");
+    let refused = run(&["export", "--plan", plan_arg, "--format", "csv"], "");
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("--allow-unapproved"), "{stderr}");
+
+    let csv = run(
+        &[
+            "export",
+            "--plan",
+            plan_arg,
+            "--format",
+            "csv",
+            "--allow-unapproved",
+        ],
+        "",
+    );
+    assert!(
+        csv.status.success(),
+        "{}",
+        String::from_utf8_lossy(&csv.stderr)
+    );
+    let text = String::from_utf8_lossy(&csv.stdout);
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,x,y,z,qx,qy,qz,qw,gripper,sx,sy,sz"));
+    assert_eq!(lines.count(), 50);
+
+    let json_path = plan_path.with_extension("export.json");
+    let exported = run(
+        &[
+            "export",
+            "--plan",
+            plan_arg,
+            "--format",
+            "json",
+            "--out",
+            json_path.to_str().expect("utf-8 path"),
+        ],
+        "",
+    );
+    assert!(
+        exported.status.success(),
+        "{}",
+        String::from_utf8_lossy(&exported.stderr)
+    );
+    let envelope = read_json(json_path.clone());
+    assert_eq!(envelope["format"], "crossinstruct.plan");
+    assert!(
+        envelope["plan"] == *plan,
+        "the export changed the plan's numbers"
+    );
+    assert_eq!(envelope["provenance"]["review_status"], "pending");
+    assert!(envelope["provenance"]["job_id"].is_null());
+    // An export is itself a valid input, with its review status.
+    let again = run(
+        &[
+            "export",
+            "--plan",
+            json_path.to_str().expect("utf-8 path"),
+            "--format",
+            "rlbench",
+            "--allow-unapproved",
+        ],
+        "",
+    );
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let actions: Value = serde_json::from_slice(&again.stdout).expect("rlbench json");
+    assert_eq!(actions.as_array().map(Vec::len), Some(50));
+    let bad = run(
+        &[
+            "export",
+            "--plan",
+            plan_arg,
+            "--format",
+            "npz",
+            "--samples",
+            "0",
+        ],
+        "",
+    );
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--samples"));
+    let _ = std::fs::remove_file(json_path);
 }

@@ -1,7 +1,7 @@
 //! Project automation, so that a fresh machine needs nothing installed by hand:
 //!
 //! - `cargo xtask test [ARGS]`: installs what the tests need (the wasm32 target, Debian's
-//!   `chromium` and `chromium-driver`), checks formatting and lints, builds the core for wasm32,
+//!   `chromium` and `chromium-driver`, Python with NumPy, PyYAML and jsonschema), checks formatting and lints, builds the core for wasm32,
 //!   then runs `cargo test --workspace [ARGS]`.
 //! - `cargo xtask run [ARGS]`: builds the WASM bundle and everything else in release mode and
 //!   starts the application (`crossinstruct serve [ARGS]`).
@@ -88,11 +88,8 @@ fn ensure_wasm_target() -> Result {
     )
 }
 
-fn ensure_chromium() -> Result {
-    let have = |p: &str| Path::new(p).exists();
-    if have("/usr/bin/chromium") && have("/usr/bin/chromedriver") {
-        return Ok(());
-    }
+/// Installs Debian packages with apt-get (through sudo when not root).
+fn apt_install(packages: &[&str]) -> Result {
     let is_root = output_of(Command::new("id").arg("-u")).is_some_and(|s| s.trim() == "0");
     let apt = |args: &[&str]| {
         let mut cmd = if is_root {
@@ -107,22 +104,45 @@ fn ensure_chromium() -> Result {
         cmd
     };
     step("apt-get update", &mut apt(&["update", "-qq"]))?;
+    let mut args = vec!["install", "-y", "-qq", "--no-install-recommends"];
+    args.extend_from_slice(packages);
     step(
-        "apt-get install chromium chromium-driver",
-        &mut apt(&[
-            "install",
-            "-y",
-            "-qq",
-            "--no-install-recommends",
-            "chromium",
-            "chromium-driver",
-        ]),
+        &format!("apt-get install {}", packages.join(" ")),
+        &mut apt(&args),
     )
+}
+
+fn ensure_chromium() -> Result {
+    let have = |p: &str| Path::new(p).exists();
+    if have("/usr/bin/chromium") && have("/usr/bin/chromedriver") {
+        return Ok(());
+    }
+    apt_install(&["chromium", "chromium-driver"])
+}
+
+/// The export tests read files with independent readers: Debian's Python with NumPy, PyYAML and
+/// jsonschema (`/usr/bin/python3`, not whatever `python3` is first on the PATH).
+fn ensure_python_readers() -> Result {
+    let ready = Command::new("/usr/bin/python3")
+        .args(["-c", "import numpy, yaml, jsonschema"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if ready {
+        return Ok(());
+    }
+    apt_install(&[
+        "python3",
+        "python3-numpy",
+        "python3-yaml",
+        "python3-jsonschema",
+    ])
 }
 
 fn setup() -> Result {
     ensure_wasm_target()?;
-    ensure_chromium()
+    ensure_chromium()?;
+    ensure_python_readers()
 }
 
 fn test(extra: &[String]) -> Result {

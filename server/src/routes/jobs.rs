@@ -146,21 +146,33 @@ async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> AppRes
     Ok(with_location(StatusCode::ACCEPTED, &job))
 }
 
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+struct PlanParams {
+    /// The revision (1 is the pipeline's own plan); the latest when omitted.
+    revision: Option<u32>,
+}
+
 #[utoipa::path(get, path = "/api/jobs/{id}/plan", tag = "jobs",
-    params(("id" = String, Path)),
+    params(("id" = String, Path), PlanParams),
     responses(
         (status = 200, body = crate::model::PlanSchema),
         (status = 404, body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "the job has not succeeded (yet)", body = Problem, content_type = "application/problem+json"),
     ))]
-async fn plan(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Response> {
-    match state.db.job_plan(id).await? {
-        Ok(plan) => Ok((
+async fn plan(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiQuery(params): ApiQuery<PlanParams>,
+) -> AppResult<Response> {
+    match state.db.job_plan(id.clone()).await? {
+        Ok(_) => Ok((
             [(
                 header::CONTENT_TYPE,
                 HeaderValue::from_static("application/json"),
             )],
-            plan,
+            state.db.get_revision(id, params.revision).await?.1,
         )
             .into_response()),
         Err(job) => Err(AppError::Conflict(match job.status {

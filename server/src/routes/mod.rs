@@ -5,6 +5,7 @@ pub mod health;
 pub mod images;
 pub mod instructions;
 pub mod jobs;
+pub mod reviews;
 pub mod scenes;
 
 use axum::Json;
@@ -50,6 +51,7 @@ pub fn api() -> (axum::Router<AppState>, OpenApi) {
         .merge(instructions::router())
         .merge(scenes::router())
         .merge(jobs::router())
+        .merge(reviews::router())
         .split_for_parts();
     openapi.info.title = "CrossInstruct".into();
     openapi.info.description = Some(

@@ -4,6 +4,10 @@
 //! lock instead of failing half-way. Calls run on tokio's blocking pool, never on the async
 //! workers.
 
+mod reviews;
+
+pub use reviews::ExportSource;
+
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -18,7 +22,8 @@ use tokio::sync::broadcast;
 
 use crate::error::{AppError, AppResult};
 use crate::model::{
-    Image, Instruction, InstructionBody, Job, JobStatus, Scene, SceneBody, ViewBody,
+    Decision, Image, Instruction, InstructionBody, Job, JobStatus, ReviewStatus, Scene, SceneBody,
+    ViewBody,
 };
 use crossinstruct_core::domain::{Sketch, Workspace};
 use crossinstruct_core::plan::Mode;
@@ -28,7 +33,10 @@ use crossinstruct_pipeline::PlanOptions;
 const NOW: &str = "strftime('%Y-%m-%dT%H:%M:%fZ','now')";
 
 /// The migrations, embedded so a built binary needs no files beside it.
-const MIGRATIONS: &[M<'static>] = &[M::up(include_str!("../../migrations/0001_initial.sql"))];
+const MIGRATIONS: &[M<'static>] = &[
+    M::up(include_str!("../../../migrations/0001_initial.sql")),
+    M::up(include_str!("../../../migrations/0002_reviews.sql")),
+];
 
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
@@ -721,7 +729,12 @@ pub struct SnapshotInstruction {
 const JOB_COLS: &str = "j.seq, j.id, j.status, j.stage, j.progress, j.message, j.error, j.mode, j.scene_id, \
     j.attempts, j.max_attempts, j.cancel_requested, j.created_at, j.updated_at, j.started_at, j.finished_at, \
     (SELECT group_concat(instruction_id, ' ') FROM (SELECT instruction_id FROM job_instructions ji \
-     WHERE ji.job_id = j.id ORDER BY position))";
+     WHERE ji.job_id = j.id ORDER BY position)), \
+    CASE WHEN j.status = 'succeeded' THEN \
+      COALESCE((SELECT MAX(revision) FROM plan_revisions pr WHERE pr.job_id = j.id), 1) END, \
+    (SELECT decision FROM reviews r WHERE r.job_id = j.id AND r.revision = \
+      COALESCE((SELECT MAX(revision) FROM plan_revisions pr WHERE pr.job_id = j.id), 1) \
+     ORDER BY r.seq DESC LIMIT 1)";
 
 fn job_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, Job)> {
     let status: String = r.get(2)?;
@@ -748,6 +761,15 @@ fn job_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, Job)> {
             instruction_ids: ids
                 .map(|s| s.split(' ').map(str::to_string).collect())
                 .unwrap_or_default(),
+            revision: r.get(17)?,
+            review_status: match r.get::<_, Option<u32>>(17)? {
+                Some(_) => Some(ReviewStatus::of(
+                    r.get::<_, Option<String>>(18)?
+                        .as_deref()
+                        .and_then(Decision::parse),
+                )),
+                None => None,
+            },
         },
     ))
 }

@@ -1,0 +1,240 @@
+//! Review of a job's plan: approve or reject a revision, correct a plan into a new revision, and
+//! export a revision in robot-ready and learning-ready formats.
+
+use axum::Json;
+use axum::extract::{Path, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use utoipa::IntoParams;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::error::{AppError, AppResult, Problem};
+use crate::export::{Encoding, ExportOptions, Format, RosMessage, export};
+use crate::extract::{ApiJson, ApiQuery};
+use crate::model::{
+    Review, ReviewBody, ReviewPage, ReviewStatus, RevisionBody, RevisionDetail, RevisionPage,
+    RevisionSummary,
+};
+use crate::state::AppState;
+
+fn detail(summary: RevisionSummary, plan: String) -> AppResult<RevisionDetail> {
+    Ok(RevisionDetail {
+        summary,
+        plan: serde_json::from_str(&plan)?,
+    })
+}
+
+#[utoipa::path(post, path = "/api/jobs/{id}/reviews", tag = "reviews",
+    params(("id" = String, Path)),
+    request_body = ReviewBody,
+    responses(
+        (status = 201, description = "recorded; the revision's status is now this decision", body = Review),
+        (status = 400, body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "the job has no plan (it has not succeeded)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "bad decision, reviewer, comment or revision", body = Problem, content_type = "application/problem+json"),
+    ))]
+async fn add_review(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(body): ApiJson<ReviewBody>,
+) -> AppResult<Response> {
+    let review = state.db.add_review(id, body).await?;
+    Ok((StatusCode::CREATED, Json(review)).into_response())
+}
+
+#[utoipa::path(get, path = "/api/jobs/{id}/reviews", tag = "reviews",
+    params(("id" = String, Path), crate::routes::PageParams),
+    responses(
+        (status = 200, description = "every review of every revision, newest first", body = ReviewPage),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+    ))]
+async fn list_reviews(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiQuery(page): ApiQuery<crate::routes::PageParams>,
+) -> AppResult<Json<ReviewPage>> {
+    let (limit, before) = page.resolve()?;
+    let (items, next_cursor) = state.db.list_reviews(id, limit, before).await?;
+    Ok(Json(ReviewPage { items, next_cursor }))
+}
+
+#[utoipa::path(get, path = "/api/jobs/{id}/revisions", tag = "reviews",
+    params(("id" = String, Path)),
+    responses(
+        (status = 200, description = "every revision, newest first", body = RevisionPage),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "the job has no plan (it has not succeeded)", body = Problem, content_type = "application/problem+json"),
+    ))]
+async fn list_revisions(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> AppResult<Json<RevisionPage>> {
+    let items = state.db.list_revisions(id).await?;
+    Ok(Json(RevisionPage {
+        items,
+        next_cursor: None,
+    }))
+}
+
+#[utoipa::path(post, path = "/api/jobs/{id}/revisions", tag = "reviews",
+    params(("id" = String, Path)),
+    request_body = RevisionBody,
+    responses(
+        (status = 201, description = "the new revision; `Location` names it", body = RevisionDetail),
+        (status = 400, body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "the parent revision is approved (immutable), or the job has no plan", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "an edit names something that does not exist, or the result cannot be lifted", body = Problem, content_type = "application/problem+json"),
+    ))]
+async fn create_revision(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiJson(body): ApiJson<RevisionBody>,
+) -> AppResult<Response> {
+    let (summary, plan) = state.db.create_revision(id.clone(), body).await?;
+    let location = format!("/api/jobs/{id}/revisions/{}", summary.revision);
+    let mut response = (StatusCode::CREATED, Json(detail(summary, plan)?)).into_response();
+    if let Ok(v) = HeaderValue::from_str(&location) {
+        response.headers_mut().insert(header::LOCATION, v);
+    }
+    Ok(response)
+}
+
+#[utoipa::path(get, path = "/api/jobs/{id}/revisions/{revision}", tag = "reviews",
+    params(("id" = String, Path), ("revision" = u32, Path)),
+    responses(
+        (status = 200, body = RevisionDetail),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "the job has no plan (it has not succeeded)", body = Problem, content_type = "application/problem+json"),
+    ))]
+async fn get_revision(
+    State(state): State<AppState>,
+    Path((id, revision)): Path<(String, String)>,
+) -> AppResult<Json<RevisionDetail>> {
+    let n = revision.parse::<u32>().map_err(|_| AppError::NotFound {
+        what: "revision",
+        id: format!("{id}/revisions/{revision} (revisions are numbered 1, 2, …)"),
+    })?;
+    let (summary, plan) = state.db.get_revision(id, Some(n)).await?;
+    Ok(Json(detail(summary, plan)?))
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+struct ExportParams {
+    /// `json`, `csv`, `ros2`, `rlbench` or `npz`.
+    format: String,
+    /// The revision to export; the latest when omitted.
+    revision: Option<u32>,
+    /// Export `csv`, `ros2` or `rlbench` of a revision that is not approved (default false).
+    allow_unapproved: Option<bool>,
+    /// ros2: `json` (default) or `yaml`.
+    #[param(value_type = Option<String>)]
+    encoding: Option<Encoding>,
+    /// ros2: `both` (default), `path` or `multi_dof`.
+    #[param(value_type = Option<String>)]
+    message: Option<RosMessage>,
+    /// ros2: end-effector speed for `time_from_start`, m/s (default 0.1).
+    speed: Option<f64>,
+    /// ros2: rotation speed for `time_from_start`, rad/s (default 0.5).
+    angular_speed: Option<f64>,
+    /// ros2: `header.frame_id` (default `world`).
+    frame_id: Option<String>,
+    /// npz: trajectories to sample (default 100).
+    samples: Option<usize>,
+    /// npz: sampler seed (default 0).
+    seed: Option<u64>,
+    /// npz: temporally correlated noise (smooth samples) instead of independent per step (default false).
+    correlated: Option<bool>,
+    /// npz: length scale of correlated noise, in steps (default 5).
+    length_scale: Option<f64>,
+}
+
+#[utoipa::path(get, path = "/api/jobs/{id}/export", tag = "reviews",
+    params(("id" = String, Path), ExportParams),
+    responses(
+        (status = 200, description = "the file, as `Content-Disposition: attachment`: `json` a PlanExport; `csv` text; `ros2` JSON or YAML; `rlbench` a JSON array; `npz` a NumPy archive",
+            content(
+                (crate::model::PlanExportSchema = "application/json"),
+                (String = "text/csv"),
+                (String = "application/yaml"),
+                (Vec<u8> = "application/octet-stream"),
+            )),
+        (status = 400, body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "a robot-facing format of a revision that is not approved (pass allow_unapproved=true to override), or a job without a plan", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "an option out of range", body = Problem, content_type = "application/problem+json"),
+    ))]
+async fn export_plan(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    ApiQuery(params): ApiQuery<ExportParams>,
+) -> AppResult<Response> {
+    let format = Format::parse(&params.format).ok_or_else(|| {
+        AppError::validation(
+            "format",
+            format!(
+                "unknown format {:?}; one of json, csv, ros2, rlbench, npz",
+                params.format
+            ),
+        )
+    })?;
+    let defaults = ExportOptions::default();
+    let options = ExportOptions {
+        encoding: params.encoding.unwrap_or(defaults.encoding),
+        message: params.message.unwrap_or(defaults.message),
+        speed: params.speed.unwrap_or(defaults.speed),
+        angular_speed: params.angular_speed.unwrap_or(defaults.angular_speed),
+        frame_id: params.frame_id.unwrap_or(defaults.frame_id),
+        samples: params.samples.unwrap_or(defaults.samples),
+        seed: params.seed.unwrap_or(defaults.seed),
+        correlated: params.correlated.unwrap_or(defaults.correlated),
+        length_scale: params.length_scale.unwrap_or(defaults.length_scale),
+    };
+    let source = state.db.export_source(id.clone(), params.revision).await?;
+    let revision = source.provenance.revision;
+    if format.is_robot_facing()
+        && source.status != ReviewStatus::Approved
+        && !params.allow_unapproved.unwrap_or(false)
+    {
+        return Err(AppError::Conflict(format!(
+            "revision {revision} of job {id} is {}; {} is for a robot and needs an approved revision: \
+             approve it (POST /api/jobs/{id}/reviews) or pass allow_unapproved=true",
+            source.status.as_str(),
+            format.as_str()
+        )));
+    }
+    // Sampling thousands of trajectories is CPU work: keep it off the async workers.
+    let exported = tokio::task::spawn_blocking(move || {
+        export(&source.plan, &source.provenance, format, &options)
+    })
+    .await
+    .map_err(|e| AppError::internal(format!("export task failed: {e}")))?
+    .map_err(|e| AppError::validation(e.field, e.detail))?;
+    let disposition = format!(
+        "attachment; filename=\"{id}-r{revision}.{}\"",
+        exported.extension
+    );
+    let mut response = exported.bytes.into_response();
+    let headers = response.headers_mut();
+    headers.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(exported.content_type),
+    );
+    if let Ok(v) = HeaderValue::from_str(&disposition) {
+        headers.insert(header::CONTENT_DISPOSITION, v);
+    }
+    Ok(response)
+}
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(add_review, list_reviews))
+        .routes(routes!(list_revisions, create_revision))
+        .routes(routes!(get_revision))
+        .routes(routes!(export_plan))
+}
