@@ -1,5 +1,6 @@
-//! Plan latency: the built-in backends on the Meta-World fixtures (2 views of 480×480, H = 50),
-//! p50/p95 over repeated runs; and the OpenAI reasoner + Molmo pointer against a local mock
+//! Plan latency: the built-in backends on the Meta-World fixtures (2 views of 480×480, H = 50)
+//! and on the ten committed demo tasks (2 views of 640×480, H = 50), p50/p95 over repeated
+//! runs; and the OpenAI reasoner + Molmo pointer against a local mock
 //! server answering each call after 200 ms: wall time of a plan ÷ its critical path (reasoning,
 //! one round of pointing, drawing, orienting = 4 calls), which is 1 only when all pointing calls
 //! run in parallel.
@@ -44,48 +45,50 @@ fn main() {
         .build()
         .expect("runtime");
     rt.block_on(async {
-        println!("built-in backends, 2 views 480×480 (Meta-World fixtures, seed101), H = 50");
-        println!("load average at start: {}", load_average());
-        println!(
-            "{:<26} {:>5} {:>9} {:>9} {:>9} {:>12}",
-            "task", "runs", "p50 ms", "p95 ms", "max ms", "CPU ms/plan"
-        );
         let pipeline = Pipeline::new(PipelineConfig::default()).expect("pipeline");
-        let mut all = Vec::new();
-        for task in TASKS {
-            let input = job(task, "seed101", Mode::Crossinstruct);
-            let _ = pipeline.run(&input, &Sink::default()).await.expect("plan");
-            let cpu0 = cpu_ms();
-            let mut ms: Vec<f64> = (0..20)
-                .map(|_| {
-                    let t = Instant::now();
-                    futures_lite(&pipeline, &input);
-                    t.elapsed().as_secs_f64() * 1e3
-                })
-                .collect();
-            let cpu = match (cpu0, cpu_ms()) {
-                (Some(a), Some(b)) => format!("{:.1}", (b - a) / 20.0),
-                _ => "n/a".into(),
-            };
-            ms.sort_by(f64::total_cmp);
-            all.extend(ms.iter().copied());
-            println!(
-                "{task:<26} {:>5} {:>9.1} {:>9.1} {:>9.1} {cpu:>12}",
-                ms.len(),
-                percentile(&ms, 0.5),
-                percentile(&ms, 0.95),
-                ms[ms.len() - 1]
-            );
-        }
-        all.sort_by(f64::total_cmp);
-        println!(
-            "{:<26} {:>5} {:>9.1} {:>9.1} {:>9.1}   (goal p50 ≤ 100 ms)",
-            "all",
-            all.len(),
-            percentile(&all, 0.5),
-            percentile(&all, 0.95),
-            all[all.len() - 1]
-        );
+        let fixtures: Vec<(String, crossinstruct_pipeline::JobInput)> = TASKS
+            .iter()
+            .map(|t| (t.to_string(), job(t, "seed101", Mode::Crossinstruct)))
+            .collect();
+        latency_table(
+            &pipeline,
+            "built-in backends, 2 views 480×480 (Meta-World fixtures, seed101), H = 50",
+            &fixtures,
+        )
+        .await;
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/tasks");
+        let demo: Vec<(String, crossinstruct_pipeline::JobInput)> = [
+            "slide-block",
+            "push-button",
+            "close-drawer",
+            "lift-block",
+            "rubbish-in-bin",
+            "basketball-in-hoop",
+            "insert-on-peg",
+            "jenga",
+            "cups-on-plates",
+            "saw",
+        ]
+        .iter()
+        .map(|t| {
+            let dir = root.join(t);
+            let input = crossinstruct_pipeline::load_job_input(
+                &[dir.join("instruction.json")],
+                &dir.join("scene/scene.json"),
+                Mode::Crossinstruct,
+                PlanOptions::default(),
+            )
+            .expect("committed task fixture");
+            (t.to_string(), input)
+        })
+        .collect();
+        println!();
+        latency_table(
+            &pipeline,
+            "built-in backends, 2 views 640×480 (committed demo tasks, fixtures/tasks), H = 50",
+            &demo,
+        )
+        .await;
 
         println!();
         println!("OpenAI reasoner + Molmo pointer, mock server, 200 ms per call, cache off");
@@ -129,6 +132,54 @@ fn main() {
             load_average()
         );
     });
+}
+
+/// Plans each input 20 times (after one warm-up run) and prints p50/p95/max and CPU per plan.
+async fn latency_table(
+    pipeline: &Pipeline,
+    title: &str,
+    inputs: &[(String, crossinstruct_pipeline::JobInput)],
+) {
+    println!("{title}");
+    println!("load average at start: {}", load_average());
+    println!(
+        "{:<26} {:>5} {:>9} {:>9} {:>9} {:>12}",
+        "task", "runs", "p50 ms", "p95 ms", "max ms", "CPU ms/plan"
+    );
+    let mut all = Vec::new();
+    for (task, input) in inputs {
+        let _ = pipeline.run(input, &Sink::default()).await.expect("plan");
+        let cpu0 = cpu_ms();
+        let mut ms: Vec<f64> = (0..20)
+            .map(|_| {
+                let t = Instant::now();
+                futures_lite(pipeline, input);
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        let cpu = match (cpu0, cpu_ms()) {
+            (Some(a), Some(b)) => format!("{:.1}", (b - a) / 20.0),
+            _ => "n/a".into(),
+        };
+        ms.sort_by(f64::total_cmp);
+        all.extend(ms.iter().copied());
+        println!(
+            "{task:<26} {:>5} {:>9.1} {:>9.1} {:>9.1} {cpu:>12}",
+            ms.len(),
+            percentile(&ms, 0.5),
+            percentile(&ms, 0.95),
+            ms[ms.len() - 1]
+        );
+    }
+    all.sort_by(f64::total_cmp);
+    println!(
+        "{:<26} {:>5} {:>9.1} {:>9.1} {:>9.1}   (goal p50 ≤ 100 ms)",
+        "all",
+        all.len(),
+        percentile(&all, 0.5),
+        percentile(&all, 0.95),
+        all[all.len() - 1]
+    );
 }
 
 /// Runs one plan to completion on the current runtime from synchronous code.

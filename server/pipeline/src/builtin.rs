@@ -11,6 +11,8 @@
 //!   instruction image and lifted with a plane constraint: horizontal motions keep their height,
 //!   vertical ones stay on the vertical through their object.
 
+use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Instant;
 
 use crossinstruct_core::camera::Camera;
@@ -87,9 +89,49 @@ fn colour_of(spec: &KeypointSpec) -> Option<String> {
         .map(|c| c.to_string())
 }
 
+/// The images of one pointing round at the resolutions the search asks for, each prepared
+/// (box-filtered, integral tables) once however many keypoints and exemplar sizes use it.
+#[derive(Default)]
+struct Levels {
+    prepared: std::sync::Mutex<HashMap<(Source, usize, usize), Arc<Prepared>>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Source {
+    View,
+    Instruction,
+}
+
+impl Levels {
+    fn get(&self, ctx: &Context<'_>, source: Source, index: usize, factor: usize) -> Arc<Prepared> {
+        let key = (source, index, factor);
+        let cached = self
+            .prepared
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&key)
+            .cloned();
+        if let Some(p) = cached {
+            return p;
+        }
+        // Prepared outside the lock, so the per-view threads do not queue behind each other.
+        let image = match source {
+            Source::View => &ctx.views[index],
+            Source::Instruction => &ctx.instructions[index],
+        };
+        let p = Arc::new(Prepared::new(image, factor));
+        self.prepared
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .entry(key)
+            .or_insert(p)
+            .clone()
+    }
+}
+
 /// Per-view candidates of one keypoint. Targets (what an arrow ends on) are searched with two
 /// exemplar sizes: the arrow's tip may sit on a small marker or on part of a large object.
-fn search(ctx: &Context<'_>, spec: &KeypointSpec) -> Option<Vec<Vec<Candidate>>> {
+fn search(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec) -> Option<Vec<Vec<Candidate>>> {
     let exemplar = exemplar_of(spec).filter(|e| e.instruction < ctx.instructions.len());
     let colour = colour_of(spec);
     if exemplar.is_none() && colour.is_none() {
@@ -103,34 +145,31 @@ fn search(ctx: &Context<'_>, spec: &KeypointSpec) -> Option<Vec<Vec<Candidate>>>
         vec![base]
     };
     let mut per_view: Vec<Vec<Candidate>> = vec![Vec::new(); ctx.views.len()];
-    let full: Vec<Prepared> = ctx.views.iter().map(|v| Prepared::new(v, 1)).collect();
     for radius in radii {
         let factor = coarse_factor(radius);
         let ins = exemplar.as_ref().map(|e| {
             (
-                Prepared::new(&ctx.instructions[e.instruction], 1),
-                Prepared::new(&ctx.instructions[e.instruction], factor),
+                levels.get(ctx, Source::Instruction, e.instruction, 1),
+                levels.get(ctx, Source::Instruction, e.instruction, factor),
             )
         });
         // Views are searched on their own threads: the search is pure CPU work on shared,
         // read-only images.
         let found: Vec<Vec<Candidate>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = ctx
-                .views
-                .iter()
-                .zip(&full)
-                .map(|(view, full)| {
+            let handles: Vec<_> = (0..ctx.views.len())
+                .map(|v| {
                     let (ins, exemplar, colour) = (&ins, &exemplar, &colour);
                     scope.spawn(move || {
-                        let coarse = Prepared::new(view, factor);
+                        let full = levels.get(ctx, Source::View, v, 1);
+                        let coarse = levels.get(ctx, Source::View, v, factor);
                         let query = Query {
                             exemplar: match (ins, exemplar) {
-                                (Some((f, c)), Some(e)) => Some((f, c, e.uv, radius)),
+                                (Some((f, c)), Some(e)) => Some((&**f, &**c, e.uv, radius)),
                                 _ => None,
                             },
                             colour: colour.as_deref(),
                         };
-                        matching::candidates(&query, full, &coarse)
+                        matching::candidates(&query, &full, &coarse)
                     })
                 })
                 .collect();
@@ -158,10 +197,15 @@ pub fn point_all(
 ) -> Result<PointingOut, PipelineError> {
     let mut out = PointingOut::default();
     let sigma = ctx.input.options.pixel_sigma;
+    let levels = Levels::default();
     for spec in keypoints {
         ctx.check_cancelled()?;
         let skip = spec.metadata.get("point").and_then(Value::as_bool) == Some(false);
-        let found = if skip { None } else { search(ctx, spec) };
+        let found = if skip {
+            None
+        } else {
+            search(ctx, &levels, spec)
+        };
         let Some(per_view) = found else {
             out.pixels.push(vec![None; ctx.views.len()]);
             out.scales.push(vec![None; ctx.views.len()]);

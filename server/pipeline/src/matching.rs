@@ -16,6 +16,8 @@ pub const SCALES: [f64; 6] = [0.6, 0.75, 0.9, 1.05, 1.25, 1.5];
 pub const VISIBLE_THRESHOLD: f64 = 0.35;
 /// Candidates kept per view before the cross-view choice.
 const CANDIDATES: usize = 8;
+/// Grid scores at or below this are not refined (see `candidates`).
+const GRID_FLOOR: f64 = 0.1;
 
 /// A float RGB image with integral images of Σv and Σv² (over the three channels), so that the
 /// mean and energy of any window cost O(1).
@@ -213,12 +215,45 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
             if side >= w || side >= h {
                 continue;
             }
-            for y in 0..=(h - side) {
-                for x in 0..=(w - side) {
-                    let s = ncc_at(view_coarse, &t, x, y);
-                    let b = &mut best[(y + half) * w + x + half];
-                    if s > b.0 {
-                        *b = (s, scale);
+            // A correlation peak of a template this size is several pixels wide, so a grid of
+            // every other position finds every peak; the full-density 3×3 around each promising
+            // grid maximum then places it exactly. A quarter of the work of a dense scan.
+            let (nx, ny) = (w - side + 1, h - side + 1);
+            let mut grid = vec![f64::NEG_INFINITY; nx.div_ceil(2) * ny.div_ceil(2)];
+            let gw = nx.div_ceil(2);
+            for (gy, y) in (0..ny).step_by(2).enumerate() {
+                for (gx, x) in (0..nx).step_by(2).enumerate() {
+                    grid[gy * gw + gx] = ncc_at(view_coarse, &t, x, y);
+                }
+            }
+            let gh = ny.div_ceil(2);
+            for gy in 0..gh {
+                for gx in 0..gw {
+                    let g = grid[gy * gw + gx];
+                    // Below this no position nearby can reach the keep threshold of 0.2 (a
+                    // grid point is at most one pixel from the peak, where NCC falls slowly).
+                    if g <= GRID_FLOOR {
+                        continue;
+                    }
+                    let neighbour_better = (gy.saturating_sub(1)..(gy + 2).min(gh)).any(|yy| {
+                        (gx.saturating_sub(1)..(gx + 2).min(gw)).any(|xx| grid[yy * gw + xx] > g)
+                    });
+                    if neighbour_better {
+                        continue;
+                    }
+                    let (x0, y0) = (2 * gx, 2 * gy);
+                    for y in y0.saturating_sub(1)..(y0 + 2).min(ny) {
+                        for x in x0.saturating_sub(1)..(x0 + 2).min(nx) {
+                            let s = if (x, y) == (x0, y0) {
+                                g
+                            } else {
+                                ncc_at(view_coarse, &t, x, y)
+                            };
+                            let b = &mut best[(y + half) * w + x + half];
+                            if s > b.0 {
+                                *b = (s, scale);
+                            }
+                        }
                     }
                 }
             }
