@@ -4,7 +4,7 @@
 
 use crossinstruct_core::camera::CameraCalibration;
 use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
-use crossinstruct_core::plan::Mode;
+use crossinstruct_core::plan::{Mode, Plan};
 use serde::{Deserialize, Serialize};
 
 /// `{items, next_cursor}`.
@@ -111,6 +111,12 @@ pub struct Job {
     pub scene_id: String,
     #[serde(default)]
     pub created_at: String,
+    /// The latest revision of the plan (none until the job succeeded).
+    #[serde(default)]
+    pub revision: Option<u32>,
+    /// The review status of that revision.
+    #[serde(default)]
+    pub review_status: Option<String>,
 }
 
 impl Job {
@@ -134,39 +140,117 @@ pub struct JobEvent {
     pub error: Option<String>,
 }
 
-/// `POST /api/jobs/{id}/reviews` body.
+/// `POST /api/jobs/{id}/reviews` body: a decision on one revision.
 #[derive(Debug, Clone, Serialize)]
 pub struct ReviewBody {
     pub decision: String,
     pub reviewer: String,
-    pub comment: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub comment: Option<String>,
+    /// The revision on screen; without it the server would judge its latest, which may be a
+    /// revision someone else saved since this page loaded.
+    pub revision: u32,
 }
 
-/// A recorded review (issue 7's shape: extra fields are ignored).
-#[derive(Debug, Clone, Deserialize)]
+/// A recorded review of one revision.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 pub struct Review {
+    #[serde(default)]
+    pub id: String,
+    #[serde(default)]
+    pub revision: Option<u32>,
     #[serde(default)]
     pub decision: String,
     #[serde(default)]
     pub reviewer: String,
     #[serde(default)]
-    pub comment: String,
+    pub comment: Option<String>,
     #[serde(default)]
     pub created_at: String,
 }
 
-/// The review history, whether the server answers a list or a `{items}` page.
-pub fn parse_reviews(text: &str) -> Result<Vec<Review>, serde_json::Error> {
-    #[derive(Deserialize)]
-    #[serde(untagged)]
-    enum Either {
-        List(Vec<Review>),
-        Page { items: Vec<Review> },
-        Wrapped { reviews: Vec<Review> },
+/// One change a reviewer makes to a plan (issue 7's `Edit`, tagged by `kind`). Steps and views
+/// are 0-based indices, as the API counts them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Edit {
+    /// Moves keypoint `keypoint`'s pixel in view `view`.
+    Keypoint {
+        keypoint: usize,
+        view: usize,
+        uv: [f64; 2],
+    },
+    /// Moves step `step` of view `view`'s 2D trajectory; steps within `spread` follow.
+    TrajectoryPoint {
+        view: usize,
+        step: usize,
+        uv: [f64; 2],
+        #[serde(default, skip_serializing_if = "is_zero")]
+        spread: usize,
+    },
+    /// Sets the gripper (0 open, 1 closed) on steps `from_step..=to_step`.
+    Gripper {
+        from_step: usize,
+        to_step: usize,
+        gripper: f64,
+    },
+    /// A kind this page does not know (from a newer server): listed, never sent.
+    #[serde(other)]
+    Unknown,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// A revision of a job's plan without the plan itself (the revision list's items).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct RevisionSummary {
+    pub revision: u32,
+    #[serde(default)]
+    pub parent: Option<u32>,
+    #[serde(default)]
+    pub author: Option<String>,
+    #[serde(default)]
+    pub comment: Option<String>,
+    #[serde(default)]
+    pub edits: Vec<Edit>,
+    /// pending, approved or rejected: the decision of its latest review.
+    #[serde(default = "pending")]
+    pub status: String,
+    #[serde(default)]
+    pub created_at: String,
+    #[serde(default)]
+    pub latest_review: Option<Review>,
+}
+
+fn pending() -> String {
+    "pending".into()
+}
+
+impl RevisionSummary {
+    pub fn is_approved(&self) -> bool {
+        self.status == "approved"
     }
-    Ok(match serde_json::from_str::<Either>(text)? {
-        Either::List(v) | Either::Page { items: v } | Either::Wrapped { reviews: v } => v,
-    })
+}
+
+/// `GET /api/jobs/{id}/revisions/{n}` and the answer to saving one: the summary and its plan.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Revision {
+    #[serde(flatten)]
+    pub summary: RevisionSummary,
+    pub plan: Plan,
+}
+
+/// `POST /api/jobs/{id}/revisions` body.
+#[derive(Debug, Clone, Serialize)]
+pub struct RevisionBody {
+    /// The revision the edits were made on (so they never land on a newer one unseen).
+    pub parent: u32,
+    pub author: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub comment: Option<String>,
+    pub edits: Vec<Edit>,
 }
 
 /// The state of one pipeline stage in the progress display.
@@ -237,12 +321,83 @@ mod tests {
     }
 
     #[test]
-    fn reviews_parse_in_either_shape() {
-        let one = r#"{"decision":"approve","reviewer":"ana","comment":"ok","id":"r1"}"#;
-        assert_eq!(parse_reviews(&format!("[{one}]")).expect("list").len(), 1);
-        let page = parse_reviews(&format!(r#"{{"items":[{one},{one}],"next_cursor":null}}"#));
-        assert_eq!(page.expect("page").len(), 2);
-        assert!(parse_reviews("{}").is_err());
+    fn revisions_and_reviews_parse_from_the_contracts_shape() {
+        let page: Page<RevisionSummary> = serde_json::from_str(
+            r#"{"items":[{"job_id":"j1","revision":2,"parent":1,"author":"ana","comment":null,
+                "edits":[{"kind":"keypoint","keypoint":0,"view":1,"uv":[10.5,20]},
+                         {"kind":"trajectory_point","view":0,"step":3,"uv":[1,2],"spread":2},
+                         {"kind":"gripper","from_step":4,"to_step":9,"gripper":1.0},
+                         {"kind":"orientation","step":1}],
+                "status":"approved","created_at":"2025-01-02T03:04:05Z",
+                "latest_review":{"id":"rev_1","job_id":"j1","revision":2,"decision":"approve",
+                    "reviewer":"bo","comment":null,"created_at":"2025-01-02T03:05:00Z"}},
+              {"job_id":"j1","revision":1,"parent":null,"author":null,"comment":null,"edits":[],
+               "status":"pending","created_at":"2025-01-01T00:00:00Z","latest_review":null}],
+              "next_cursor":null}"#,
+        )
+        .expect("revisions");
+        let r2 = &page.items[0];
+        assert!(r2.is_approved());
+        assert_eq!(r2.parent, Some(1));
+        assert_eq!(
+            r2.edits[0],
+            Edit::Keypoint {
+                keypoint: 0,
+                view: 1,
+                uv: [10.5, 20.0]
+            }
+        );
+        assert_eq!(
+            r2.edits[3],
+            Edit::Unknown,
+            "a newer kind does not break the list"
+        );
+        assert_eq!(
+            r2.latest_review.as_ref().map(|r| r.reviewer.as_str()),
+            Some("bo")
+        );
+        assert_eq!(page.items[1].parent, None);
+        assert!(!page.items[1].is_approved());
+    }
+
+    #[test]
+    fn edits_serialise_as_the_contract_tags_them() {
+        let edits = vec![
+            Edit::TrajectoryPoint {
+                view: 1,
+                step: 7,
+                uv: [3.0, 4.0],
+                spread: 0,
+            },
+            Edit::Gripper {
+                from_step: 2,
+                to_step: 5,
+                gripper: 0.0,
+            },
+        ];
+        let body = RevisionBody {
+            parent: 1,
+            author: "ana".into(),
+            comment: None,
+            edits,
+        };
+        let json = serde_json::to_value(&body).expect("json");
+        assert_eq!(
+            json,
+            serde_json::json!({"parent": 1, "author": "ana", "edits": [
+                {"kind": "trajectory_point", "view": 1, "step": 7, "uv": [3.0, 4.0]},
+                {"kind": "gripper", "from_step": 2, "to_step": 5, "gripper": 0.0}]})
+        );
+        let review = ReviewBody {
+            decision: "reject".into(),
+            reviewer: "bo".into(),
+            comment: Some("too low".into()),
+            revision: 2,
+        };
+        assert_eq!(
+            serde_json::to_value(&review).expect("json"),
+            serde_json::json!({"decision":"reject","reviewer":"bo","comment":"too low","revision":2})
+        );
     }
 
     #[test]
@@ -251,10 +406,12 @@ mod tests {
             r#"{"id":"j1","status":"running","stage":"pointing","progress":0.3,"message":null,
                 "error":null,"mode":"vlm_only","instruction_ids":["i1"],"scene_id":"s1",
                 "attempts":1,"max_attempts":3,"cancel_requested":false,"created_at":"t",
-                "updated_at":"t","started_at":null,"finished_at":null}"#,
+                "updated_at":"t","started_at":null,"finished_at":null,
+                "revision":null,"review_status":null}"#,
         )
         .expect("job");
         assert_eq!(job.mode, Mode::VlmOnly);
         assert!(!job.is_finished());
+        assert_eq!(job.revision, None);
     }
 }

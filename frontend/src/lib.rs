@@ -2,11 +2,13 @@
 //! job progress and plan review.
 //!
 //! Everything that can be is pure Rust and tested natively: the editor's document model
-//! ([`document`]), the 3D views' geometry ([`view3d`]) and the API's JSON shapes ([`api`]). The
+//! ([`document`]), the 3D views' geometry ([`view3d`]), the plan review's hit-testing, edits and export links
+//! ([`review`]) and the API's JSON shapes ([`api`]). The
 //! `web` module (wasm32 only) is the thin web-sys layer that draws them and forwards events.
 
 pub mod api;
 pub mod document;
+pub mod review;
 pub mod view3d;
 
 #[cfg(target_arch = "wasm32")]

@@ -1,5 +1,5 @@
-//! The API client: `fetch` with the bearer token (asked for once, kept in localStorage) and
-//! problem+json errors turned into the server's own sentence.
+//! The API client: `fetch` with the bearer token (asked for once, kept in localStorage),
+//! problem+json errors turned into the server's own sentence, and downloads that need the token.
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -207,4 +207,35 @@ pub fn ask_for_token() {
     {
         let _ = dialog.show_modal();
     }
+}
+
+/// Downloads `path` with the token, as a person clicking a link would: a plain link cannot send
+/// the `Authorization` header, so the bytes are fetched here and saved from a blob URL under
+/// the server's file name (or `fallback`).
+pub async fn download(path: &str, fallback: &str) -> ApiResult<String> {
+    let response = send("GET", path, Body::None).await?;
+    let name = response
+        .headers()
+        .get("content-disposition")
+        .ok()
+        .flatten()
+        .and_then(|h| crate::review::attachment_name(&h))
+        .unwrap_or_else(|| fallback.to_string());
+    let blob: web_sys::Blob = JsFuture::from(response.blob().map_err(network)?)
+        .await
+        .map_err(network)?
+        .dyn_into()
+        .map_err(network)?;
+    let url = web_sys::Url::create_object_url_with_blob(&blob).map_err(network)?;
+    let a: web_sys::HtmlAnchorElement = dom::create("a", "", "").unchecked_into();
+    a.set_href(&url);
+    a.set_download(&name);
+    a.click();
+    // Revoked later, not now: the browser reads the blob after the click returns.
+    let revoke = Closure::once_into_js(move || {
+        let _ = web_sys::Url::revoke_object_url(&url);
+    });
+    let _ = dom::window()
+        .set_timeout_with_callback_and_timeout_and_arguments_0(revoke.unchecked_ref(), 60_000);
+    Ok(name)
 }

@@ -43,7 +43,7 @@ fn wire_shell() {
         route();
     });
     dom::on(&window, "beforeunload", |e: web_sys::BeforeUnloadEvent| {
-        if editor::with(|p| p.is_dirty()).unwrap_or(false) {
+        if editor::with(|p| p.is_dirty()).unwrap_or(false) || review::has_pending_edits() {
             e.prevent_default();
             e.set_return_value("unsaved");
         }
@@ -101,6 +101,16 @@ fn route() {
         set_route_quietly(&back);
         return;
     }
+    // So does leaving a plan with edits not saved as a revision (another page, job or revision).
+    if page_of(&previous) == "review"
+        && next != previous
+        && review::has_pending_edits()
+        && !dom::confirm("Discard your unsaved edits of this plan?")
+    {
+        let back = format!("#/{}", previous.join("/"));
+        set_route_quietly(&back);
+        return;
+    }
     CURRENT.with(|c| *c.borrow_mut() = next.clone());
     let page = page_of(&next);
     for name in PAGES {
@@ -124,7 +134,10 @@ fn route() {
     match page {
         "scenes" => scenes::show(),
         "jobs" => jobs::show(),
-        "review" => review::show(next.get(1).cloned().unwrap_or_default()),
+        "review" => review::show(
+            next.get(1).cloned().unwrap_or_default(),
+            crate::review::revision_in_route(&next),
+        ),
         _ => editor::show(next.get(1).cloned()),
     }
 }
