@@ -55,6 +55,16 @@ impl Fit {
         radius / self.scale
     }
 
+    /// Where a marker at `origin` (image pixels) goes when the pointer that grabbed it at
+    /// `from` moves to `to` (CSS pixels): by the pointer's motion, so a marker grabbed off its
+    /// centre does not jump under the pointer. Clamped like [`Fit::clamp`].
+    pub fn dragged(&self, origin: [f64; 2], from: [f64; 2], to: [f64; 2]) -> [f64; 2] {
+        self.clamp([
+            origin[0] + (to[0] - from[0]) / self.scale,
+            origin[1] + (to[1] - from[1]) / self.scale,
+        ])
+    }
+
     /// `uv` kept on the image (the server refuses pixels outside it) and rounded to a tenth of
     /// a pixel, finer than any hand places a marker.
     pub fn clamp(&self, uv: [f64; 2]) -> [f64; 2] {
@@ -569,6 +579,16 @@ mod tests {
         assert_eq!(Fit::new(0.0, 0.0, 0.0, 0.0).scale, 1.0);
         assert_eq!(fit.clamp([-3.0, 500.04]), [0.0, 479.0]);
         assert_eq!(fit.clamp([12.345, 7.0]), [12.3, 7.0]);
+        // A drag moves the marker by the pointer's motion, in image pixels, wherever it was
+        // grabbed, and never off the image.
+        assert_eq!(
+            fit.dragged([100.0, 40.0], [53.0, 18.0], [83.0, 38.0]),
+            [160.0, 80.0]
+        );
+        assert_eq!(
+            fit.dragged([630.0, 40.0], [0.0, 0.0], [100.0, 0.0]),
+            [639.0, 40.0]
+        );
     }
 
     #[test]

@@ -863,6 +863,11 @@ async fn approving_in_the_ui_updates_status_history_and_opens_the_robot_exports(
     h.click("#export-anyway").await;
     let [href, ..] = export_link(&h, "csv").await;
     assert_eq!(href, "", "unticking closes the link again");
+    h.js(
+        "document.getElementById('review-exports').scrollIntoView({block: 'center'}); return true",
+    )
+    .await;
+    h.screenshot("review-exports-unapproved.png").await;
 
     // Approve in the UI: the badge, the history and the API agree.
     h.js("document.getElementById('decision').value = 'approve'; document.getElementById('reviewer').value = 'Ana'; document.getElementById('comment').value = 'Pushes the button'; return true").await;
@@ -990,14 +995,16 @@ async fn dragging_a_keypoint_in_edit_mode_saves_a_new_revision() {
         .expect("a keypoint visible in view 0");
 
     open_review(&h, &id, 1).await;
-    h.js("document.getElementById('plan-view-0').scrollIntoView({block: 'center'}); return true")
-        .await;
     h.click("#edit-toggle").await;
     h.wait_js(
         "return document.getElementById('plan-views').dataset.editing === 'true' && !document.getElementById('edit-panel').hidden",
         5,
     )
     .await;
+    // The opened edit panel moved the views: bring view 0 wholly on screen, since the pointer
+    // is placed relative to the visible part of the canvas.
+    h.js("document.getElementById('plan-view-0').scrollIntoView({block: 'center'}); return true")
+        .await;
     let rect = h
         .js("const r = document.getElementById('plan-view-0').getBoundingClientRect(); return [r.width, r.height]")
         .await;
@@ -1107,8 +1114,9 @@ async fn dragging_a_keypoint_in_edit_mode_saves_a_new_revision() {
     assert_eq!(r2["edits"][1]["kind"], "gripper");
     let moved = uv_of(&r2["plan"]["keypoints"][k]).expect("moved pixel");
     let expected = [old[0] + dx / scale, old[1] + dy / scale];
-    // The pointer starts on a whole CSS pixel, so the drop is within a pixel of the aim.
-    let slack = 1.5 / scale + 0.5;
+    // The marker moves by the pointer's motion (whole CSS pixels), so it lands within a
+    // rounding of the aim.
+    let slack = 1.0 / scale + 0.2;
     assert!(
         (moved[0] - expected[0]).abs() <= slack && (moved[1] - expected[1]).abs() <= slack,
         "moved to {moved:?}, expected about {expected:?} (from {old:?}, scale {scale})"

@@ -45,6 +45,8 @@ struct Drag {
     pointer: i32,
     /// Where the pointer went down (CSS pixels on the canvas).
     start: [f64; 2],
+    /// Where the grabbed marker was then (image pixels).
+    origin: [f64; 2],
     /// The edits before the drag: each move rebuilds from them, and a click restores them.
     before: Edits,
     moved: bool,
@@ -1069,6 +1071,11 @@ fn pointer_down(e: PointerEvent) {
             return None;
         }
         let target = grab(&s, view, &canvas, at)?;
+        let plan = s.plan.as_ref()?;
+        let origin = match target {
+            Target::Keypoint(k) => s.edits.keypoint_uv(plan, k, view)?,
+            Target::Step(t) => *s.edits.trajectory(plan, view).get(t)?,
+        };
         // Would the drag's edit fit? (Checked now, not mid-drag.)
         let mut probe = s.edits.clone();
         if let Err(message) = probe.push(edit_for(target, view, [0.0, 0.0])) {
@@ -1079,6 +1086,7 @@ fn pointer_down(e: PointerEvent) {
             target,
             pointer: e.pointer_id(),
             start: at,
+            origin,
             before: s.edits.clone(),
             moved: false,
         });
@@ -1111,14 +1119,14 @@ fn pointer_move(e: PointerEvent) {
             dom::set_class(&canvas, "grab", over);
             return false;
         };
-        let (target, drag_view) = (drag.target, drag.view);
+        let (target, drag_view, origin, start) = (drag.target, drag.view, drag.origin, drag.start);
         let moved =
             drag.moved || (at[0] - drag.start[0]).hypot(at[1] - drag.start[1]) >= CLICK_SLOP_PX;
         if !moved || drag_view != view {
             return false;
         }
         let fit = fit_of(&s, view, &canvas);
-        let uv = fit.clamp(fit.to_image(at));
+        let uv = fit.dragged(origin, start, at);
         let mut edits = drag.before.clone();
         // Fits: checked when the drag began.
         let _ = edits.push(edit_for(target, view, uv));
@@ -1168,7 +1176,7 @@ fn render_edit_panel() {
     if let Some(list) = dom::by_id::<HtmlElement>("edit-list") {
         dom::clear(&list);
         if edits.is_empty() {
-            dom::append(&list, &dom::create("li", "muted", "No edits yet."));
+            dom::append(&list, &dom::create("li", "muted none-yet", "No edits yet."));
         }
         for (i, edit) in edits.list().iter().enumerate() {
             let li = dom::create("li", "", &describe(edit, plan.as_ref()));
