@@ -140,6 +140,12 @@ struct Prepared<'a> {
     camera: &'a Camera,
     normalised: Vector2<f64>,
     information: Matrix2<f64>,
+    /// The ray's direction in the world frame (not unit length): `Rᵀ (n, 1)`.
+    direction: Vector3<f64>,
+    /// Rows of `camera_from_world` rotation and the camera centre, copied here so the
+    /// Gauss–Newton loop reads them without indexing through the camera.
+    rows: [Vector3<f64>; 3],
+    centre: Point3<f64>,
 }
 
 fn prepare<'a>(
@@ -178,18 +184,32 @@ fn prepare<'a>(
         if !positive {
             return Err(LiftError::BadCovariance { view });
         }
-        let info_px = Matrix2::new(d, -b, -b, a) / det;
-        let k = Matrix2::new(camera.fx, 0.0, 0.0, camera.fy);
-        let pixel_from_normalised = match camera.distortion() {
-            None => k,
-            Some(dist) => k * dist.jacobian(normalised),
+        let inv_det = 1.0 / det;
+        let information = match camera.distortion() {
+            // Kᵀ Σ⁻¹ K with K = diag(fx, fy), written out: the common case.
+            None => {
+                let (fx, fy) = (camera.fx, camera.fy);
+                let off = -b * inv_det * fx * fy;
+                Matrix2::new(d * inv_det * fx * fx, off, off, a * inv_det * fy * fy)
+            }
+            Some(dist) => {
+                let info_px = Matrix2::new(d, -b, -b, a) * inv_det;
+                let pixel_from_normalised =
+                    Matrix2::new(camera.fx, 0.0, 0.0, camera.fy) * dist.jacobian(normalised);
+                pixel_from_normalised.transpose() * info_px * pixel_from_normalised
+            }
         };
-        let information = pixel_from_normalised.transpose() * info_px * pixel_from_normalised;
+        let r = camera.camera_from_world_rotation();
+        let rows = [0, 1, 2].map(|i| Vector3::new(r[(i, 0)], r[(i, 1)], r[(i, 2)]));
+        let direction = rows[0] * normalised.x + rows[1] * normalised.y + rows[2];
         out.push(Prepared {
             view,
             camera,
             normalised,
             information,
+            direction,
+            rows,
+            centre: camera.centre(),
         });
     }
     if out.len() < 2 {
@@ -198,30 +218,28 @@ fn prepare<'a>(
     Ok(())
 }
 
-fn ray_direction(m: &Prepared<'_>) -> Vector3<f64> {
-    m.camera
-        .camera_from_world_rotation()
-        .tr_mul(&Vector3::new(m.normalised.x, m.normalised.y, 1.0))
-}
-
 fn check_ray_angle(
     measurements: &[Prepared<'_>],
     min_deg: f64,
     cos_min: f64,
 ) -> Result<(), LiftError> {
-    // The widest pair of rays decides; compare cosines so the common case needs no acos.
-    let mut best_cos: f64 = 1.0;
+    // The widest pair of rays decides. Squared cosines, (a·b)² < cos²·|a|²|b|², so the common
+    // case needs neither a square root nor an acos.
+    let cos2_min = cos_min * cos_min;
+    let mut best_cos2: f64 = 1.0;
     for (i, a) in measurements.iter().enumerate() {
-        let da = ray_direction(a).normalize();
+        let aa = a.direction.norm_squared();
         for b in &measurements[i + 1..] {
-            best_cos = best_cos.min(da.dot(&ray_direction(b).normalize()).abs());
-        }
-        if best_cos < cos_min {
-            return Ok(());
+            let ab = a.direction.dot(&b.direction);
+            let cos2 = ab * ab / (aa * b.direction.norm_squared());
+            if cos2 < cos2_min {
+                return Ok(());
+            }
+            best_cos2 = best_cos2.min(cos2);
         }
     }
     Err(LiftError::NearlyParallel {
-        angle_deg: best_cos.clamp(-1.0, 1.0).acos().to_degrees(),
+        angle_deg: best_cos2.clamp(0.0, 1.0).sqrt().acos().to_degrees(),
         min_deg,
     })
 }
@@ -230,8 +248,8 @@ fn check_ray_angle(
 /// (cheap, and within a few iterations of the optimum); for more, the linear least-squares point.
 fn linear_start(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
     if let [a, b] = measurements {
-        let (da, db) = (ray_direction(a), ray_direction(b));
-        let (oa, ob) = (a.camera.centre().coords, b.camera.centre().coords);
+        let (da, db) = (a.direction, b.direction);
+        let (oa, ob) = (a.centre.coords, b.centre.coords);
         let w = oa - ob;
         let (aa, ab, bb) = (da.dot(&da), da.dot(&db), db.dot(&db));
         let (aw, bw) = (da.dot(&w), db.dot(&w));
@@ -277,13 +295,8 @@ fn normal_equations(
     let mut g = Vector3::zeros();
     let mut chi2 = 0.0;
     for m in measurements {
-        let r = m.camera.camera_from_world_rotation();
-        let d = x - m.camera.centre();
-        let (r0, r1, r2) = (
-            Vector3::new(r[(0, 0)], r[(0, 1)], r[(0, 2)]),
-            Vector3::new(r[(1, 0)], r[(1, 1)], r[(1, 2)]),
-            Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]),
-        );
+        let d = x - m.centre;
+        let [r0, r1, r2] = m.rows;
         let z = r2.dot(&d);
         if !in_front(z) {
             return Err(LiftError::BehindCamera { view: m.view });
@@ -383,10 +396,23 @@ fn reprojection_error(
 ) -> Result<f64, LiftError> {
     let mut sum = 0.0;
     for m in measurements {
-        let projected = m
-            .camera
-            .project(x)
-            .ok_or(LiftError::BehindCamera { view: m.view })?;
+        let projected = if m.camera.distortion().is_none() {
+            // The pinhole projection, from the rows already at hand.
+            let d = x - m.centre;
+            let z = m.rows[2].dot(&d);
+            if !in_front(z) {
+                return Err(LiftError::BehindCamera { view: m.view });
+            }
+            let c = m.camera;
+            Point2::new(
+                c.fx * m.rows[0].dot(&d) / z + c.cx,
+                c.fy * m.rows[1].dot(&d) / z + c.cy,
+            )
+        } else {
+            m.camera
+                .project(x)
+                .ok_or(LiftError::BehindCamera { view: m.view })?
+        };
         let measured = observations[m.view].map(|o| o.pixel).unwrap_or(projected);
         sum += (projected - measured).norm_squared();
     }

@@ -877,8 +877,24 @@ fn draw_builtin(
                 sparse.push(s(st, if grasp { 0.0 } else { 1.0 }));
             }
             if roles.verb == Verb::Move {
-                sparse.extend(vias.iter().map(|v| s(*v, 0.0)));
-                sparse.push(s(t, 0.0));
+                // The drawn path from where it starts; "N×" runs it N times, back and forth
+                // (a saw stroke, a wipe).
+                let mut forward = Vec::with_capacity(vias.len() + 2);
+                if start.is_none() {
+                    forward.push(o);
+                }
+                forward.extend(vias.iter().copied());
+                forward.push(t);
+                for r in 0..roles.repeat.max(1) {
+                    let leg: Vec<[f64; 3]> = if r % 2 == 0 {
+                        forward.clone()
+                    } else {
+                        forward.iter().rev().copied().collect()
+                    };
+                    // Each later leg starts where the previous one ended.
+                    let skip = usize::from(r > 0);
+                    sparse.extend(leg.into_iter().skip(skip).map(|p| s(p, 0.0)));
+                }
                 strategy = "follow the drawn path";
             } else if grasp {
                 let carry = up(t, 0.01);
