@@ -40,16 +40,38 @@ pub fn stroke(ctx: &CanvasRenderingContext2d, s: &Stroke, alpha: f64) {
     ctx.set_global_alpha(1.0);
 }
 
-pub fn label(ctx: &CanvasRenderingContext2d, t: &TextLabel, alpha: f64) {
-    ctx.set_global_alpha(alpha);
-    ctx.set_font(&format!("600 {}px system-ui, sans-serif", t.size));
+/// Labels at opacity `alpha`, moved by `shift`, in order. Font, halo and colour are set only
+/// when they change from one label to the next: parsing a font or colour string costs far more
+/// than drawing a short text.
+pub fn labels<'a>(
+    ctx: &CanvasRenderingContext2d,
+    labels: impl IntoIterator<Item = (&'a TextLabel, f64, [f64; 2])>,
+) {
+    let mut size = None;
+    let mut color = None;
+    let mut alpha = 1.0;
+    ctx.set_global_alpha(1.0);
     ctx.set_text_baseline("alphabetic");
     // A dark halo keeps labels readable on any image.
-    ctx.set_line_width((t.size / 6.0).max(2.0));
     ctx.set_stroke_style_str("rgba(0,0,0,0.7)");
     ctx.set_line_join("round");
-    let _ = ctx.stroke_text(&t.text, t.at[0], t.at[1]);
-    ctx.set_fill_style_str(&t.color.to_string());
-    let _ = ctx.fill_text(&t.text, t.at[0], t.at[1]);
+    for (t, a, shift) in labels {
+        if a != alpha {
+            ctx.set_global_alpha(a);
+            alpha = a;
+        }
+        if size != Some(t.size) {
+            ctx.set_font(&format!("600 {}px system-ui, sans-serif", t.size));
+            ctx.set_line_width((t.size / 6.0).max(2.0));
+            size = Some(t.size);
+        }
+        let (x, y) = (t.at[0] + shift[0], t.at[1] + shift[1]);
+        let _ = ctx.stroke_text(&t.text, x, y);
+        if color != Some(t.color) {
+            ctx.set_fill_style_str(&t.color.to_string());
+            color = Some(t.color);
+        }
+        let _ = ctx.fill_text(&t.text, x, y);
+    }
     ctx.set_global_alpha(1.0);
 }

@@ -16,6 +16,7 @@ use web_sys::{
 use super::{dom, draw, http};
 use crate::api::{Image, Instruction, Page};
 use crate::document::{Command, Document, Editor, Item, Tool, Viewport, command_for_key};
+use crate::raster::{Raster, Transform};
 
 /// Hit radius in screen pixels.
 const HIT_PX: f64 = 6.0;
@@ -43,6 +44,11 @@ pub struct EditorPage {
     layer: HtmlCanvasElement,
     layer_ctx: CanvasRenderingContext2d,
     layer_key: Option<LayerKey>,
+    /// The strokes, painted in Rust (see [`crate::raster`]) and copied to `strokes_layer` to be
+    /// drawn over the image in one call.
+    raster: Raster,
+    strokes_layer: HtmlCanvasElement,
+    strokes_ctx: CanvasRenderingContext2d,
     /// Bumped by every load: a new document starts at version 0 again.
     loads: u32,
 }
@@ -109,22 +115,27 @@ impl EditorPage {
             image: self.image.is_some(),
             editing: self.editor.text_prompt.as_ref().map(|p| p.index),
         };
-        let ctx = &self.ctx;
-        let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        let _ = self.ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
         if live {
             // The drawing itself changes (faded or moving items): draw it directly.
             self.layer_key = None;
-            self.paint_document(ctx, dpr, w, h, true);
+            self.paint_document(false, dpr, w, h, true);
         } else {
             if self.layer_key != Some(key) {
-                self.layer.set_width(self.canvas.width());
-                self.layer.set_height(self.canvas.height());
-                self.paint_document(&self.layer_ctx, dpr, w, h, false);
+                let (bw, bh) = (self.canvas.width(), self.canvas.height());
+                if self.layer.width() != bw || self.layer.height() != bh {
+                    self.layer.set_width(bw);
+                    self.layer.set_height(bh);
+                }
+                self.paint_document(true, dpr, w, h, false);
                 self.layer_key = Some(key);
             }
-            let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
-            let _ = ctx.draw_image_with_html_canvas_element(&self.layer, 0.0, 0.0);
+            let _ = self.ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+            let _ = self
+                .ctx
+                .draw_image_with_html_canvas_element(&self.layer, 0.0, 0.0);
         }
+        let ctx = &self.ctx;
         let _ = ctx.set_transform(
             dpr * v.zoom,
             0.0,
@@ -160,8 +171,9 @@ impl EditorPage {
     }
 
     /// Background, image, strokes and labels (with the eraser's and the drag's effects when
-    /// `live`) onto `ctx`.
-    fn paint_document(&self, ctx: &CanvasRenderingContext2d, dpr: f64, w: f64, h: f64, live: bool) {
+    /// `live`) onto the offscreen layer or straight onto the canvas.
+    fn paint_document(&mut self, on_layer: bool, dpr: f64, w: f64, h: f64, live: bool) {
+        let ctx = if on_layer { &self.layer_ctx } else { &self.ctx };
         let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
         ctx.set_fill_style_str("#2b2f36");
         ctx.fill_rect(0.0, 0.0, w, h);
@@ -189,36 +201,68 @@ impl EditorPage {
         } else {
             None
         };
-        let editing = self.editor.text_prompt.as_ref().and_then(|p| p.index);
-        let items = doc
-            .strokes()
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (Item::Stroke(i), Some(s), None))
-            .chain(
-                doc.texts()
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| editing != Some(*i)) // the text field shows it
-                    .map(|(i, t)| (Item::Text(i), None, Some(t))),
-            );
-        for (item, stroke, text) in items {
+        let look = |item: Item| {
             let alpha = if erasing.contains(&item) { 0.25 } else { 1.0 };
-            let moved = drag.filter(|(d, _, _)| *d == item);
-            if let Some((_, dx, dy)) = moved {
-                ctx.save();
-                let _ = ctx.translate(dx, dy);
+            let shift = drag
+                .filter(|(d, _, _)| *d == item)
+                .map_or([0.0, 0.0], |(_, dx, dy)| [dx, dy]);
+            (alpha, shift)
+        };
+        let (bw, bh) = (self.canvas.width(), self.canvas.height());
+        let raster = &mut self.raster;
+        raster.reset(bw as usize, bh as usize);
+        let t = Transform {
+            scale: dpr * v.zoom,
+            offset: [dpr * v.offset[0], dpr * v.offset[1]],
+        };
+        for (i, s) in doc.strokes().iter().enumerate() {
+            let (alpha, shift) = look(Item::Stroke(i));
+            raster.stroke(s, t, alpha, shift);
+        }
+        if let Some(area) = raster.painted() {
+            let layer = &self.strokes_layer;
+            if layer.width() != bw || layer.height() != bh {
+                layer.set_width(bw);
+                layer.set_height(bh);
             }
-            if let Some(s) = stroke {
-                draw::stroke(ctx, s, alpha);
-            }
-            if let Some(t) = text {
-                draw::label(ctx, t, alpha);
-            }
-            if moved.is_some() {
-                ctx.restore();
+            if let Ok(img) = web_sys::ImageData::new_with_u8_clamped_array_and_sh(
+                wasm_bindgen::Clamped(&raster.rgba),
+                bw,
+                bh,
+            ) {
+                // Only the painted box is copied and composited: the rest is transparent.
+                let [x, y, w, h] = area.map(f64::from);
+                self.strokes_ctx
+                    .put_image_data_with_dirty_x_and_dirty_y_and_dirty_width_and_dirty_height(
+                        &img, 0.0, 0.0, x, y, w, h,
+                    )
+                    .ok();
+                let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+                let _ = ctx
+                    .draw_image_with_html_canvas_element_and_sw_and_sh_and_dx_and_dy_and_dw_and_dh(
+                        layer, x, y, w, h, x, y, w, h,
+                    );
             }
         }
+        let _ = ctx.set_transform(
+            dpr * v.zoom,
+            0.0,
+            0.0,
+            dpr * v.zoom,
+            dpr * v.offset[0],
+            dpr * v.offset[1],
+        );
+        let editing = self.editor.text_prompt.as_ref().and_then(|p| p.index);
+        let labels = doc
+            .texts()
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| editing != Some(*i)) // the text field shows it
+            .map(|(i, t)| {
+                let (alpha, shift) = look(Item::Text(i));
+                (t, alpha, shift)
+            });
+        draw::labels(ctx, labels);
     }
 
     /// Toolbar state, test hooks and the text field's position.
@@ -376,6 +420,12 @@ pub fn init() -> Option<()> {
         .dyn_into()
         .ok()?;
     let layer_ctx = dom::context2d(&layer)?;
+    let strokes_layer: HtmlCanvasElement = dom::document()
+        .create_element("canvas")
+        .ok()?
+        .dyn_into()
+        .ok()?;
+    let strokes_ctx = dom::context2d(&strokes_layer)?;
     let page = Rc::new(RefCell::new(EditorPage {
         editor: Editor::default(),
         view: Viewport::default(),
@@ -394,6 +444,9 @@ pub fn init() -> Option<()> {
         layer,
         layer_ctx,
         layer_key: None,
+        raster: Raster::default(),
+        strokes_layer,
+        strokes_ctx,
         loads: 0,
     }));
     PAGE.with(|p| *p.borrow_mut() = Some(page));
