@@ -876,6 +876,24 @@ impl Viewport {
         self.offset[0] += dx;
         self.offset[1] += dy;
     }
+
+    /// A two-finger gesture: the fingers moved from `before` to `after` (screen points). Zooms
+    /// by the ratio of their distances and keeps the image point under their midpoint under the
+    /// new midpoint, so the picture follows the fingers (pinch and pan at once).
+    pub fn pinch(&mut self, before: [[f64; 2]; 2], after: [[f64; 2]; 2]) {
+        let mid = |p: [[f64; 2]; 2]| [(p[0][0] + p[1][0]) / 2.0, (p[0][1] + p[1][1]) / 2.0];
+        let dist = |p: [[f64; 2]; 2]| (p[1][0] - p[0][0]).hypot(p[1][1] - p[0][1]);
+        let (m0, m1) = (mid(before), mid(after));
+        let (d0, d1) = (dist(before), dist(after));
+        // Fingers (nearly) on top of each other give no usable ratio: pan only.
+        let factor = if d0 > 1.0 && d1 > 1.0 { d1 / d0 } else { 1.0 };
+        if !(factor.is_finite() && m0.iter().chain(&m1).all(|v| v.is_finite())) {
+            return;
+        }
+        let anchor = self.to_image(m0);
+        self.zoom = (self.zoom * factor).clamp(Self::MIN_ZOOM, Self::MAX_ZOOM);
+        self.offset = [m1[0] - anchor[0] * self.zoom, m1[1] - anchor[1] * self.zoom];
+    }
 }
 
 /// The two points of an arrowhead for a stroke ending at `tip` coming from `from`.
@@ -1159,6 +1177,52 @@ mod tests {
         assert!((s[0] - 300.0).abs() < 1e-9);
         v.zoom_at([0.0, 0.0], 1e9);
         assert_eq!(v.zoom, Viewport::MAX_ZOOM);
+    }
+
+    #[test]
+    fn pinching_zooms_by_the_finger_spread_about_their_midpoint() {
+        let mut v = Viewport::fit(640.0, 480.0, 1000.0, 600.0);
+        let z = v.zoom;
+        let under = v.to_image([500.0, 300.0]);
+        // Fingers 100 px apart around (500, 300) spread to 200 px apart.
+        v.pinch(
+            [[450.0, 300.0], [550.0, 300.0]],
+            [[400.0, 300.0], [600.0, 300.0]],
+        );
+        assert!((v.zoom - 2.0 * z).abs() < 1e-9);
+        let s = v.to_screen(under);
+        assert!((s[0] - 500.0).abs() < 1e-9 && (s[1] - 300.0).abs() < 1e-9);
+        // Moving both fingers by the same amount pans by it.
+        let before = v;
+        v.pinch(
+            [[400.0, 300.0], [600.0, 300.0]],
+            [[430.0, 280.0], [630.0, 280.0]],
+        );
+        assert_eq!(v.zoom, before.zoom);
+        assert!((v.offset[0] - before.offset[0] - 30.0).abs() < 1e-9);
+        assert!((v.offset[1] - before.offset[1] + 20.0).abs() < 1e-9);
+        // Pinch and pan together: the point under the first midpoint ends under the second.
+        let under = v.to_image([500.0, 280.0]);
+        v.pinch(
+            [[430.0, 280.0], [570.0, 280.0]],
+            [[300.0, 100.0], [300.0, 170.0]],
+        );
+        let s = v.to_screen(under);
+        assert!((s[0] - 300.0).abs() < 1e-9 && (s[1] - 135.0).abs() < 1e-9);
+        assert!((v.zoom - before.zoom / 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn pinching_stays_within_the_zoom_limits_and_ignores_touching_fingers() {
+        let mut v = Viewport::default();
+        v.pinch([[0.0, 0.0], [10.0, 0.0]], [[0.0, 0.0], [10_000.0, 0.0]]);
+        assert_eq!(v.zoom, Viewport::MAX_ZOOM);
+        let mut v = Viewport::default();
+        v.pinch([[5.0, 5.0], [5.0, 5.0]], [[15.0, 5.0], [15.0, 5.0]]);
+        assert_eq!(v.zoom, 1.0);
+        assert_eq!(v.offset, [10.0, 0.0]);
+        v.pinch([[0.0, 0.0], [1.0, 0.0]], [[f64::NAN, 0.0], [1.0, 0.0]]);
+        assert_eq!(v.offset, [10.0, 0.0]);
     }
 
     #[test]

@@ -1254,3 +1254,86 @@ async fn editor_frame_time_with_2000_strokes() {
     h.screenshot("editor-2000-strokes.png").await;
     h.finish().await;
 }
+
+/// Two fingers on the editor canvas zoom and pan it and add nothing; one finger still draws.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_fingers_pinch_zoom_the_editor_and_cancel_the_stroke_in_progress() {
+    let _serial = SERIAL.lock().await;
+    let h = start().await;
+    let image = h.upload(&instruction_dir().join("instruction.png")).await;
+    h.open("#/editor").await;
+    h.click("#new-instruction").await;
+    h.wait_js(
+        "return !!document.querySelector('#image-grid [data-image-id]')",
+        20,
+    )
+    .await;
+    h.click(&format!(
+        "#image-grid [data-image-id='{}']",
+        image["id"].as_str().expect("id")
+    ))
+    .await;
+    h.wait_js("return document.getElementById('editor-empty').hidden", 10)
+        .await;
+    h.click("#tool-pen").await;
+    // Touch events as a touch screen sends them, relative to the canvas centre.
+    h.js("window.touch = (type, id, dx, dy) => {
+            const c = document.getElementById('editor-canvas');
+            const r = c.getBoundingClientRect();
+            c.dispatchEvent(new PointerEvent(type, {
+                pointerId: id, pointerType: 'touch', isPrimary: id === 1, bubbles: true,
+                cancelable: true, button: type === 'pointermove' ? -1 : 0,
+                buttons: type === 'pointerup' ? 0 : 1,
+                clientX: r.left + r.width / 2 + dx, clientY: r.top + r.height / 2 + dy,
+            }));
+          }; return true")
+        .await;
+    let zoom = |v: String| v.parse::<f64>().unwrap_or(f64::NAN);
+    let before = zoom(h.attr("editor-canvas", "data-zoom").await);
+    assert!(before.is_finite() && before > 0.0, "{before}");
+
+    // One finger starts a stroke; a second lands and the two spread to 300 px apart.
+    h.js(
+        "touch('pointerdown', 1, -50, 0); touch('pointermove', 1, -45, 10);
+          touch('pointermove', 1, -40, 20); return true",
+    )
+    .await;
+    h.js("touch('pointerdown', 2, 50, 0);
+          for (let k = 1; k <= 10; k++) {
+              touch('pointermove', 1, -50 - 10 * k, 0); touch('pointermove', 2, 50 + 10 * k, 0);
+          }
+          touch('pointerup', 1, -150, 0); touch('pointerup', 2, 150, 0); return true")
+        .await;
+    h.wait_js(
+        &format!("return +document.getElementById('editor-canvas').dataset.zoom > {before} * 2.5"),
+        5,
+    )
+    .await;
+    let after = zoom(h.attr("editor-canvas", "data-zoom").await);
+    // The first finger had moved to (-40, 20) when the second landed at (50, 0).
+    let spread = 300.0 / 90.0f64.hypot(20.0);
+    assert!(
+        (after / before - spread).abs() < 0.01,
+        "zoomed by the spread of the fingers ({spread:.3}×): {before} → {after}"
+    );
+    assert_eq!(h.attr("editor-canvas", "data-strokes").await, "0");
+    assert_eq!(
+        h.js("return document.getElementById('undo').disabled")
+            .await,
+        Value::Bool(true),
+        "nothing to undo: the cancelled stroke never reached the history"
+    );
+
+    // A single finger afterwards draws with the pen as before.
+    h.js("touch('pointerdown', 3, -60, 40);
+          for (let k = 1; k <= 10; k++) touch('pointermove', 3, -60 + 12 * k, 40 - 4 * k);
+          touch('pointerup', 3, 60, 0); return true")
+        .await;
+    h.wait_js(
+        "return document.getElementById('editor-canvas').dataset.strokes === '1'",
+        5,
+    )
+    .await;
+    assert_eq!(zoom(h.attr("editor-canvas", "data-zoom").await), after);
+    h.finish().await;
+}

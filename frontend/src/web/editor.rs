@@ -35,6 +35,11 @@ pub struct EditorPage {
     panning: Option<(i32, [f64; 2])>,
     space: bool,
     drawing_pointer: Option<i32>,
+    /// Fingers on the canvas (the first two), by pointer id, at their last screen position.
+    touches: Vec<(i32, [f64; 2])>,
+    /// Set when a second finger lands, until every finger is up: two fingers zoom and pan, and
+    /// the one left after a pinch must not start drawing.
+    pinching: bool,
     frame_pending: bool,
     /// Keep the image fitted to the canvas (as it resizes) until the user zooms or pans.
     fit_pending: bool,
@@ -291,6 +296,7 @@ impl EditorPage {
         let _ = c.set_attribute("data-strokes", &doc.strokes().len().to_string());
         let _ = c.set_attribute("data-texts", &doc.texts().len().to_string());
         let _ = c.set_attribute("data-tool", self.editor.tool.name());
+        let _ = c.set_attribute("data-zoom", &format!("{:.4}", self.view.zoom));
         let _ = c.set_attribute("data-frame-ms", &format!("{:.2}", self.last_frame_ms));
         let dirty = self.is_dirty();
         dom::set_text("editor-dirty", if dirty { "Unsaved changes" } else { "" });
@@ -438,6 +444,8 @@ pub fn init() -> Option<()> {
         panning: None,
         space: false,
         drawing_pointer: None,
+        touches: Vec::new(),
+        pinching: false,
         frame_pending: false,
         fit_pending: false,
         last_frame_ms: 0.0,
@@ -465,6 +473,23 @@ pub fn init() -> Option<()> {
             }
             // The canvas takes keyboard focus so shortcuts work after drawing.
             let _ = p.canvas.focus();
+            if e.pointer_type() == "touch" {
+                if p.touches.len() < 2 {
+                    p.touches.push((e.pointer_id(), screen_point(&e)));
+                }
+                if p.touches.len() == 2 {
+                    // A second finger means zoom and pan: the first one's stroke is dropped,
+                    // never added to the document or the undo history.
+                    if p.drawing_pointer.take().is_some() {
+                        p.editor.cancel_gesture();
+                    }
+                    p.pinching = true;
+                    p.request_draw();
+                }
+                if p.pinching {
+                    return;
+                }
+            }
             if e.button() == 1 || p.space {
                 p.panning = Some((
                     e.pointer_id(),
@@ -486,6 +511,20 @@ pub fn init() -> Option<()> {
     });
     dom::on(&canvas, "pointermove", |e: PointerEvent| {
         with(|p| {
+            if let Some(k) = p.touches.iter().position(|(id, _)| *id == e.pointer_id()) {
+                let before = p.touches.iter().map(|t| t.1).collect::<Vec<_>>();
+                p.touches[k].1 = screen_point(&e);
+                if p.pinching {
+                    if let ([a0, b0], [(_, a1), (_, b1)]) =
+                        (before.as_slice(), p.touches.as_slice())
+                    {
+                        p.view.pinch([*a0, *b0], [*a1, *b1]);
+                        p.fit_pending = false;
+                        p.request_draw();
+                    }
+                    return;
+                }
+            }
             if let Some((id, last)) = p.panning
                 && id == e.pointer_id()
             {
@@ -517,6 +556,10 @@ pub fn init() -> Option<()> {
     });
     let finish = |e: PointerEvent| {
         with(|p| {
+            p.touches.retain(|(id, _)| *id != e.pointer_id());
+            if p.touches.is_empty() {
+                p.pinching = false;
+            }
             if p.panning.is_some_and(|(id, _)| id == e.pointer_id()) {
                 p.panning = None;
                 return;
@@ -733,6 +776,11 @@ pub fn init() -> Option<()> {
     }
     observer_cb.forget();
     Some(())
+}
+
+/// Where a pointer is on the canvas, in the screen coordinates of [`Viewport`].
+fn screen_point(e: &web_sys::MouseEvent) -> [f64; 2] {
+    [f64::from(e.offset_x()), f64::from(e.offset_y())]
 }
 
 fn typing_in_a_field(e: &KeyboardEvent) -> bool {
