@@ -511,12 +511,12 @@ mod tests {
     fn row_spans_cover_exactly_the_pixels_near_a_segment() {
         // Every pixel centre within the radius is inside its row's span, and none far outside.
         for (a, b) in [
-            ([3.0, 4.0], [17.0, 11.0]),
+            ([3.0f64, 4.0], [17.0, 11.0]),
             ([10.0, 2.0], [10.0, 18.0]),
             ([2.0, 9.0], [18.0, 9.0]),
             ([7.0, 7.0], [7.0, 7.0]),
         ] {
-            let len = ((b[0] - a[0]) as f64).hypot(b[1] - a[1]);
+            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
             for y in 0..20 {
                 let yc = f64::from(y) + 0.5;
                 let span = capsule_row(a, b, len, 2.5, yc);
