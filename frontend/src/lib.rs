@@ -2,13 +2,14 @@
 //! job progress and plan review.
 //!
 //! Everything that can be is pure Rust and tested natively: the editor's document model
-//! ([`document`]) and stroke rasteriser ([`raster`]), the 3D views' geometry ([`view3d`]), the
+//! ([`document`]) and stroke rasteriser ([`raster`]), form parsing ([`forms`]), the 3D views' geometry ([`view3d`]), the
 //! plan review's hit-testing, edits and export links ([`review`]) and the API's JSON shapes
 //! ([`api`]). The `web` module (wasm32 only) is the thin web-sys layer that draws them and
 //! forwards events.
 
 pub mod api;
 pub mod document;
+pub mod forms;
 pub mod raster;
 pub mod review;
 pub mod view3d;

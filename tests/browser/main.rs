@@ -1225,6 +1225,60 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
         .filter(|s| s["name"] == "bench")
         .count();
     assert_eq!(named_bench, 0, "nothing was stored: {scenes}");
+
+    // With the good calibration in both rows, a workspace box: an inverted one is explained in
+    // the form and not sent; a right one is stored with the scene.
+    h.js(&format!(
+        "const t = document.getElementById('scene-calibration-1'); t.value = {}; t.dispatchEvent(new Event('input')); return true",
+        serde_json::to_string(&good.to_string()).expect("json string")
+    ))
+    .await;
+    let set_workspace = |values: [&str; 6]| {
+        let ids = [
+            "ws-min-x", "ws-min-y", "ws-min-z", "ws-max-x", "ws-max-y", "ws-max-z",
+        ];
+        ids.iter()
+            .zip(values)
+            .map(|(id, v)| format!("document.getElementById('{id}').value = '{v}'; document.getElementById('{id}').dispatchEvent(new Event('input'));"))
+            .collect::<String>()
+            + "return true"
+    };
+    h.js(&set_workspace(["-0.5", "1.0", "0", "0.5", "0.25", "0.55"]))
+        .await;
+    let check = h
+        .js("return document.getElementById('scene-workspace-check').textContent")
+        .await;
+    assert!(
+        check.as_str().unwrap_or_default().contains("Workspace y"),
+        "{check}"
+    );
+    h.click("#scene-form button[type=submit]").await;
+    h.wait_js(
+        "return document.getElementById('scene-form-message').textContent.includes('Workspace y')",
+        10,
+    )
+    .await;
+    h.js(&set_workspace(["-0.5", "0.25", "0", "0.5", "1.05", "0.55"]))
+        .await;
+    h.click("#scene-form button[type=submit]").await;
+    h.wait_js(
+        "return document.getElementById('scene-form-message').textContent.includes('created')",
+        10,
+    )
+    .await;
+    let (_, scenes) = h.api(reqwest::Method::GET, "/api/scenes", None).await;
+    let bench = scenes["items"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|s| s["name"] == "bench")
+        .cloned()
+        .unwrap_or_else(|| panic!("the scene was stored: {scenes}"));
+    assert_eq!(
+        bench["workspace"],
+        json!({"min": [-0.5, 0.25, 0.0], "max": [0.5, 1.05, 0.55]})
+    );
+    h.screenshot("scene-form.png").await;
     h.finish().await;
 }
 

@@ -5,6 +5,7 @@
 use std::cell::RefCell;
 
 use crossinstruct_core::camera::{Camera, CameraCalibration};
+use crossinstruct_core::domain::Workspace;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::{JsFuture, spawn_local};
 use web_sys::{HtmlElement, HtmlInputElement, HtmlTextAreaElement};
@@ -12,6 +13,7 @@ use web_sys::{HtmlElement, HtmlInputElement, HtmlTextAreaElement};
 use super::scene3d::{Content, Shared, View3d};
 use super::{dom, http};
 use crate::api::{Page, Scene, SceneBody, View};
+use crate::forms::parse_workspace;
 
 thread_local! {
     static OVERVIEW: RefCell<Option<Shared>> = const { RefCell::new(None) };
@@ -24,6 +26,9 @@ pub fn init() {
         OVERVIEW.with(|o| *o.borrow_mut() = Some(v));
     }
     dom::on_id("scene-add-view", "click", |_: web_sys::Event| add_row());
+    for id in WORKSPACE_INPUTS {
+        dom::on_id(id, "input", |_: web_sys::Event| preview_form());
+    }
     dom::on_id("scene-form", "submit", |e: web_sys::Event| {
         e.prevent_default();
         spawn_local(create());
@@ -35,6 +40,22 @@ pub fn init() {
 pub fn show() {
     spawn_local(refresh_list());
     preview_form();
+}
+
+const WORKSPACE_INPUTS: [&str; 6] = [
+    "ws-min-x", "ws-min-y", "ws-min-z", "ws-max-x", "ws-max-y", "ws-max-z",
+];
+
+/// The workspace box typed into the form (`Ok(None)` when left empty).
+fn form_workspace() -> Result<Option<Workspace>, String> {
+    let values = WORKSPACE_INPUTS.map(|id| {
+        dom::by_id::<HtmlInputElement>(id)
+            .map(|i| i.value())
+            .unwrap_or_default()
+    });
+    parse_workspace([
+        &values[0], &values[1], &values[2], &values[3], &values[4], &values[5],
+    ])
 }
 
 /// Parses a calibration as the server will, with its message on failure.
@@ -163,9 +184,28 @@ fn preview_form() {
             }
         }
     }
+    // The box is drawn with the cameras, so a workspace in the wrong place shows at once.
+    let workspace = match form_workspace() {
+        Ok(w) => {
+            dom::set_text(
+                "scene-workspace-check",
+                if w.is_some() {
+                    "✓ drawn in the overview"
+                } else {
+                    ""
+                },
+            );
+            w
+        }
+        Err(e) => {
+            dom::set_text("scene-workspace-check", &e);
+            None
+        }
+    };
     if !cameras.is_empty() {
         overview(Content {
             cameras,
+            workspace,
             ..Content::default()
         });
     }
@@ -218,6 +258,13 @@ async fn create() {
         };
         views.push(View { image_id, camera });
     }
+    let workspace = match form_workspace() {
+        Ok(w) => w,
+        Err(e) => {
+            dom::set_text("scene-form-message", &e);
+            return;
+        }
+    };
     let body = SceneBody {
         name: if name.is_empty() {
             "Untitled scene".into()
@@ -225,7 +272,7 @@ async fn create() {
             name
         },
         views,
-        workspace: None,
+        workspace,
     };
     match http::post::<Scene, _>("/api/scenes", &body).await {
         Ok(scene) => {
