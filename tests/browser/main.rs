@@ -940,6 +940,14 @@ async fn approving_in_the_ui_updates_status_history_and_opens_the_robot_exports(
     )
     .await;
     h.screenshot("review-approved.png").await;
+
+    // The jobs list says where the plan stands.
+    h.open("#/jobs").await;
+    h.wait_js(
+        &format!("const c = document.querySelector('tr[data-job-id=\"{id}\"] .review-cell'); return !!c && c.dataset.review === 'approved' && c.textContent === 'r1 · approved'"),
+        10,
+    )
+    .await;
     h.finish().await;
 }
 

@@ -142,7 +142,7 @@ pub async fn refresh_list() {
             if page.items.is_empty() {
                 let tr = dom::create("tr", "", "");
                 let td = dom::create("td", "muted", "No jobs yet.");
-                let _ = td.set_attribute("colspan", "5");
+                let _ = td.set_attribute("colspan", "6");
                 dom::append(&tr, &td);
                 dom::append(&body, &tr);
             }
@@ -166,6 +166,16 @@ pub async fn refresh_list() {
                     Mode::VlmOnly => "VLM only",
                 };
                 dom::append(&tr, &dom::create("td", "", mode));
+                // Where the plan stands with its reviewers: r<latest revision> · status.
+                let review = match (job.revision, &job.review_status) {
+                    (Some(r), Some(status)) => format!("r{r} · {status}"),
+                    _ => String::new(),
+                };
+                let cell = dom::create("td", "review-cell", &review);
+                if let Some(status) = &job.review_status {
+                    let _ = cell.set_attribute("data-review", status);
+                }
+                dom::append(&tr, &cell);
                 dom::append(&tr, &dom::create("td", "muted small", &job.created_at));
                 dom::append(&body, &tr);
             }
