@@ -35,19 +35,7 @@ async fn unreachable_backend_is_retried_then_fails_with_the_reason() {
         ..Options::default()
     })
     .await;
-    let ins = fixture_instruction(&app, "coffee-push-v3").await;
-    let scene = fixture_scene(&app, "coffee-push-v3", "seed101").await;
-    let r = app
-        .post_json(
-            "/api/jobs",
-            &json!({"instruction_ids": [ins], "scene_id": scene}),
-        )
-        .await;
-    assert_eq!(r.status(), 202);
-    let job: serde_json::Value = r.json().await.unwrap();
-    let job = app
-        .wait_for_job(job["id"].as_str().unwrap(), Duration::from_secs(60))
-        .await;
+    let job = run_fixture_job(&app, Duration::from_secs(60)).await;
     assert_eq!(job["status"], "failed", "{job}");
     assert_eq!(job["attempts"], 2, "{job}");
     let error = job["error"].as_str().unwrap();

@@ -429,3 +429,20 @@ pub async fn read_sse(mut r: reqwest::Response, max: usize) -> Vec<(i64, String,
     }
     events
 }
+
+/// Submits one job on the coffee-push-v3 Meta-World fixture (its demo instruction, scene
+/// seed101) and waits until it ends; returns the finished job.
+pub async fn run_fixture_job(app: &TestApp, timeout: Duration) -> Value {
+    let ins = fixture_instruction(app, "coffee-push-v3").await;
+    let scene = fixture_scene(app, "coffee-push-v3", "seed101").await;
+    let r = app
+        .post_json(
+            "/api/jobs",
+            &serde_json::json!({"instruction_ids": [ins], "scene_id": scene}),
+        )
+        .await;
+    assert_eq!(r.status(), 202);
+    let job: Value = r.json().await.expect("job json");
+    app.wait_for_job(job["id"].as_str().expect("id"), timeout)
+        .await
+}

@@ -6,30 +6,17 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use crate::helpers::{
-    TestApp, assert_problem, fixture_instruction, fixture_scene, fixtures, spawn_app,
-};
+use crate::helpers::{TestApp, assert_problem, fixtures, run_fixture_job, spawn_app};
 
+/// The fixture `run_fixture_job` plans on.
 const TASK: &str = "coffee-push-v3";
 const SEED: &str = "seed101";
 
 /// A succeeded job on a fixture scene, and its plan.
 async fn planned_job(app: &TestApp) -> (String, Value) {
-    let ins = fixture_instruction(app, TASK).await;
-    let scene = fixture_scene(app, TASK, SEED).await;
-    let r = app
-        .post_json(
-            "/api/jobs",
-            &json!({"instruction_ids": [ins], "scene_id": scene}),
-        )
-        .await;
-    assert_eq!(r.status(), 202);
-    let id = r.json::<Value>().await.unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
-    let job = app.wait_for_job(&id, Duration::from_secs(120)).await;
+    let job = run_fixture_job(app, Duration::from_secs(120)).await;
     assert_eq!(job["status"], "succeeded", "{job}");
+    let id = job["id"].as_str().unwrap().to_string();
     let plan = app.get_json(&format!("/api/jobs/{id}/plan")).await;
     (id, plan)
 }

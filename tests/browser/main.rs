@@ -284,6 +284,29 @@ impl Harness {
         )
     }
 
+    /// Uploads the fixture's instruction image, starts a new instruction on it in the editor
+    /// and waits until the editor shows it.
+    async fn new_instruction_on_fixture_image(&self) -> Value {
+        let image = self
+            .upload(&instruction_dir().join("instruction.png"))
+            .await;
+        self.open("#/editor").await;
+        self.click("#new-instruction").await;
+        self.wait_js(
+            "return !!document.querySelector('#image-grid [data-image-id]')",
+            20,
+        )
+        .await;
+        self.click(&format!(
+            "#image-grid [data-image-id='{}']",
+            image["id"].as_str().expect("id")
+        ))
+        .await;
+        self.wait_js("return document.getElementById('editor-empty').hidden", 10)
+            .await;
+        image
+    }
+
     async fn open(&self, hash: &str) {
         self.browser
             .goto(&self.url(&format!("/{hash}")))
@@ -429,21 +452,7 @@ async fn count_colour(h: &Harness, canvas_id: &str, rgb: [u8; 3], tolerance: u8)
 async fn editor_draws_an_arrow_and_a_label_saves_and_finds_them_after_reload() {
     let _serial = SERIAL.lock().await;
     let h = start().await;
-    let image = h.upload(&instruction_dir().join("instruction.png")).await;
-    h.open("#/editor").await;
-    h.click("#new-instruction").await;
-    h.wait_js(
-        "return !!document.querySelector('#image-grid [data-image-id]')",
-        20,
-    )
-    .await;
-    h.click(&format!(
-        "#image-grid [data-image-id='{}']",
-        image["id"].as_str().expect("id")
-    ))
-    .await;
-    h.wait_js("return document.getElementById('editor-empty').hidden", 10)
-        .await;
+    h.new_instruction_on_fixture_image().await;
 
     // Arrow with the A shortcut, label with the T tool: real pointer and key events.
     h.keys(&['a']).await;
@@ -1324,21 +1333,7 @@ async fn editor_frame_time_with_2000_strokes() {
 async fn two_fingers_pinch_zoom_the_editor_and_cancel_the_stroke_in_progress() {
     let _serial = SERIAL.lock().await;
     let h = start().await;
-    let image = h.upload(&instruction_dir().join("instruction.png")).await;
-    h.open("#/editor").await;
-    h.click("#new-instruction").await;
-    h.wait_js(
-        "return !!document.querySelector('#image-grid [data-image-id]')",
-        20,
-    )
-    .await;
-    h.click(&format!(
-        "#image-grid [data-image-id='{}']",
-        image["id"].as_str().expect("id")
-    ))
-    .await;
-    h.wait_js("return document.getElementById('editor-empty').hidden", 10)
-        .await;
+    h.new_instruction_on_fixture_image().await;
     h.click("#tool-pen").await;
     // Touch events as a touch screen sends them, relative to the canvas centre.
     h.js("window.touch = (type, id, dx, dy) => {
