@@ -255,10 +255,13 @@ fn bundle() -> Result {
             "--release",
             "--target",
             WASM_TARGET,
-            // Size matters more than speed for a download; these apply to this build only (the
+            // Size matters more than speed for a download, except in our own crate: its stroke
+            // rasteriser repaints 2,000 strokes per frame. These apply to this build only (the
             // wasm32 artifacts live apart from the native ones, so nothing else rebuilds).
             "--config",
             "profile.release.opt-level=\"s\"",
+            "--config",
+            "profile.release.package.crossinstruct-frontend.opt-level=3",
             "--config",
             "profile.release.lto=true",
             "--config",
