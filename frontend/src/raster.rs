@@ -147,9 +147,12 @@ impl Raster {
     }
 
     fn begin(&mut self, area: PixelBox) {
-        self.scratch.clear();
-        self.scratch
-            .resize((area.x1 - area.x0) * (area.y1 - area.y0), 0.0);
+        // The scratch is all zeros between shapes (`composite` clears what it reads), so it only
+        // has to be long enough: no pass over the whole box per stroke.
+        let n = (area.x1 - area.x0) * (area.y1 - area.y0);
+        if self.scratch.len() < n {
+            self.scratch.resize(n, 0.0);
+        }
         self.rows.clear();
         self.rows.resize(area.y1 - area.y0, (usize::MAX, 0));
     }
@@ -254,10 +257,10 @@ impl Raster {
             if lo >= hi {
                 continue;
             }
-            let cover = &self.scratch[(y - area.y0) * stride..][lo..hi];
+            let cover = &mut self.scratch[(y - area.y0) * stride..][lo..hi];
             let line = &mut self.rgba[(y * self.width + area.x0 + lo) * 4..][..(hi - lo) * 4];
-            for (c, px) in cover.iter().zip(line.chunks_exact_mut(4)) {
-                let a = c * alpha;
+            for (c, px) in cover.iter_mut().zip(line.chunks_exact_mut(4)) {
+                let a = std::mem::take(c) * alpha;
                 if a <= 0.0 {
                     continue;
                 }
