@@ -171,9 +171,10 @@ impl Raster {
         let stride = area.x1 - area.x0;
         let y_lo = ((a[1].min(b[1]) - edge).floor().max(area.y0 as f64)) as usize;
         let y_hi = ((a[1].max(b[1]) + edge).ceil().min(area.y1 as f64)).max(0.0) as usize;
+        let seg = SegmentRows::new(a, b, len);
         for y in y_lo..y_hi {
             let yc = y as f64 + 0.5;
-            let Some((xl, xr)) = capsule_row(a, b, len, edge, yc) else {
+            let Some((xl, xr)) = capsule_row_with(a, b, seg, len, edge, yc) else {
                 continue;
             };
             let x0 = ((xl - 0.5).ceil().max(area.x0 as f64)) as usize;
@@ -185,9 +186,16 @@ impl Raster {
             *used = (used.0.min(x0 - area.x0), used.1.max(x1 - area.x0));
             let py = yc - a[1];
             let row = &mut self.scratch[(y - area.y0) * stride..][..stride];
+            // The projection onto the segment grows by dx·inv per pixel along the row.
+            let mut px = x0 as f64 + 0.5 - a[0];
+            let mut along = (px * dx + py * dy) * inv;
+            let step = dx * inv;
             for x in x0..x1 {
-                let px = x as f64 + 0.5 - a[0];
-                let t = ((px * dx + py * dy) * inv).clamp(0.0, 1.0);
+                let t = along.clamp(0.0, 1.0);
+                let this_px = px;
+                px += 1.0;
+                along += step;
+                let px = this_px;
                 let (ex, ey) = (px - t * dx, py - t * dy);
                 let d2 = ex * ex + ey * ey;
                 if d2 >= outer2 {
@@ -282,9 +290,46 @@ impl Raster {
     }
 }
 
+/// A segment's row-independent terms for [`capsule_row`]: its unit direction and the
+/// reciprocals used to solve for x, computed once per segment rather than once per row.
+#[derive(Clone, Copy)]
+struct SegmentRows {
+    ux: f64,
+    uy: f64,
+    inv_ux: f64,
+    inv_uy: f64,
+}
+
+impl SegmentRows {
+    fn new(a: [f64; 2], b: [f64; 2], len: f64) -> Option<SegmentRows> {
+        (len > 0.0).then(|| {
+            let (ux, uy) = ((b[0] - a[0]) / len, (b[1] - a[1]) / len);
+            let inv = |k: f64| if k.abs() < 1e-12 { 0.0 } else { 1.0 / k };
+            SegmentRows {
+                ux,
+                uy,
+                inv_ux: inv(ux),
+                inv_uy: inv(-uy),
+            }
+        })
+    }
+}
+
 /// Where the row at height `y` crosses the points within `radius` of segment `a`–`b` (of
 /// length `len`): the capsule is convex, so its end discs and its band give one interval.
+#[cfg(test)]
 fn capsule_row(a: [f64; 2], b: [f64; 2], len: f64, radius: f64, y: f64) -> Option<(f64, f64)> {
+    capsule_row_with(a, b, SegmentRows::new(a, b, len), len, radius, y)
+}
+
+fn capsule_row_with(
+    a: [f64; 2],
+    b: [f64; 2],
+    seg: Option<SegmentRows>,
+    len: f64,
+    radius: f64,
+    y: f64,
+) -> Option<(f64, f64)> {
     let mut span: Option<(f64, f64)> = None;
     let mut add = |lo: f64, hi: f64| {
         if lo <= hi {
@@ -299,12 +344,17 @@ fn capsule_row(a: [f64; 2], b: [f64; 2], len: f64, radius: f64, y: f64) -> Optio
             add(c[0] - w, c[0] + w);
         }
     }
-    if len > 0.0 {
-        let (ux, uy) = ((b[0] - a[0]) / len, (b[1] - a[1]) / len);
+    if let Some(SegmentRows {
+        ux,
+        uy,
+        inv_ux,
+        inv_uy,
+    }) = seg
+    {
         // Along the segment 0 ≤ u·(p − a) ≤ len, across it |n·(p − a)| ≤ radius, n = (−uy, ux):
         // both linear in x on this row.
-        let along = linear_range(ux, uy * (y - a[1]) - ux * a[0], 0.0, len);
-        let across = linear_range(-uy, ux * (y - a[1]) + uy * a[0], -radius, radius);
+        let along = linear_range(ux, inv_ux, uy * (y - a[1]) - ux * a[0], 0.0, len);
+        let across = linear_range(-uy, inv_uy, ux * (y - a[1]) + uy * a[0], -radius, radius);
         if let (Some(p), Some(q)) = (along, across) {
             add(p.0.max(q.0), p.1.min(q.1));
         }
@@ -312,12 +362,13 @@ fn capsule_row(a: [f64; 2], b: [f64; 2], len: f64, radius: f64, y: f64) -> Optio
     span
 }
 
-/// The x with `lo ≤ k·x + c ≤ hi`, if any (every x when `k` is 0 and `c` fits).
-fn linear_range(k: f64, c: f64, lo: f64, hi: f64) -> Option<(f64, f64)> {
+/// The x with `lo ≤ k·x + c ≤ hi`, if any (every x when `k` is 0 and `c` fits); `inv_k` is
+/// 1/k (unused when k is 0).
+fn linear_range(k: f64, inv_k: f64, c: f64, lo: f64, hi: f64) -> Option<(f64, f64)> {
     if k.abs() < 1e-12 {
         return (lo <= c && c <= hi).then_some((f64::NEG_INFINITY, f64::INFINITY));
     }
-    let (p, q) = ((lo - c) / k, (hi - c) / k);
+    let (p, q) = ((lo - c) * inv_k, (hi - c) * inv_k);
     Some((p.min(q), p.max(q)))
 }
 
