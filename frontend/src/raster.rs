@@ -190,13 +190,11 @@ impl Raster {
             let mut px = x0 as f64 + 0.5 - a[0];
             let mut along = (px * dx + py * dy) * inv;
             let step = dx * inv;
-            for x in x0..x1 {
+            for cell in &mut row[x0 - area.x0..x1 - area.x0] {
                 let t = along.clamp(0.0, 1.0);
-                let this_px = px;
+                let (ex, ey) = (px - t * dx, py - t * dy);
                 px += 1.0;
                 along += step;
-                let px = this_px;
-                let (ex, ey) = (px - t * dx, py - t * dy);
                 let d2 = ex * ex + ey * ey;
                 if d2 >= outer2 {
                     continue;
@@ -206,7 +204,6 @@ impl Raster {
                 } else {
                     (edge - d2.sqrt()).min(peak)
                 } as f32;
-                let cell = &mut row[x - area.x0];
                 if c > *cell {
                     *cell = c;
                 }
@@ -372,9 +369,10 @@ fn linear_range(k: f64, inv_k: f64, c: f64, lo: f64, hi: f64) -> Option<(f64, f6
     Some((p.min(q), p.max(q)))
 }
 
-/// How far (buffer pixels) a simplified polyline may stray from the original: far below what
-/// antialiasing shows, while freehand input often has several points per pixel.
-const SIMPLIFY_PX: f64 = 0.1;
+/// How far (buffer pixels) a simplified polyline may stray from the original: a quarter pixel,
+/// the tolerance 2D renderers (Skia among them) flatten curves to, below what antialiasing
+/// shows; freehand input often has several points per pixel.
+const SIMPLIFY_PX: f64 = 0.25;
 
 /// Douglas–Peucker: the points of `pts` needed to stay within `tolerance` of it, in order.
 fn simplify(pts: &[[f64; 2]], tolerance: f64) -> Vec<[f64; 2]> {
