@@ -214,7 +214,7 @@ fn export(args: ExportArgs) -> anyhow::Result<()> {
                 // Planned outside the server: nobody has reviewed it.
                 review_status: "pending".into(),
                 review: None,
-                generator: format!("crossinstruct {}", env!("CARGO_PKG_VERSION")),
+                generator: crate::export::GENERATOR.into(),
             };
             (plan, provenance)
         };

@@ -222,6 +222,9 @@ pub struct PlanExport {
 
 pub const EXPORT_FORMAT: &str = "crossinstruct.plan";
 
+/// `provenance.generator`: which program wrote a file.
+pub const GENERATOR: &str = concat!("crossinstruct ", env!("CARGO_PKG_VERSION"));
+
 /// One export, ready to send or write.
 #[derive(Debug, Clone)]
 pub struct Exported {

@@ -166,29 +166,15 @@ async fn plan(
     Path(id): Path<String>,
     ApiQuery(params): ApiQuery<PlanParams>,
 ) -> AppResult<Response> {
-    match state.db.job_plan(id.clone()).await? {
-        Ok(_) => Ok((
-            [(
-                header::CONTENT_TYPE,
-                HeaderValue::from_static("application/json"),
-            )],
-            state.db.get_revision(id, params.revision).await?.1,
-        )
-            .into_response()),
-        Err(job) => Err(AppError::Conflict(match job.status {
-            JobStatus::Queued | JobStatus::Running => format!(
-                "job {} is {}; its plan is available once it has succeeded",
-                job.id,
-                job.status.as_str()
-            ),
-            JobStatus::Failed => format!(
-                "job {} failed, so it has no plan: {}",
-                job.id,
-                job.error.unwrap_or_default()
-            ),
-            other => format!("job {} is {} and has no plan", job.id, other.as_str()),
-        })),
-    }
+    let (_, plan) = state.db.get_revision(id, params.revision).await?;
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        )],
+        plan,
+    )
+        .into_response())
 }
 
 #[derive(Debug, Deserialize, IntoParams)]

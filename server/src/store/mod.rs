@@ -935,23 +935,6 @@ impl Db {
         .await
     }
 
-    /// The plan of a finished job: `Ok(Err(job))` when the job has no plan (yet).
-    pub async fn job_plan(&self, id: String) -> AppResult<Result<String, Job>> {
-        self.call(move |c| {
-            let job = load_job(c, &id)?;
-            let plan: Option<String> = c
-                .query_row(
-                    "SELECT plan FROM jobs WHERE id = ?1 AND status = 'succeeded'",
-                    params![id],
-                    |r| r.get(0),
-                )
-                .optional()?
-                .flatten();
-            Ok(plan.ok_or(job))
-        })
-        .await
-    }
-
     /// Cancels a queued job at once; asks a running one to stop. Finished jobs are a conflict,
     /// except that cancelling a cancelled job again is a no-op.
     pub async fn cancel_job(&self, id: String) -> AppResult<Job> {

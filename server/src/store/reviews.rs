@@ -17,16 +17,22 @@ use crossinstruct_core::plan::Plan;
 const MAX_NAME: usize = 100;
 const MAX_COMMENT: usize = 4000;
 
-/// A job that has a plan, or the 409 that says why it has none.
+/// A job that has a plan, or the 409 that says why it has none (every plan route asks here).
 fn succeeded_job(c: &Connection, job_id: &str) -> AppResult<Job> {
     let job = load_job(c, job_id)?;
-    if job.status != JobStatus::Succeeded {
-        return Err(AppError::Conflict(format!(
-            "job {job_id} is {}; only a succeeded job has a plan to review, revise or export",
+    let why = match job.status {
+        JobStatus::Succeeded => return Ok(job),
+        JobStatus::Queued | JobStatus::Running => format!(
+            "job {job_id} is {}; its plan (to view, review, revise or export) is available once it has succeeded",
             job.status.as_str()
-        )));
-    }
-    Ok(job)
+        ),
+        JobStatus::Failed => format!(
+            "job {job_id} failed, so it has no plan: {}",
+            job.error.as_deref().unwrap_or_default()
+        ),
+        other => format!("job {job_id} is {} and has no plan", other.as_str()),
+    };
+    Err(AppError::Conflict(why))
 }
 
 fn latest_revision(c: &Connection, job_id: &str) -> AppResult<u32> {
@@ -350,7 +356,7 @@ impl Db {
                     .as_ref()
                     .map(serde_json::to_value)
                     .transpose()?,
-                generator: format!("crossinstruct {}", env!("CARGO_PKG_VERSION")),
+                generator: crate::export::GENERATOR.into(),
             };
             Ok(ExportSource {
                 plan,
