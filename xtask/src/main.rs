@@ -38,8 +38,15 @@ fn main() -> ExitCode {
 
 type Result<T = ()> = std::result::Result<T, String>;
 
+/// The checkout being worked on. `cargo run` (which `cargo xtask` is) sets CARGO_MANIFEST_DIR
+/// for the process; it is read at run time because the compiled-in value names whichever
+/// checkout built this binary, and checkouts sharing a CARGO_TARGET_DIR (as CI's persistent
+/// cache does) reuse one build.
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    manifest_dir
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_default()
@@ -193,7 +200,14 @@ fn run(extra: &[String]) -> Result {
         "crossinstruct serve",
         cargo()
             .args(["run", "--release", "-p", "crossinstruct", "--", "serve"])
-            .args(extra),
+            .args(extra)
+            // The bundle just built, in this checkout (see `root`); an explicit
+            // CROSSINSTRUCT_STATIC_DIR or --static-dir still wins.
+            .env(
+                "CROSSINSTRUCT_STATIC_DIR",
+                std::env::var_os("CROSSINSTRUCT_STATIC_DIR")
+                    .unwrap_or_else(|| root().join("static").into_os_string()),
+            ),
     )
 }
 

@@ -141,14 +141,7 @@ impl EditorPage {
                 .draw_image_with_html_canvas_element(&self.layer, 0.0, 0.0);
         }
         let ctx = &self.ctx;
-        let _ = ctx.set_transform(
-            dpr * v.zoom,
-            0.0,
-            0.0,
-            dpr * v.zoom,
-            dpr * v.offset[0],
-            dpr * v.offset[1],
-        );
+        view_transform(ctx, dpr, v);
         let doc = &self.editor.doc;
         let drag = self.editor.drag_offset();
         if let Some(preview) = self.editor.preview() {
@@ -183,14 +176,7 @@ impl EditorPage {
         ctx.set_fill_style_str("#2b2f36");
         ctx.fill_rect(0.0, 0.0, w, h);
         let v = self.view;
-        let _ = ctx.set_transform(
-            dpr * v.zoom,
-            0.0,
-            0.0,
-            dpr * v.zoom,
-            dpr * v.offset[0],
-            dpr * v.offset[1],
-        );
+        view_transform(ctx, dpr, v);
         let doc = &self.editor.doc;
         if let Some(img) = &self.image {
             let _ = ctx.draw_image_with_html_image_element_and_dw_and_dh(
@@ -249,14 +235,7 @@ impl EditorPage {
                     );
             }
         }
-        let _ = ctx.set_transform(
-            dpr * v.zoom,
-            0.0,
-            0.0,
-            dpr * v.zoom,
-            dpr * v.offset[0],
-            dpr * v.offset[1],
-        );
+        view_transform(ctx, dpr, v);
         let editing = self.editor.text_prompt.as_ref().and_then(|p| p.index);
         let labels = doc
             .texts()
@@ -1125,4 +1104,16 @@ pub fn bench(strokes: usize, frames: usize, drawing: bool) -> f64 {
         total / frames.max(1) as f64
     })
     .unwrap_or(f64::NAN)
+}
+
+/// Canvas pixels from image pixels: the device-pixel ratio times the view's zoom and offset.
+fn view_transform(ctx: &web_sys::CanvasRenderingContext2d, dpr: f64, v: Viewport) {
+    let _ = ctx.set_transform(
+        dpr * v.zoom,
+        0.0,
+        0.0,
+        dpr * v.zoom,
+        dpr * v.offset[0],
+        dpr * v.offset[1],
+    );
 }
