@@ -6,7 +6,9 @@
 //! Columns: mean and 95th-percentile 3D error; RMSE ÷ Cramér–Rao bound (√ of mean trace of the
 //! inverse Fisher information σ⁻²ΣJᵀJ at the true point); fraction of true points inside the
 //! method's 95% ellipsoid; failures (errors or non-finite output); points per second on one
-//! thread, and that speed as a ratio to the DLT baseline measured in the same run.
+//! thread, lifting one point per call and a rig's points in one `Lifter::lift_many` call (the
+//! way a trajectory is lifted), and the batch speed as a ratio to the DLT baseline measured in
+//! the same run.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -105,6 +107,7 @@ struct Row {
     coverage: f64,
     failures: usize,
     points_per_second: f64,
+    batch_points_per_second: f64,
 }
 
 fn evaluate(rigs: &[[Camera; 2]], cases: &[Case], options: &LiftOptions) -> Row {
@@ -142,10 +145,18 @@ fn evaluate(rigs: &[[Camera; 2]], cases: &[Case], options: &LiftOptions) -> Row 
 
     // Speed: lift every case repeatedly for at least a second of this thread's CPU time. CPU
     // time, not wall time, so that other work on the machine does not count against the method.
-    let mut lifted = 0usize;
-    let start = thread_cpu_seconds();
-    let wall = Instant::now();
-    while thread_cpu_seconds() - start < 1.0 && wall.elapsed() < Duration::from_secs(30) {
+    // Once one call per point, once a rig's points in one `lift_many` call (as a trajectory is).
+    let speed = |lift_all: &mut dyn FnMut()| {
+        let mut lifted = 0usize;
+        let start = thread_cpu_seconds();
+        let wall = Instant::now();
+        while thread_cpu_seconds() - start < 1.0 && wall.elapsed() < Duration::from_secs(30) {
+            lift_all();
+            lifted += cases.len();
+        }
+        lifted as f64 / (thread_cpu_seconds() - start)
+    };
+    let points_per_second = speed(&mut || {
         for (i, case) in cases.iter().enumerate() {
             black_box(
                 lifter
@@ -158,15 +169,27 @@ fn evaluate(rigs: &[[Camera; 2]], cases: &[Case], options: &LiftOptions) -> Row 
                     .ok(),
             );
         }
-        lifted += cases.len();
-    }
+    });
+    let per_rig: Vec<(usize, Vec<[Option<Observation>; 2]>)> = cases
+        .chunk_by(|a, b| a.rig == b.rig)
+        .map(|run| (run[0].rig, run.iter().map(|c| c.observations).collect()))
+        .collect();
+    let mut out = Vec::with_capacity(POINTS_PER_RIG);
+    let batch_points_per_second = speed(&mut || {
+        for (rig, points) in &per_rig {
+            out.clear();
+            lifter.lift_many(&rigs[*rig], black_box(points), options, 0, &mut out);
+            black_box(&out);
+        }
+    });
     Row {
         mean_mm: errors.iter().sum::<f64>() / n,
         p95_mm: p95,
         rmse_over_crlb: (sq / bound).sqrt(),
         coverage: inside as f64 / cases.len() as f64,
         failures,
-        points_per_second: lifted as f64 / (thread_cpu_seconds() - start),
+        points_per_second,
+        batch_points_per_second,
     }
 }
 
@@ -207,9 +230,9 @@ fn main() {
     );
     println!("raycast: {:?}\n", LiftOptions::default().raycast);
     println!(
-        "| σ px | method | mean mm | p95 mm | RMSE/CRLB | in 95% ellipsoid | failures | points/s | speed ÷ DLT |"
+        "| σ px | method | mean mm | p95 mm | RMSE/CRLB | in 95% ellipsoid | failures | points/s, per call | points/s, batch | batch ÷ DLT |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (k, sigma) in [0.5, 2.0, 5.0].into_iter().enumerate() {
         let cases = cases(&rigs, sigma, 100 + k as u64);
         let rows: Vec<(&str, Row)> = methods
@@ -231,18 +254,19 @@ fn main() {
         let baseline = rows
             .iter()
             .find(|(n, _)| n.starts_with("dlt"))
-            .map(|(_, r)| r.points_per_second)
+            .map(|(_, r)| r.batch_points_per_second)
             .unwrap_or(1.0);
         for (name, r) in &rows {
             println!(
-                "| {sigma} | {name} | {:.3} | {:.3} | {:.4} | {:.4} | {} | {:.3e} | {:.2} |",
+                "| {sigma} | {name} | {:.3} | {:.3} | {:.4} | {:.4} | {} | {:.3e} | {:.3e} | {:.3} |",
                 r.mean_mm,
                 r.p95_mm,
                 r.rmse_over_crlb,
                 r.coverage,
                 r.failures,
                 r.points_per_second,
-                r.points_per_second / baseline
+                r.batch_points_per_second,
+                r.batch_points_per_second / baseline
             );
         }
     }

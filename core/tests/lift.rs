@@ -357,3 +357,125 @@ fn anisotropic_pixel_noise_shapes_the_covariance() {
     );
     assert!(aniso.cov.trace() > iso.cov.trace());
 }
+
+/// A mix of what a trajectory meets: points seen by two or three of three views, by one, with
+/// anisotropic noise, with a pixel far outside, with a broken covariance, with NaN.
+fn mixed_points(cameras: &[Camera], count: usize, seed: u64) -> Vec<Vec<Option<Observation>>> {
+    let mut r = rng(seed);
+    (0..count)
+        .map(|i| {
+            let x = random_workspace_point(&mut r);
+            let sigma = [0.5, 2.0, 5.0][i % 3];
+            let mut obs: Vec<Option<Observation>> = cameras
+                .iter()
+                .map(|c| {
+                    let p = c.project(&x)?;
+                    let n = Vector3::<f64>::from_fn(|_, _| StandardNormal.sample(&mut r));
+                    let stretch = 1.0 + (i % 4) as f64;
+                    Some(Observation {
+                        pixel: Point2::new(p.x + n.x * sigma * stretch, p.y + n.y * sigma),
+                        cov: Matrix2::new(
+                            (sigma * stretch).powi(2),
+                            0.3 * sigma * sigma,
+                            0.3 * sigma * sigma,
+                            sigma * sigma,
+                        ),
+                    })
+                })
+                .collect();
+            match i % 11 {
+                // Mostly two views, as most rigs are.
+                0..=5 => obs[2] = None,
+                6 => {}
+                7 => obs[1] = None,
+                8 => obs[0] = None,
+                9 => {
+                    obs[2] = None;
+                    if let Some(o) = obs[i % 2].as_mut() {
+                        match i % 3 {
+                            0 => o.pixel.x = -1.0e4,
+                            1 => o.cov = Matrix2::new(1.0, 2.0, 2.0, 1.0),
+                            _ => o.pixel.y = f64::NAN,
+                        }
+                    }
+                }
+                _ => {
+                    obs[1] = None;
+                    obs[2] = None;
+                }
+            }
+            obs
+        })
+        .collect()
+}
+
+#[test]
+fn lifting_a_batch_answers_exactly_what_lifting_each_point_answers() {
+    let cameras = random_rig(&mut rng(21), 3);
+    let points = mixed_points(&cameras, 1_000, 22);
+    let options = LiftOptions::default();
+    let mut batch = Vec::new();
+    Lifter::new().lift_many(&cameras, &points, &options, 0, &mut batch);
+    assert_eq!(batch.len(), points.len());
+    let mut single = Lifter::new();
+    let (mut ok, mut errors) = (0, 0);
+    for (i, (obs, from_batch)) in points.iter().zip(&batch).enumerate() {
+        let alone = single.lift(&cameras, obs, &options, i as u64);
+        // Bit for bit: the four-lane kernel and the one-point kernel do the same IEEE operations.
+        assert_eq!(&alone, from_batch, "point {i}");
+        if alone.is_ok() { ok += 1 } else { errors += 1 }
+    }
+    assert!(ok > 700 && errors > 150, "{ok} lifted, {errors} refused");
+    // Every other method goes point by point, and agrees as well.
+    let raycast = with(LiftMethod::Dlt);
+    let mut batch = Vec::new();
+    Lifter::new().lift_many(&cameras, &points[..50], &raycast, 7, &mut batch);
+    for (i, obs) in points[..50].iter().enumerate() {
+        assert_eq!(
+            lift_point(&cameras, obs, &raycast).ok(),
+            batch[i].clone().ok()
+        );
+    }
+}
+
+#[test]
+fn the_two_view_shortcut_agrees_with_the_general_path() {
+    // The same rig twice: as pinhole cameras (two-view points take the shortcut) and with a
+    // distortion of 10⁻¹² (every point takes the general path, undistorting first). The
+    // distortion moves normalised coordinates by < 10⁻¹², far below the tolerances, which
+    // come from the solver: both paths stop within ~10⁻⁵ σ of the same optimum from the same
+    // start, and the shortcut's reprojection error is first-order in a final step below
+    // 10⁻² σ (second-order remainder ≈ (0.05 px)²/f < 10⁻⁵ px at σ = 5 px).
+    let pinhole = random_rig(&mut rng(31), 3);
+    let general: Vec<Camera> = pinhole
+        .iter()
+        .map(|c| c.clone().with_distortion([1e-12, 0.0, 0.0, 0.0, 0.0]))
+        .collect();
+    assert!(general.iter().all(|c| c.distortion().is_some()));
+    let options = LiftOptions::default();
+    let (mut a, mut b) = (Lifter::new(), Lifter::new());
+    for (i, obs) in mixed_points(&pinhole, 600, 32).iter().enumerate() {
+        match (
+            a.lift(&pinhole, obs, &options, i as u64),
+            b.lift(&general, obs, &options, i as u64),
+        ) {
+            (Ok(p), Ok(q)) => {
+                let sigma = q.cov.trace().sqrt();
+                assert!((p.mean - q.mean).norm() <= 1e-4 * sigma, "point {i}: mean");
+                assert!(
+                    (p.cov - q.cov).norm() <= 1e-6 * q.cov.norm(),
+                    "point {i}: cov"
+                );
+                assert!(
+                    (p.reprojection_error_px - q.reprojection_error_px).abs() <= 1e-4,
+                    "point {i}: {} vs {} px",
+                    p.reprojection_error_px,
+                    q.reprojection_error_px
+                );
+                assert_eq!(p.views_used, q.views_used);
+            }
+            (Err(e), Err(f)) => assert_eq!(e, f, "point {i}"),
+            (p, q) => panic!("point {i}: shortcut {p:?}, general path {q:?}"),
+        }
+    }
+}

@@ -11,6 +11,11 @@
 //!   the same first-order formula evaluated at the DLT estimate.
 //!
 //! Every failure is a [`LiftError`] for that point; nothing here returns NaN or panics on input.
+//!
+//! A point seen by exactly two pinhole views (every step of a two-camera rig) takes a shortcut
+//! to the same optimum, in [`pair`]: an optimal two-view start, so one Gauss–Newton pass
+//! suffices, run four points at a time by [`Lifter::lift_many`]. A [`Lifter`] keeps per-rig
+//! terms (rotation rows, reciprocal focal lengths, essential matrices) between calls.
 
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2, Point3, Vector2, Vector3};
 use rand::SeedableRng;
@@ -19,6 +24,10 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, in_front};
+use pair::{Measured, PairTerms};
+
+mod lanes;
+mod pair;
 
 /// Which triangulation to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -132,6 +141,49 @@ pub enum LiftError {
     NoAgreement { kept: usize, delta: f64 },
 }
 
+/// What lifting reads of one camera, gathered once per rig so that the per-point work is
+/// arithmetic on values at hand (no divisions by the focal length, no bounds recomputed).
+#[derive(Clone, Copy)]
+struct ViewTerms {
+    /// Rows of the `camera_from_world` rotation.
+    rows: [Vector3<f64>; 3],
+    centre: Point3<f64>,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    inv_fx: f64,
+    inv_fy: f64,
+    /// Pixels outside `[u_min, u_max] × [v_min, v_max]` (an image size beyond the image) are refused.
+    u_min: f64,
+    u_max: f64,
+    v_min: f64,
+    v_max: f64,
+    pinhole: bool,
+}
+
+impl ViewTerms {
+    fn of(camera: &Camera) -> Self {
+        let r = camera.camera_from_world_rotation();
+        let margin = f64::from(camera.width.max(camera.height));
+        ViewTerms {
+            rows: [0, 1, 2].map(|i| Vector3::new(r[(i, 0)], r[(i, 1)], r[(i, 2)])),
+            centre: camera.centre(),
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+            inv_fx: 1.0 / camera.fx,
+            inv_fy: 1.0 / camera.fy,
+            u_min: -0.5 - margin,
+            u_max: f64::from(camera.width) - 0.5 + margin,
+            v_min: -0.5 - margin,
+            v_max: f64::from(camera.height) - 0.5 + margin,
+            pinhole: camera.distortion().is_none(),
+        }
+    }
+}
+
 /// A measurement prepared for triangulation: undistorted normalised coordinates and the
 /// information matrix (inverse covariance) in those coordinates.
 #[derive(Clone, Copy)]
@@ -139,17 +191,17 @@ struct Prepared<'a> {
     view: usize,
     camera: &'a Camera,
     normalised: Vector2<f64>,
-    information: Matrix2<f64>,
+    /// The upper triangle `(w00, w01, w11)` of the symmetric information matrix.
+    information: [f64; 3],
+    /// Its inverse, the pixel covariance in normalised coordinates, by the same triangle.
+    covariance: [f64; 3],
     /// The ray's direction in the world frame (not unit length): `Rᵀ (n, 1)`.
     direction: Vector3<f64>,
-    /// Rows of `camera_from_world` rotation and the camera centre, copied here so the
-    /// Gauss–Newton loop reads them without indexing through the camera.
-    rows: [Vector3<f64>; 3],
-    centre: Point3<f64>,
 }
 
 fn prepare<'a>(
     cameras: &'a [Camera],
+    terms: &[ViewTerms],
     observations: &[Option<Observation>],
     out: &mut Vec<Prepared<'a>>,
 ) -> Result<(), LiftError> {
@@ -160,22 +212,22 @@ fn prepare<'a>(
         });
     }
     out.clear();
-    for (view, (camera, obs)) in cameras.iter().zip(observations).enumerate() {
+    for (view, ((camera, t), obs)) in cameras.iter().zip(terms).zip(observations).enumerate() {
         let Some(obs) = obs else { continue };
-        if !(obs.pixel.x.is_finite() && obs.pixel.y.is_finite()) {
+        let (u, v) = (obs.pixel.x, obs.pixel.y);
+        if !(u.is_finite() && v.is_finite()) {
             continue;
         }
-        let margin = f64::from(camera.width.max(camera.height));
-        if !camera.contains(obs.pixel, margin) {
-            return Err(LiftError::PixelOutside {
-                view,
-                u: obs.pixel.x,
-                v: obs.pixel.y,
-            });
+        if !(u >= t.u_min && u <= t.u_max && v >= t.v_min && v <= t.v_max) {
+            return Err(LiftError::PixelOutside { view, u, v });
         }
-        let normalised = camera
-            .normalised_from_pixel(obs.pixel)
-            .ok_or(LiftError::Undistortable { view })?;
+        let distorted = Vector2::new((u - t.cx) * t.inv_fx, (v - t.cy) * t.inv_fy);
+        let normalised = match camera.distortion() {
+            None => distorted,
+            Some(dist) => dist
+                .undistort(distorted)
+                .ok_or(LiftError::Undistortable { view })?,
+        };
         // Information in pixels, Σ⁻¹, carried into normalised coordinates n = A·pixel as
         // A⁻ᵀ Σ⁻¹ A⁻¹ (A⁻¹ = K·∂distort/∂n).
         let (a, b, d) = (obs.cov[(0, 0)], obs.cov[(0, 1)], obs.cov[(1, 1)]);
@@ -185,31 +237,41 @@ fn prepare<'a>(
             return Err(LiftError::BadCovariance { view });
         }
         let inv_det = 1.0 / det;
-        let information = match camera.distortion() {
-            // Kᵀ Σ⁻¹ K with K = diag(fx, fy), written out: the common case.
+        let (information, covariance) = match camera.distortion() {
+            // Kᵀ Σ⁻¹ K and K⁻¹ Σ K⁻ᵀ with K = diag(fx, fy), written out: the common case.
             None => {
-                let (fx, fy) = (camera.fx, camera.fy);
-                let off = -b * inv_det * fx * fy;
-                Matrix2::new(d * inv_det * fx * fx, off, off, a * inv_det * fy * fy)
+                let (fx, fy) = (t.fx, t.fy);
+                let (ix, iy) = (t.inv_fx, t.inv_fy);
+                (
+                    [
+                        d * inv_det * fx * fx,
+                        -b * inv_det * fx * fy,
+                        a * inv_det * fy * fy,
+                    ],
+                    [a * ix * ix, b * ix * iy, d * iy * iy],
+                )
             }
             Some(dist) => {
                 let info_px = Matrix2::new(d, -b, -b, a) * inv_det;
                 let pixel_from_normalised =
-                    Matrix2::new(camera.fx, 0.0, 0.0, camera.fy) * dist.jacobian(normalised);
-                pixel_from_normalised.transpose() * info_px * pixel_from_normalised
+                    Matrix2::new(t.fx, 0.0, 0.0, t.fy) * dist.jacobian(normalised);
+                let w = pixel_from_normalised.transpose() * info_px * pixel_from_normalised;
+                let c = w.try_inverse().ok_or(LiftError::BadCovariance { view })?;
+                (
+                    [w[(0, 0)], w[(0, 1)], w[(1, 1)]],
+                    [c[(0, 0)], c[(0, 1)], c[(1, 1)]],
+                )
             }
         };
-        let r = camera.camera_from_world_rotation();
-        let rows = [0, 1, 2].map(|i| Vector3::new(r[(i, 0)], r[(i, 1)], r[(i, 2)]));
-        let direction = rows[0] * normalised.x + rows[1] * normalised.y + rows[2];
+        let [r0, r1, r2] = t.rows;
+        let direction = r0 * normalised.x + r1 * normalised.y + r2;
         out.push(Prepared {
             view,
             camera,
             normalised,
             information,
+            covariance,
             direction,
-            rows,
-            centre: camera.centre(),
         });
     }
     if out.len() < 2 {
@@ -224,18 +286,18 @@ fn check_ray_angle(
     cos_min: f64,
 ) -> Result<(), LiftError> {
     // The widest pair of rays decides. Squared cosines, (a·b)² < cos²·|a|²|b|², so the common
-    // case needs neither a square root nor an acos.
+    // case needs no division, square root or acos.
     let cos2_min = cos_min * cos_min;
     let mut best_cos2: f64 = 1.0;
     for (i, a) in measurements.iter().enumerate() {
         let aa = a.direction.norm_squared();
         for b in &measurements[i + 1..] {
             let ab = a.direction.dot(&b.direction);
-            let cos2 = ab * ab / (aa * b.direction.norm_squared());
-            if cos2 < cos2_min {
+            let aabb = aa * b.direction.norm_squared();
+            if ab * ab < cos2_min * aabb {
                 return Ok(());
             }
-            best_cos2 = best_cos2.min(cos2);
+            best_cos2 = best_cos2.min(ab * ab / aabb);
         }
     }
     Err(LiftError::NearlyParallel {
@@ -244,37 +306,70 @@ fn check_ray_angle(
     })
 }
 
-/// Starting point for Gauss–Newton: for two views the midpoint of the rays' closest approach
-/// (cheap, and within a few iterations of the optimum); for more, the linear least-squares point.
-fn linear_start(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
-    if let [a, b] = measurements {
-        let (da, db) = (a.direction, b.direction);
-        let (oa, ob) = (a.centre.coords, b.centre.coords);
-        let w = oa - ob;
-        let (aa, ab, bb) = (da.dot(&da), da.dot(&db), db.dot(&db));
-        let (aw, bw) = (da.dot(&w), db.dot(&w));
-        let denom = aa * bb - ab * ab;
-        if denom <= 1e-12 * aa * bb {
-            return None;
-        }
-        let s = (ab * bw - bb * aw) / denom;
-        let t = (aa * bw - ab * aw) / denom;
-        let x = (oa + da * s + ob + db * t) * 0.5;
-        return x.iter().all(|v| v.is_finite()).then(|| Point3::from(x));
+/// The midpoint of two rays' closest approach, `None` when they are parallel.
+fn closest_approach(
+    oa: Vector3<f64>,
+    da: Vector3<f64>,
+    ob: Vector3<f64>,
+    db: Vector3<f64>,
+) -> Option<Point3<f64>> {
+    let w = oa - ob;
+    let (aa, ab, bb) = (da.dot(&da), da.dot(&db), db.dot(&db));
+    let (aw, bw) = (da.dot(&w), db.dot(&w));
+    let denom = aa * bb - ab * ab;
+    if denom <= 1e-12 * aa * bb {
+        return None;
     }
-    linear_least_squares(measurements)
+    let inv_denom = 1.0 / denom;
+    let s = (ab * bw - bb * aw) * inv_denom;
+    let t = (aa * bw - ab * aw) * inv_denom;
+    let x = (oa + da * s + ob + db * t) * 0.5;
+    x.iter().all(|v| v.is_finite()).then(|| Point3::from(x))
+}
+
+/// Starting point for Gauss–Newton. For two views, the optimal two-view correction of the
+/// measurements onto their epipolar constraint, then the point where the corrected rays meet:
+/// usually the optimum itself, so one Gauss–Newton pass confirms it and gives the information
+/// there. For more views, the linear least-squares point.
+fn linear_start(
+    terms: &[ViewTerms],
+    essentials: &[Matrix3<f64>],
+    measurements: &[Prepared<'_>],
+) -> Option<Point3<f64>> {
+    if let [a, b] = measurements {
+        let (ta, tb) = (&terms[a.view], &terms[b.view]);
+        let essential = &essentials[a.view * terms.len() + b.view];
+        let (oa, ob) = (ta.centre.coords, tb.centre.coords);
+        let mut ok = true;
+        let [na, nb] = pair::epipolar_correction(
+            essential,
+            [a.normalised.x, a.normalised.y],
+            &a.covariance,
+            [b.normalised.x, b.normalised.y],
+            &b.covariance,
+            &mut ok,
+        );
+        if ok {
+            let (na, nb) = (Vector2::new(na[0], na[1]), Vector2::new(nb[0], nb[1]));
+            let direction =
+                |t: &ViewTerms, n: Vector2<f64>| t.rows[0] * n.x + t.rows[1] * n.y + t.rows[2];
+            if let Some(x) = closest_approach(oa, direction(ta, na), ob, direction(tb, nb)) {
+                return Some(x);
+            }
+        }
+        return closest_approach(oa, a.direction, ob, b.direction);
+    }
+    linear_least_squares(terms, measurements)
 }
 
 /// Each view's two equations `(n r₃ − r₁,₂)·(X − c) = 0`, solved in the least-squares sense.
-fn linear_least_squares(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
+fn linear_least_squares(terms: &[ViewTerms], measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
     for m in measurements {
-        let r = m.camera.camera_from_world_rotation();
-        let c = m.camera.centre().coords;
-        let r1 = r.row(0).transpose();
-        let r2 = r.row(1).transpose();
-        let r3 = r.row(2).transpose();
+        let t = &terms[m.view];
+        let c = t.centre.coords;
+        let [r1, r2, r3] = t.rows;
         for a in [m.normalised.x * r3 - r1, m.normalised.y * r3 - r2] {
             ata += a * a.transpose();
             atb += a * a.dot(&c);
@@ -286,6 +381,7 @@ fn linear_least_squares(measurements: &[Prepared<'_>]) -> Option<Point3<f64>> {
 
 /// Normal equations `H = Σ JᵀWJ`, `g = Σ JᵀWr` in normalised coordinates at `x`.
 fn normal_equations(
+    terms: &[ViewTerms],
     measurements: &[Prepared<'_>],
     x: &Point3<f64>,
 ) -> Result<(Matrix3<f64>, Vector3<f64>, f64), LiftError> {
@@ -295,8 +391,9 @@ fn normal_equations(
     let mut g = Vector3::zeros();
     let mut chi2 = 0.0;
     for m in measurements {
-        let d = x - m.centre;
-        let [r0, r1, r2] = m.rows;
+        let t = &terms[m.view];
+        let d = x - t.centre;
+        let [r0, r1, r2] = t.rows;
         let z = r2.dot(&d);
         if !in_front(z) {
             return Err(LiftError::BehindCamera { view: m.view });
@@ -307,11 +404,7 @@ fn normal_equations(
         // Rows of J = ∂n/∂x: (r₀ − n_x r₂)/z and (r₁ − n_y r₂)/z.
         let j0 = (r0 - r2 * nx) * inv_z;
         let j1 = (r1 - r2 * ny) * inv_z;
-        let (w00, w01, w11) = (
-            m.information[(0, 0)],
-            m.information[(0, 1)],
-            m.information[(1, 1)],
-        );
+        let [w00, w01, w11] = m.information;
         let wj0 = j0 * w00 + j1 * w01;
         let wj1 = j0 * w01 + j1 * w11;
         h00 += j0.x * wj0.x + j1.x * wj1.x;
@@ -328,12 +421,13 @@ fn normal_equations(
 }
 
 fn gauss_newton(
+    terms: &[ViewTerms],
     measurements: &[Prepared<'_>],
     start: Point3<f64>,
 ) -> Result<(Point3<f64>, Matrix3<f64>), LiftError> {
     let mut x = start;
     for _ in 0..MAX_ITERATIONS {
-        let (h, g, _) = normal_equations(measurements, &x)?;
+        let (h, g, _) = normal_equations(terms, measurements, &x)?;
         let cov = inverse_of_information(&h)?;
         let step = cov * g;
         x -= step;
@@ -350,7 +444,7 @@ fn gauss_newton(
         }
     }
     // Not converged to machine precision within the budget: still the best estimate found.
-    let (h, _, _) = normal_equations(measurements, &x)?;
+    let (h, _, _) = normal_equations(terms, measurements, &x)?;
     Ok((x, inverse_of_information(&h)?))
 }
 
@@ -390,23 +484,25 @@ fn covariance_of(h: Matrix3<f64>) -> Result<Matrix3<f64>, LiftError> {
 }
 
 fn reprojection_error(
+    terms: &[ViewTerms],
     measurements: &[Prepared<'_>],
     observations: &[Option<Observation>],
     x: &Point3<f64>,
 ) -> Result<f64, LiftError> {
     let mut sum = 0.0;
     for m in measurements {
-        let projected = if m.camera.distortion().is_none() {
-            // The pinhole projection, from the rows already at hand.
-            let d = x - m.centre;
-            let z = m.rows[2].dot(&d);
+        let t = &terms[m.view];
+        let projected = if t.pinhole {
+            // The pinhole projection, from the terms already at hand.
+            let d = x - t.centre;
+            let z = t.rows[2].dot(&d);
             if !in_front(z) {
                 return Err(LiftError::BehindCamera { view: m.view });
             }
-            let c = m.camera;
+            let inv_z = 1.0 / z;
             Point2::new(
-                c.fx * m.rows[0].dot(&d) / z + c.cx,
-                c.fy * m.rows[1].dot(&d) / z + c.cy,
+                t.fx * t.rows[0].dot(&d) * inv_z + t.cx,
+                t.fy * t.rows[1].dot(&d) * inv_z + t.cy,
             )
         } else {
             m.camera
@@ -462,6 +558,12 @@ fn dlt(measurements: &[Prepared<'_>]) -> Result<Point3<f64>, LiftError> {
 
 /// Reusable scratch space so that lifting many points allocates nothing per point.
 pub struct Lifter<'a> {
+    /// The rig of the last call and its terms. The rig is borrowed for `'a`, so while this
+    /// lifter lives the same address always holds the same, unmodified cameras.
+    rig: Option<&'a [Camera]>,
+    terms: Vec<ViewTerms>,
+    /// `essentials[a · n + b]`: the essential matrix of cameras a and b of the rig.
+    essentials: Vec<Matrix3<f64>>,
     measurements: Vec<Prepared<'a>>,
     /// The last minimum ray angle (degrees) and its cosine.
     min_angle: (f64, f64),
@@ -476,6 +578,9 @@ impl Default for Lifter<'_> {
 impl<'a> Lifter<'a> {
     pub fn new() -> Self {
         Lifter {
+            rig: None,
+            terms: Vec::with_capacity(4),
+            essentials: Vec::with_capacity(16),
             measurements: Vec::with_capacity(4),
             min_angle: (f64::NAN, f64::NAN),
         }
@@ -490,31 +595,148 @@ impl<'a> Lifter<'a> {
         options: &LiftOptions,
         index: u64,
     ) -> Result<LiftedPoint, LiftError> {
-        prepare(cameras, observations, &mut self.measurements)?;
-        let measurements = &self.measurements[..];
+        self.prepare_rig(cameras, options);
+        if options.method == LiftMethod::Optimal
+            && let Some([(a, obs_a), (b, obs_b)]) = two_pinhole_views(&self.terms, observations)
+        {
+            let lifted = pair::kernel(
+                &self.pair_terms(a, b),
+                &Measured::of(obs_a),
+                &Measured::of(obs_b),
+            );
+            if let Some(point) = lifted.point() {
+                return Ok(point);
+            }
+        }
+        self.lift_general(cameras, observations, options, index)
+    }
+
+    /// Lifts a run of points seen by the same cameras, appending one result per point to `out`
+    /// in order: the answers [`Lifter::lift`] gives point by point (bit for bit), computed four
+    /// at a time where consecutive points are seen by the same two pinhole cameras. `index` of
+    /// point `i` is `first_index + i`.
+    pub fn lift_many<O: AsRef<[Option<Observation>]>>(
+        &mut self,
+        cameras: &'a [Camera],
+        points: &[O],
+        options: &LiftOptions,
+        first_index: u64,
+        out: &mut Vec<Result<LiftedPoint, LiftError>>,
+    ) {
+        self.prepare_rig(cameras, options);
+        out.reserve(points.len());
+        fn pair_of<'o>(
+            terms: &[ViewTerms],
+            options: &LiftOptions,
+            point: &'o [Option<Observation>],
+        ) -> Option<[(usize, &'o Observation); 2]> {
+            (options.method == LiftMethod::Optimal)
+                .then(|| two_pinhole_views(terms, point))
+                .flatten()
+        }
+        let mut i = 0;
+        while i < points.len() {
+            let Some([(a, first_a), (b, first_b)]) =
+                pair_of(&self.terms, options, points[i].as_ref())
+            else {
+                out.push(self.lift(cameras, points[i].as_ref(), options, first_index + i as u64));
+                i += 1;
+                continue;
+            };
+            // Up to four consecutive points seen by exactly this pair; idle lanes repeat the first.
+            let mut lanes_a = [Measured::of(first_a); 4];
+            let mut lanes_b = [Measured::of(first_b); 4];
+            let mut lanes = 1;
+            while lanes < 4 && i + lanes < points.len() {
+                match pair_of(&self.terms, options, points[i + lanes].as_ref()) {
+                    Some([(a2, obs_a), (b2, obs_b)]) if (a2, b2) == (a, b) => {
+                        lanes_a[lanes] = Measured::of(obs_a);
+                        lanes_b[lanes] = Measured::of(obs_b);
+                        lanes += 1;
+                    }
+                    _ => break,
+                }
+            }
+            let lifted = pair::kernel4(
+                &self.pair_terms(a, b),
+                &Measured::gather(lanes_a),
+                &Measured::gather(lanes_b),
+            );
+            for lane in 0..lanes {
+                let k = i + lane;
+                out.push(match lifted.lane(lane) {
+                    Some(point) => Ok(point),
+                    None => self.lift_general(
+                        cameras,
+                        points[k].as_ref(),
+                        options,
+                        first_index + k as u64,
+                    ),
+                });
+            }
+            i += lanes;
+        }
+    }
+
+    /// Gathers the rig's per-camera terms and pairwise essential matrices when the rig changes,
+    /// and the minimum ray angle's cosine when the option changes.
+    fn prepare_rig(&mut self, cameras: &'a [Camera], options: &LiftOptions) {
+        if !self.rig.is_some_and(|rig| std::ptr::eq(rig, cameras)) {
+            self.terms.clear();
+            self.terms.extend(cameras.iter().map(ViewTerms::of));
+            self.essentials.clear();
+            for a in &self.terms {
+                for b in &self.terms {
+                    self.essentials.push(pair::essential(a, b));
+                }
+            }
+            self.rig = Some(cameras);
+        }
         if self.min_angle.0 != options.min_ray_angle_deg {
             self.min_angle = (
                 options.min_ray_angle_deg,
                 options.min_ray_angle_deg.to_radians().cos(),
             );
         }
+    }
+
+    fn pair_terms(&self, a: usize, b: usize) -> PairTerms<'_> {
+        PairTerms {
+            a: &self.terms[a],
+            b: &self.terms[b],
+            essential: &self.essentials[a * self.terms.len() + b],
+            cos2_min: self.min_angle.1 * self.min_angle.1,
+        }
+    }
+
+    /// Every method, any number of views: the path for whatever the two-view kernel does not take.
+    fn lift_general(
+        &mut self,
+        cameras: &'a [Camera],
+        observations: &[Option<Observation>],
+        options: &LiftOptions,
+        index: u64,
+    ) -> Result<LiftedPoint, LiftError> {
+        let terms = &self.terms[..];
+        prepare(cameras, terms, observations, &mut self.measurements)?;
+        let measurements = &self.measurements[..];
         check_ray_angle(measurements, self.min_angle.0, self.min_angle.1)?;
         let (mean, cov) = match options.method {
             LiftMethod::Optimal => {
-                let start =
-                    linear_start(measurements).ok_or(LiftError::Degenerate("rays do not meet"))?;
-                gauss_newton(measurements, start)?
+                let start = linear_start(terms, &self.essentials, measurements)
+                    .ok_or(LiftError::Degenerate("rays do not meet"))?;
+                gauss_newton(terms, measurements, start)?
             }
             LiftMethod::Dlt => {
                 let x = dlt(measurements)?;
                 check_in_front(measurements, &x)?;
-                let (h, _, _) = normal_equations(measurements, &x)?;
+                let (h, _, _) = normal_equations(terms, measurements, &x)?;
                 (x, covariance_of(h)?)
             }
             LiftMethod::Raycast => raycast(measurements, observations, &options.raycast, index)?,
         };
         // Projecting into every view also refuses a point behind any camera.
-        let reprojection_error_px = reprojection_error(measurements, observations, &mean)?;
+        let reprojection_error_px = reprojection_error(terms, measurements, observations, &mean)?;
         Ok(LiftedPoint {
             mean,
             cov,
@@ -522,6 +744,31 @@ impl<'a> Lifter<'a> {
             reprojection_error_px,
         })
     }
+}
+
+/// The two views of a point seen (with a finite pixel) by exactly two cameras, both without
+/// distortion: the case [`pair::lift_pair`] handles.
+fn two_pinhole_views<'o>(
+    terms: &[ViewTerms],
+    observations: &'o [Option<Observation>],
+) -> Option<[(usize, &'o Observation); 2]> {
+    if terms.len() != observations.len() {
+        return None;
+    }
+    let mut found = [None, None];
+    let mut count = 0;
+    for (view, obs) in observations.iter().enumerate() {
+        let Some(obs) = obs else { continue };
+        if !(obs.pixel.x.is_finite() && obs.pixel.y.is_finite()) {
+            continue;
+        }
+        if count == 2 || !terms[view].pinhole {
+            return None;
+        }
+        found[count] = Some((view, obs));
+        count += 1;
+    }
+    Some([found[0]?, found[1]?])
 }
 
 /// Lifts one point (see [`Lifter::lift`]).
@@ -533,18 +780,15 @@ pub fn lift_point(
     Lifter::new().lift(cameras, observations, options, 0)
 }
 
-/// Lifts a whole track: `tracks[t][view]`.
+/// Lifts a whole track: `tracks[t][view]` (see [`Lifter::lift_many`]).
 pub fn lift_track(
     cameras: &[Camera],
     tracks: &[Vec<Option<Observation>>],
     options: &LiftOptions,
 ) -> Vec<Result<LiftedPoint, LiftError>> {
-    let mut lifter = Lifter::new();
-    tracks
-        .iter()
-        .enumerate()
-        .map(|(t, obs)| lifter.lift(cameras, obs, options, t as u64))
-        .collect()
+    let mut out = Vec::with_capacity(tracks.len());
+    Lifter::new().lift_many(cameras, tracks, options, 0, &mut out);
+    out
 }
 
 /// The Fisher information `Σ Jᵀ Σ⁻¹ J` (in pixels) of a world point seen by `cameras` with
