@@ -25,6 +25,10 @@ pub struct Raster {
     rows: Vec<(usize, usize)>,
     /// The box every painted pixel is in, if any: only it needs copying out.
     painted: Option<PixelBox>,
+    /// Reused between strokes: the stroke's points in buffer pixels, and simplified.
+    moved: Vec<[f64; 2]>,
+    simplified: Vec<[f64; 2]>,
+    simplify_scratch: Simplify,
 }
 
 /// Image pixels to buffer pixels: `buffer = image * scale + offset`.
@@ -91,25 +95,28 @@ impl Raster {
         if s.points.len() < 2 || !finite || alpha.is_nan() || alpha <= 0.0 {
             return; // a lone point is an empty path to a canvas too
         }
-        let moved: Vec<[f64; 2]> = s
-            .points
-            .iter()
-            .map(|p| t.apply([p[0] + shift[0], p[1] + shift[1]]))
-            .collect();
-        let pts = simplify(&moved, SIMPLIFY_PX);
+        let mut moved = std::mem::take(&mut self.moved);
+        moved.clear();
+        moved.extend(
+            s.points
+                .iter()
+                .map(|p| t.apply([p[0] + shift[0], p[1] + shift[1]])),
+        );
+        let mut pts = std::mem::take(&mut self.simplified);
+        self.simplify_scratch.run(&moved, SIMPLIFY_PX, &mut pts);
         let r = (s.width * t.scale / 2.0).max(0.0);
-        let Some(area) = self.clip(bounds(&pts), r + 1.0) else {
-            return self.arrow(s, t, alpha, shift);
-        };
-        self.begin(area);
-        let mut segment = |a: [f64; 2], b: [f64; 2]| self.capsule(area, a, b, r);
-        for w in pts.windows(2) {
-            segment(w[0], w[1]);
+        if let Some(area) = self.clip(bounds(&pts), r + 1.0) {
+            self.begin(area);
+            for w in pts.windows(2) {
+                self.capsule(area, w[0], w[1], r);
+            }
+            if s.kind == StrokeKind::Ellipse {
+                self.capsule(area, pts[pts.len() - 1], pts[0], r);
+            }
+            self.composite(area, s.color.0, alpha);
         }
-        if s.kind == StrokeKind::Ellipse {
-            segment(pts[pts.len() - 1], pts[0]);
-        }
-        self.composite(area, s.color.0, alpha);
+        self.moved = moved;
+        self.simplified = pts;
         self.arrow(s, t, alpha, shift);
     }
 
@@ -159,26 +166,46 @@ impl Raster {
 
     /// Adds the points within `r` of segment `a`–`b` to the scratch coverage (antialiased over
     /// one pixel; lines thinner than a pixel get their width as coverage, like a hairline).
-    /// Each row visits only the pixels the capsule reaches, found from where the row crosses it.
+    /// Each row visits only the pixels the capsule can reach: for a short segment those near the
+    /// part of it within reach of the row, for a long one the row's exact span.
     fn capsule(&mut self, area: PixelBox, a: [f64; 2], b: [f64; 2], r: f64) {
         let (edge, peak) = (r + 0.5, (2.0 * r).min(1.0));
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let len2 = dx * dx + dy * dy;
         let len = len2.sqrt();
         let inv = if len2 > 0.0 { 1.0 / len2 } else { 0.0 };
-        // Squared distances decide most pixels: outside the edge, or fully inside it.
-        let (outer2, inner2) = (edge * edge, (edge - peak).max(0.0).powi(2));
         let stride = area.x1 - area.x0;
         let y_lo = ((a[1].min(b[1]) - edge).floor().max(area.y0 as f64)) as usize;
         let y_hi = ((a[1].max(b[1]) + edge).ceil().min(area.y1 as f64)).max(0.0) as usize;
+        // A short segment (most of a freehand stroke) needs no exact span per row: the points
+        // of the segment within `edge` of the row, widened by `edge`, bound it and cost no
+        // square root. Long ones get the exact span, which skips much more.
+        let short = len <= SHORT_SEGMENT * edge;
+        let inv_dy = if dy.abs() > 1e-9 { 1.0 / dy } else { 0.0 };
         let seg = SegmentRows::new(a, b, len);
+        let (x_min, x_max) = (area.x0 as f64, area.x1 as f64);
         for y in y_lo..y_hi {
             let yc = y as f64 + 0.5;
-            let Some((xl, xr)) = capsule_row_with(a, b, seg, len, edge, yc) else {
-                continue;
+            let (xl, xr) = if short {
+                let (t0, t1) = if inv_dy == 0.0 {
+                    (0.0, 1.0)
+                } else {
+                    let (p, q) = ((yc - edge - a[1]) * inv_dy, (yc + edge - a[1]) * inv_dy);
+                    (p.min(q).max(0.0), p.max(q).min(1.0))
+                };
+                if t0 > t1 {
+                    continue;
+                }
+                let (xa, xb) = (a[0] + t0 * dx, a[0] + t1 * dx);
+                (xa.min(xb) - edge, xa.max(xb) + edge)
+            } else {
+                let Some(span) = capsule_row_with(a, b, seg, len, edge, yc) else {
+                    continue;
+                };
+                span
             };
-            let x0 = ((xl - 0.5).ceil().max(area.x0 as f64)) as usize;
-            let x1 = ((xr - 0.5).floor() + 1.0).clamp(0.0, area.x1 as f64) as usize;
+            let x0 = ((xl - 0.5).ceil().max(x_min)) as usize;
+            let x1 = ((xr - 0.5).floor() + 1.0).clamp(0.0, x_max) as usize;
             if x0 >= x1 {
                 continue;
             }
@@ -187,26 +214,24 @@ impl Raster {
             let py = yc - a[1];
             let row = &mut self.scratch[(y - area.y0) * stride..][..stride];
             // The projection onto the segment grows by dx·inv per pixel along the row.
-            let mut px = x0 as f64 + 0.5 - a[0];
-            let mut along = (px * dx + py * dy) * inv;
+            let px = x0 as f64 + 0.5 - a[0];
+            let along = (px * dx + py * dy) * inv;
             let step = dx * inv;
-            for cell in &mut row[x0 - area.x0..x1 - area.x0] {
-                let t = along.clamp(0.0, 1.0);
-                let (ex, ey) = (px - t * dx, py - t * dy);
-                px += 1.0;
-                along += step;
-                let d2 = ex * ex + ey * ey;
-                if d2 >= outer2 {
-                    continue;
-                }
-                let c = if d2 <= inner2 {
-                    peak
-                } else {
-                    (edge - d2.sqrt()).min(peak)
-                } as f32;
-                if c > *cell {
-                    *cell = c;
-                }
+            // Branch-free, so that it vectorises and no pixel costs a mispredicted branch:
+            // coverage `edge − d` clamped to `[0, peak]`, kept where it beats what is there.
+            let (edge32, peak32) = (edge as f32, peak as f32);
+            let (dx32, dy32, py32, step32) = (dx as f32, dy as f32, py as f32, step as f32);
+            let (px0, along0) = (px as f32, along as f32);
+            // Comparisons and selects rather than `clamp`/`max`, whose NaN rules have no
+            // single packed instruction (wasm's `pmin`/`pmax` are exactly these selects).
+            let min = |x: f32, y: f32| if y < x { y } else { x };
+            let max = |x: f32, y: f32| if x < y { y } else { x };
+            for (k, cell) in row[x0 - area.x0..x1 - area.x0].iter_mut().enumerate() {
+                let k = k as f32;
+                let t = min(max(along0 + k * step32, 0.0), 1.0);
+                let (ex, ey) = (px0 + k - t * dx32, py32 - t * dy32);
+                let c = min(max(edge32 - (ex * ex + ey * ey).sqrt(), 0.0), peak32);
+                *cell = max(*cell, c);
             }
         }
     }
@@ -369,40 +394,76 @@ fn linear_range(k: f64, inv_k: f64, c: f64, lo: f64, hi: f64) -> Option<(f64, f6
     Some((p.min(q), p.max(q)))
 }
 
+/// Segments up to this many times the stroke's outer radius long are scanned over their box.
+const SHORT_SEGMENT: f64 = 3.0;
+
 /// How far (buffer pixels) a simplified polyline may stray from the original: a quarter pixel,
 /// the tolerance 2D renderers (Skia among them) flatten curves to, below what antialiasing
 /// shows; freehand input often has several points per pixel.
 const SIMPLIFY_PX: f64 = 0.25;
 
-/// Douglas–Peucker: the points of `pts` needed to stay within `tolerance` of it, in order.
-fn simplify(pts: &[[f64; 2]], tolerance: f64) -> Vec<[f64; 2]> {
-    if pts.len() < 3 {
-        return pts.to_vec();
-    }
-    let mut keep = vec![false; pts.len()];
-    keep[0] = true;
-    keep[pts.len() - 1] = true;
-    let mut stack = vec![(0, pts.len() - 1)];
-    while let Some((i, j)) = stack.pop() {
-        let (a, b) = (pts[i], pts[j]);
-        let far = (i + 1..j)
-            .map(|k| {
-                (
-                    k,
-                    crate::document::distance_to_polyline(pts[k], &[a, b], false),
-                )
-            })
-            .fold((i, 0.0), |best, c| if c.1 > best.1 { c } else { best });
-        if far.1 > tolerance {
-            keep[far.0] = true;
-            stack.push((i, far.0));
-            stack.push((far.0, j));
+/// Douglas–Peucker's working space, kept between strokes so that simplifying allocates nothing.
+#[derive(Debug, Default)]
+struct Simplify {
+    keep: Vec<bool>,
+    stack: Vec<(usize, usize)>,
+}
+
+impl Simplify {
+    /// The points of `pts` needed to stay within `tolerance` of it, in order, into `out`.
+    fn run(&mut self, pts: &[[f64; 2]], tolerance: f64, out: &mut Vec<[f64; 2]>) {
+        out.clear();
+        if pts.len() < 3 {
+            out.extend_from_slice(pts);
+            return;
         }
+        let keep = &mut self.keep;
+        keep.clear();
+        keep.resize(pts.len(), false);
+        keep[0] = true;
+        keep[pts.len() - 1] = true;
+        let tolerance2 = tolerance * tolerance;
+        self.stack.clear();
+        self.stack.push((0, pts.len() - 1));
+        while let Some((i, j)) = self.stack.pop() {
+            let (a, b) = (pts[i], pts[j]);
+            let (far, d2) = (i + 1..j)
+                .map(|k| (k, distance2_to_segment(pts[k], a, b)))
+                .fold((i, 0.0), |best, c| if c.1 > best.1 { c } else { best });
+            if d2 > tolerance2 {
+                keep[far] = true;
+                self.stack.push((i, far));
+                self.stack.push((far, j));
+            }
+        }
+        out.extend(
+            pts.iter()
+                .zip(keep.iter())
+                .filter_map(|(p, k)| k.then_some(*p)),
+        );
     }
-    pts.iter()
-        .zip(keep)
-        .filter_map(|(p, k)| k.then_some(*p))
-        .collect()
+}
+
+/// Douglas–Peucker: the points of `pts` needed to stay within `tolerance` of it, in order.
+#[cfg(test)]
+fn simplify(pts: &[[f64; 2]], tolerance: f64) -> Vec<[f64; 2]> {
+    let mut out = Vec::new();
+    Simplify::default().run(pts, tolerance, &mut out);
+    out
+}
+
+/// Squared distance from `p` to the segment `a`–`b`.
+fn distance2_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let (px, py) = (p[0] - a[0], p[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        ((px * dx + py * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (ex, ey) = (px - t * dx, py - t * dy);
+    ex * ex + ey * ey
 }
 
 fn bounds(pts: &[[f64; 2]]) -> [f64; 4] {

@@ -1317,12 +1317,13 @@ async fn editor_frame_time_with_2000_strokes() {
         .as_f64()
         .expect("a number");
     assert_eq!(h.attr("editor-canvas", "data-strokes").await, "2000");
+    let raster = h.attr("editor-canvas", "data-raster-ms").await;
     assert!(full.is_finite() && full > 0.0, "{full}");
     assert!(drawing.is_finite() && drawing >= 0.0, "{drawing}");
     eprintln!(
         "editor frame time with 2000 strokes on screen (1280×800, headless software rendering): \
          {drawing:.2} ms per frame while drawing a stroke (mean of 60), {full:.2} ms per full \
-         redraw (mean of 30)"
+         redraw (mean of 30), of which the last spent {raster} ms painting strokes in Rust"
     );
     h.screenshot("editor-2000-strokes.png").await;
     h.finish().await;

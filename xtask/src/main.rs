@@ -282,6 +282,10 @@ fn bundle() -> Result {
             "profile.release.codegen-units=1",
             "--config",
             "profile.release.debug=false",
+            // 128-bit wasm SIMD (every current browser: Chrome 91, Firefox 89, Safari 16.4):
+            // the rasteriser's per-pixel loop is written branch-free so that it vectorises.
+            "--config",
+            "target.wasm32-unknown-unknown.rustflags=[\"-Ctarget-feature=+simd128\"]",
         ]),
     )?;
     let input = target_dir()

@@ -45,6 +45,8 @@ pub struct EditorPage {
     fit_pending: bool,
     /// Duration of the last redraw, ms (shown to tests as `data-frame-ms`).
     pub last_frame_ms: f64,
+    /// Of the last full repaint, the time spent painting strokes in Rust (the rest is canvas).
+    pub last_raster_ms: f64,
     /// Offscreen copy of the committed document, and what it was drawn for.
     layer: HtmlCanvasElement,
     layer_ctx: CanvasRenderingContext2d,
@@ -200,6 +202,7 @@ impl EditorPage {
             (alpha, shift)
         };
         let (bw, bh) = (self.canvas.width(), self.canvas.height());
+        let raster_start = dom::now_ms();
         let raster = &mut self.raster;
         raster.reset(bw as usize, bh as usize);
         let t = Transform {
@@ -210,6 +213,7 @@ impl EditorPage {
             let (alpha, shift) = look(Item::Stroke(i));
             raster.stroke(s, t, alpha, shift);
         }
+        self.last_raster_ms = dom::now_ms() - raster_start;
         if let Some(area) = raster.painted() {
             let layer = &self.strokes_layer;
             if layer.width() != bw || layer.height() != bh {
@@ -277,6 +281,7 @@ impl EditorPage {
         let _ = c.set_attribute("data-tool", self.editor.tool.name());
         let _ = c.set_attribute("data-zoom", &format!("{:.4}", self.view.zoom));
         let _ = c.set_attribute("data-frame-ms", &format!("{:.2}", self.last_frame_ms));
+        let _ = c.set_attribute("data-raster-ms", &format!("{:.2}", self.last_raster_ms));
         let dirty = self.is_dirty();
         dom::set_text("editor-dirty", if dirty { "Unsaved changes" } else { "" });
         dom::set_hidden("editor-empty", self.image_id.is_some());
@@ -428,6 +433,7 @@ pub fn init() -> Option<()> {
         frame_pending: false,
         fit_pending: false,
         last_frame_ms: 0.0,
+        last_raster_ms: 0.0,
         layer,
         layer_ctx,
         layer_key: None,
