@@ -266,6 +266,68 @@ fn plan_runs_a_committed_task_fixture_from_files() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("nope.json"));
 }
 
+/// "Pick each cup, place on its colour", sketched as four circles with an arrow each: the plan
+/// names every circled cup and its arrow's end, and runs one pick-and-place per cup, each grasp
+/// followed by a release. (Whether each lands on the right cup is the pointer's precision,
+/// measured per colour by `crossinstruct eval`.)
+#[test]
+fn a_place_with_one_arrow_per_object_moves_every_object() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/cups-on-plates");
+    let out_path =
+        std::env::temp_dir().join(format!("crossinstruct-cups-{}.json", std::process::id()));
+    let out = run(
+        &[
+            "plan",
+            "--instruction",
+            root.join("instruction.json").to_str().expect("utf-8 path"),
+            "--scene",
+            root.join("scene/scene.json").to_str().expect("utf-8 path"),
+            "--out",
+            out_path.to_str().expect("utf-8 path"),
+        ],
+        "",
+    );
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let plan = read_json(out_path.clone());
+    let _ = std::fs::remove_file(out_path);
+    let roles: Vec<&str> = plan["keypoints"]
+        .as_array()
+        .expect("keypoints")
+        .iter()
+        .filter_map(|k| k["metadata"]["role"].as_str())
+        .collect();
+    assert_eq!(
+        roles.iter().filter(|r| **r == "object").count(),
+        4,
+        "{roles:?}"
+    );
+    assert_eq!(
+        roles.iter().filter(|r| **r == "target").count(),
+        4,
+        "{roles:?}"
+    );
+    let grips: Vec<bool> = plan["waypoints"]
+        .as_array()
+        .expect("waypoints")
+        .iter()
+        .map(|w| w["gripper"].as_f64().expect("gripper") > 0.5)
+        .collect();
+    let changes: Vec<bool> = grips
+        .windows(2)
+        .filter(|w| w[0] != w[1])
+        .map(|w| w[1])
+        .collect();
+    assert_eq!(
+        changes,
+        [true, false, true, false, true, false, true, false],
+        "close, open, four times"
+    );
+}
+
 /// `crossinstruct export` on a plan from `crossinstruct plan`: nobody has approved it, so the
 /// robot formats need `--allow-unapproved`; the JSON export carries the plan and reads back.
 fn exports_a_plan_on_disk(plan_path: &std::path::Path, plan: &Value) {

@@ -289,6 +289,10 @@ struct Roles {
     vias: Vec<usize>,
     /// Radius of the circled region, instruction pixels.
     region_radius_px: Option<f64>,
+    /// Further (object, target) pairs of a place instruction with one arrow per object ("put
+    /// each cup on its plate"), done in turn after the first.
+    #[serde(default)]
+    more: Vec<(usize, usize)>,
     understood: Vec<String>,
 }
 
@@ -318,6 +322,31 @@ fn spec(
     KeypointSpec { label, metadata }
 }
 
+/// Colours an object can be told apart by; white, black and gray are backgrounds and tables.
+const OBJECT_COLOURS: [&str; 9] = [
+    "red", "green", "blue", "yellow", "orange", "purple", "pink", "brown", "cyan",
+];
+
+/// The colour the instruction image shows at the centre of a sketched keypoint, when one named
+/// colour clearly dominates there: the reasoner names what it sees ("the red object"), so the
+/// pointer can tell apart objects of one shape (four cups, four plates).
+fn seen_colour(image: &Prepared, uv: [f64; 2], radius: f64) -> Option<String> {
+    let mut fractions: Vec<(f64, &str)> = OBJECT_COLOURS
+        .iter()
+        .filter_map(|name| {
+            let range = matching::colour_range(name)?;
+            Some((matching::colour_fraction(image, uv, radius, &range), *name))
+        })
+        .collect();
+    fractions.sort_by(|a, b| b.0.total_cmp(&a.0));
+    match fractions.as_slice() {
+        [(best, name), (second, _), ..] if *best >= 0.25 && *best >= 2.0 * second => {
+            Some(name.to_string())
+        }
+        _ => None,
+    }
+}
+
 fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), PipelineError> {
     let mut errors = Vec::new();
     for (index, instruction) in ctx.input.instructions.iter().enumerate() {
@@ -339,6 +368,16 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 .min_by(|a, b| sketch::dist(a.1, p).total_cmp(&sketch::dist(b.1, p)))
                 .map(|c| c.0.clone())
         };
+        // With no colour words at all, each further object of a multi-object place is named by
+        // the colour seen under its circle, and its target by the colour under its arrow's end.
+        let image = (reading.colours.is_empty() && reading.paths.len() > 1)
+            .then(|| ctx.instructions.get(index).map(|img| Prepared::new(img, 1)))
+            .flatten();
+        let seen = |uv: [f64; 2]| {
+            image
+                .as_ref()
+                .and_then(|img| seen_colour(img, uv, 0.5 * default_r))
+        };
         let mut keypoints = Vec::new();
         let mut roles = Roles {
             verb: reading.verb,
@@ -349,6 +388,7 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             target: None,
             vias: Vec::new(),
             region_radius_px: None,
+            more: Vec::new(),
             understood: reading.understood.clone(),
         };
         let path = reading.paths.first();
@@ -375,7 +415,7 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             _ => false,
         };
         if let Some(r) = region {
-            let colour = colour_near(r.centre);
+            let colour = colour_near(r.centre).or_else(|| seen(r.centre));
             let label = match &colour {
                 Some(c) => format!("the {c} object"),
                 None => "the circled object".to_string(),
@@ -444,7 +484,7 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             roles.target = Some(keypoints.len());
             let on_object = reading.verb == Verb::Press && region.is_none();
             let colour = if region.is_some() {
-                None
+                seen(p.end())
             } else {
                 colour_near(p.end())
             };
@@ -467,6 +507,57 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             ));
             if on_object && roles.object.is_none() {
                 roles.object = roles.target;
+            }
+        }
+        // A place with more arrows, each from its own circle: every circled object goes to its
+        // arrow's end, the longest arrow first.
+        if reading.verb == Verb::Place && path_starts_in_region {
+            let mut used: Vec<[f64; 2]> = region.iter().map(|r| r.centre).collect();
+            for (n, p) in reading.paths.iter().enumerate().skip(1) {
+                let Some(r) = reading
+                    .regions
+                    .iter()
+                    .filter(|r| !used.contains(&r.centre))
+                    .filter(|r| {
+                        sketch::inside(&r.outline, p.start())
+                            || sketch::dist(r.centre, p.start()) < 1.3 * r.radius
+                    })
+                    .min_by(|a, b| {
+                        sketch::dist(a.centre, p.start())
+                            .total_cmp(&sketch::dist(b.centre, p.start()))
+                    })
+                else {
+                    continue;
+                };
+                used.push(r.centre);
+                let colour = colour_near(r.centre).or_else(|| seen(r.centre));
+                let object = keypoints.len();
+                keypoints.push(spec(
+                    match &colour {
+                        Some(c) => format!("the {c} object"),
+                        None => format!("circled object {}", n + 1),
+                    },
+                    "object",
+                    index,
+                    r.centre,
+                    r.radius.clamp(0.6 * default_r, 2.0 * default_r),
+                    true,
+                    colour.as_deref(),
+                ));
+                let target_colour = seen(p.end());
+                keypoints.push(spec(
+                    match &target_colour {
+                        Some(c) => format!("the {c} place at arrow {}'s end", n + 1),
+                        None => format!("the place at arrow {}'s end", n + 1),
+                    },
+                    "target",
+                    index,
+                    p.end(),
+                    default_r,
+                    true,
+                    target_colour.as_deref(),
+                ));
+                roles.more.push((object, object + 1));
             }
         }
         if roles.object.is_none() && roles.target.is_none() {
@@ -803,6 +894,20 @@ fn draw_builtin(
             ))),
         }
     };
+    // A further pair's target: where the pointer found it, else its arrow's end transferred
+    // from its own object.
+    let more_target = |oi: usize, ti: usize| -> Option<[f64; 3]> {
+        keypoints[ti].position.or_else(|| {
+            transfer(
+                ctx,
+                &keypoints[oi],
+                instr_uv(oi)?,
+                instr_uv(ti)?,
+                scales(oi),
+                false,
+            )
+        })
+    };
     let mut sparse: Vec<Sparse> = Vec::new();
     let mut motion_dir: Option<[f64; 3]> = None;
     let s = |p: [f64; 3], g: f64| Sparse { p, gripper: g };
@@ -854,7 +959,29 @@ fn draw_builtin(
             sparse.push(s(t_top, 1.0));
             sparse.push(s(t_top, 0.0));
             sparse.push(s(up(t_top, HOVER), 0.0));
-            strategy = "pick, carry above the target, lower and release";
+            for &(oi, ti) in &roles.more {
+                let (_, o) = need(Some(oi), "object")?;
+                let t = more_target(oi, ti).ok_or_else(|| {
+                    PipelineError::Permanent(format!(
+                        "could not place {} ({}) in the scene",
+                        keypoints[ti].label, keypoints[oi].label
+                    ))
+                })?;
+                sparse.push(s(up(o, HOVER), 0.0));
+                sparse.push(s(o, 0.0));
+                sparse.push(s(o, 1.0));
+                sparse.push(s(up(o, HOVER), 1.0));
+                let t_top = [t[0], t[1], t[2].max(o[2]) + 0.01];
+                sparse.push(s(up(t_top, HOVER), 1.0));
+                sparse.push(s(t_top, 1.0));
+                sparse.push(s(t_top, 0.0));
+                sparse.push(s(up(t_top, HOVER), 0.0));
+            }
+            strategy = if roles.more.is_empty() {
+                "pick, carry above the target, lower and release"
+            } else {
+                "for each circled object in turn: pick, carry above its target, lower and release"
+            };
         }
         Verb::Push | Verb::Close | Verb::Pull | Verb::Move => {
             let t = target_p("destination")?;

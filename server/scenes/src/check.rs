@@ -437,6 +437,7 @@ fn judge(scene: &Scene, world: &World) -> Outcome {
         }
         Task::CupsOnPlates => {
             let mut placed = 0;
+            let mut missed = Vec::new();
             for c in ["red", "green", "blue", "yellow"] {
                 let (Some(cup), Some(plate)) =
                     (now(&format!("cup-{c}")), now(&format!("plate-{c}")))
@@ -448,6 +449,8 @@ fn judge(scene: &Scene, world: &World) -> Outcome {
                 };
                 if xy_distance(&cup.base(), &plate.base()) <= radius - 0.01 {
                     placed += 1;
+                } else {
+                    missed.push(c);
                 }
             }
             if placed == 4 {
@@ -455,7 +458,10 @@ fn judge(scene: &Scene, world: &World) -> Outcome {
             } else if world.closures == 0 {
                 Outcome::fail("gripper never closed")
             } else {
-                Outcome::fail(format!("{placed} of 4 cups on their plates"))
+                Outcome::fail(format!(
+                    "{placed} of 4 cups on their plates (not: {})",
+                    missed.join(", ")
+                ))
             }
         }
         Task::Saw => {
