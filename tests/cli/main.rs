@@ -228,27 +228,7 @@ fn eval_refuses_an_unknown_task_by_name() {
 
 #[test]
 fn plan_runs_a_committed_task_fixture_from_files() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/push-button");
-    let out_path =
-        std::env::temp_dir().join(format!("crossinstruct-plan-{}.json", std::process::id()));
-    let out = run(
-        &[
-            "plan",
-            "--instruction",
-            root.join("instruction.json").to_str().expect("utf-8 path"),
-            "--scene",
-            root.join("scene/scene.json").to_str().expect("utf-8 path"),
-            "--out",
-            out_path.to_str().expect("utf-8 path"),
-        ],
-        "",
-    );
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let plan = read_json(out_path.clone());
+    let (plan, out_path) = plan_task_fixture("push-button");
     assert_eq!(
         plan["waypoints"].as_array().map(Vec::len),
         Some(50),
@@ -272,27 +252,7 @@ fn plan_runs_a_committed_task_fixture_from_files() {
 /// measured per colour by `crossinstruct eval`.)
 #[test]
 fn a_place_with_one_arrow_per_object_moves_every_object() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/cups-on-plates");
-    let out_path =
-        std::env::temp_dir().join(format!("crossinstruct-cups-{}.json", std::process::id()));
-    let out = run(
-        &[
-            "plan",
-            "--instruction",
-            root.join("instruction.json").to_str().expect("utf-8 path"),
-            "--scene",
-            root.join("scene/scene.json").to_str().expect("utf-8 path"),
-            "--out",
-            out_path.to_str().expect("utf-8 path"),
-        ],
-        "",
-    );
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let plan = read_json(out_path.clone());
+    let (plan, out_path) = plan_task_fixture("cups-on-plates");
     let _ = std::fs::remove_file(out_path);
     let roles: Vec<&str> = plan["keypoints"]
         .as_array()
@@ -326,6 +286,34 @@ fn a_place_with_one_arrow_per_object_moves_every_object() {
         [true, false, true, false, true, false, true, false],
         "close, open, four times"
     );
+}
+
+/// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
+/// plan, and the file it was written to (the caller removes it).
+fn plan_task_fixture(task: &str) -> (Value, PathBuf) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/tasks")
+        .join(task);
+    let out_path =
+        std::env::temp_dir().join(format!("crossinstruct-{task}-{}.json", std::process::id()));
+    let out = run(
+        &[
+            "plan",
+            "--instruction",
+            root.join("instruction.json").to_str().expect("utf-8 path"),
+            "--scene",
+            root.join("scene/scene.json").to_str().expect("utf-8 path"),
+            "--out",
+            out_path.to_str().expect("utf-8 path"),
+        ],
+        "",
+    );
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (read_json(out_path.clone()), out_path)
 }
 
 /// `crossinstruct export` on a plan from `crossinstruct plan`: nobody has approved it, so the

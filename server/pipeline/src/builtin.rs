@@ -950,15 +950,21 @@ fn draw_builtin(
             if let Some(st) = start {
                 sparse.push(s(st, 0.0));
             }
-            sparse.push(s(up(o, HOVER), 0.0));
-            sparse.push(s(o, 0.0));
-            sparse.push(s(o, 1.0));
-            sparse.push(s(up(o, HOVER), 1.0));
-            let t_top = [t[0], t[1], t[2].max(o[2]) + 0.01];
-            sparse.push(s(up(t_top, HOVER), 1.0));
-            sparse.push(s(t_top, 1.0));
-            sparse.push(s(t_top, 0.0));
-            sparse.push(s(up(t_top, HOVER), 0.0));
+            // Grasp `o` from above, carry it above `t`, lower it onto `t` and release.
+            let pick_and_place = |sparse: &mut Vec<Sparse>, o: [f64; 3], t: [f64; 3]| {
+                let t_top = [t[0], t[1], t[2].max(o[2]) + 0.01];
+                sparse.extend([
+                    s(up(o, HOVER), 0.0),
+                    s(o, 0.0),
+                    s(o, 1.0),
+                    s(up(o, HOVER), 1.0),
+                    s(up(t_top, HOVER), 1.0),
+                    s(t_top, 1.0),
+                    s(t_top, 0.0),
+                    s(up(t_top, HOVER), 0.0),
+                ]);
+            };
+            pick_and_place(&mut sparse, o, t);
             for &(oi, ti) in &roles.more {
                 let (_, o) = need(Some(oi), "object")?;
                 let t = more_target(oi, ti).ok_or_else(|| {
@@ -967,15 +973,7 @@ fn draw_builtin(
                         keypoints[ti].label, keypoints[oi].label
                     ))
                 })?;
-                sparse.push(s(up(o, HOVER), 0.0));
-                sparse.push(s(o, 0.0));
-                sparse.push(s(o, 1.0));
-                sparse.push(s(up(o, HOVER), 1.0));
-                let t_top = [t[0], t[1], t[2].max(o[2]) + 0.01];
-                sparse.push(s(up(t_top, HOVER), 1.0));
-                sparse.push(s(t_top, 1.0));
-                sparse.push(s(t_top, 0.0));
-                sparse.push(s(up(t_top, HOVER), 0.0));
+                pick_and_place(&mut sparse, o, t);
             }
             strategy = if roles.more.is_empty() {
                 "pick, carry above the target, lower and release"
