@@ -1306,24 +1306,50 @@ async fn editor_frame_time_with_2000_strokes() {
     let _serial = SERIAL.lock().await;
     let h = start().await;
     h.open("#/editor").await;
-    let full = h
-        .js("return window.crossinstruct.bench_editor_frame(2000, 30, false)")
-        .await
-        .as_f64()
-        .expect("a number");
-    let drawing = h
-        .js("return window.crossinstruct.bench_editor_frame(2000, 60, true)")
-        .await
-        .as_f64()
-        .expect("a number");
+    let mut times = Vec::new();
+    for (mode, frames) in [
+        ("full", 30),
+        ("drawing", 60),
+        ("drag", 30),
+        ("undo", 30),
+        ("pan", 30),
+        ("zoom", 30),
+    ] {
+        let ms = h
+            .js(&format!(
+                "return window.crossinstruct.bench_editor_frame(2000, {frames}, '{mode}')"
+            ))
+            .await
+            .as_f64()
+            .expect("a number");
+        assert!(ms.is_finite() && ms >= 0.0, "{mode}: {ms}");
+        times.push(format!("{mode} {ms:.2} ms"));
+        if mode == "full" {
+            let raster = h.attr("editor-canvas", "data-raster-ms").await;
+            times.push(format!("(of which painting strokes in Rust {raster} ms)"));
+        }
+    }
     assert_eq!(h.attr("editor-canvas", "data-strokes").await, "2000");
-    let raster = h.attr("editor-canvas", "data-raster-ms").await;
-    assert!(full.is_finite() && full > 0.0, "{full}");
-    assert!(drawing.is_finite() && drawing >= 0.0, "{drawing}");
+    // What the incremental frames leave on screen is what a full repaint paints: 30 frames of
+    // undo and redo in turn end on the whole document again.
+    let checksum = "const c = document.getElementById('editor-canvas');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let sum = 0; for (let i = 0; i < d.length; i++) { sum = (sum * 31 + d[i]) % 1000000007; }
+        return sum";
+    h.js("return window.crossinstruct.bench_editor_frame(2000, 30, 'undo')")
+        .await;
+    let incremental = h.js(checksum).await;
+    h.js("return window.crossinstruct.bench_editor_frame(2000, 1, 'full')")
+        .await;
+    assert_eq!(
+        incremental,
+        h.js(checksum).await,
+        "undo/redo frames match a full repaint"
+    );
     eprintln!(
-        "editor frame time with 2000 strokes on screen (1280×800, headless software rendering): \
-         {drawing:.2} ms per frame while drawing a stroke (mean of 60), {full:.2} ms per full \
-         redraw (mean of 30), of which the last spent {raster} ms painting strokes in Rust"
+        "editor frame time with 2000 strokes on screen (1280×800, headless software rendering), \
+         mean per frame: {}",
+        times.join(", ")
     );
     h.screenshot("editor-2000-strokes.png").await;
     h.finish().await;

@@ -16,7 +16,7 @@ use web_sys::{
 use super::{dom, draw, http};
 use crate::api::{Image, Instruction, Page};
 use crate::document::{Command, Document, Editor, Item, Tool, Viewport, command_for_key};
-use crate::raster::{Raster, Transform};
+use crate::raster::{Painter, Repaint, Transform};
 
 /// Hit radius in screen pixels.
 const HIT_PX: f64 = 6.0;
@@ -52,13 +52,21 @@ pub struct EditorPage {
     layer_ctx: CanvasRenderingContext2d,
     layer_key: Option<LayerKey>,
     /// The strokes, painted in Rust (see [`crate::raster`]) and copied to `strokes_layer` to be
-    /// drawn over the image in one call.
-    raster: Raster,
+    /// drawn over the image in one call; only what changed is repainted and copied.
+    painter: Painter,
+    upload: Vec<u8>,
+    /// Until when (`now_ms`) a wheel or pinch zoom is under way. Meanwhile frames scale the last
+    /// crisp strokes image; the strokes are repainted sharp once the gesture rests.
+    zoom_gesture_until: f64,
+    rest_timer: bool,
     strokes_layer: HtmlCanvasElement,
     strokes_ctx: CanvasRenderingContext2d,
     /// Bumped by every load: a new document starts at version 0 again.
     loads: u32,
 }
+
+/// A zoom gesture rests when no wheel notch or pinch move came for this long (ms).
+const ZOOM_RESTS_MS: f64 = 150.0;
 
 /// Everything the offscreen layer depends on.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,7 +134,9 @@ impl EditorPage {
         if live {
             // The drawing itself changes (faded or moving items): draw it directly.
             self.layer_key = None;
-            self.paint_document(false, dpr, w, h, true);
+            if !self.paint_document(false, dpr, w, h, true) {
+                self.redraw_when_zoom_rests();
+            }
         } else {
             if self.layer_key != Some(key) {
                 let (bw, bh) = (self.canvas.width(), self.canvas.height());
@@ -134,8 +144,12 @@ impl EditorPage {
                     self.layer.set_width(bw);
                     self.layer.set_height(bh);
                 }
-                self.paint_document(true, dpr, w, h, false);
-                self.layer_key = Some(key);
+                if self.paint_document(true, dpr, w, h, false) {
+                    self.layer_key = Some(key);
+                } else {
+                    self.layer_key = None;
+                    self.redraw_when_zoom_rests();
+                }
             }
             let _ = self.ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
             let _ = self
@@ -172,7 +186,9 @@ impl EditorPage {
 
     /// Background, image, strokes and labels (with the eraser's and the drag's effects when
     /// `live`) onto the offscreen layer or straight onto the canvas.
-    fn paint_document(&mut self, on_layer: bool, dpr: f64, w: f64, h: f64, live: bool) {
+    /// Returns false when the strokes were drawn from a scaled copy mid-zoom: not final.
+    fn paint_document(&mut self, on_layer: bool, dpr: f64, w: f64, h: f64, live: bool) -> bool {
+        let mut complete = true;
         let ctx = if on_layer { &self.layer_ctx } else { &self.ctx };
         let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
         ctx.set_fill_style_str("#2b2f36");
@@ -203,42 +219,80 @@ impl EditorPage {
         };
         let (bw, bh) = (self.canvas.width(), self.canvas.height());
         let raster_start = dom::now_ms();
-        let raster = &mut self.raster;
-        raster.reset(bw as usize, bh as usize);
         let t = Transform {
             scale: dpr * v.zoom,
             offset: [dpr * v.offset[0], dpr * v.offset[1]],
         };
-        for (i, s) in doc.strokes().iter().enumerate() {
-            let (alpha, shift) = look(Item::Stroke(i));
-            raster.stroke(s, t, alpha, shift);
+        let layer = &self.strokes_layer;
+        if layer.width() != bw || layer.height() != bh {
+            layer.set_width(bw);
+            layer.set_height(bh);
+            self.painter.invalidate(); // resizing cleared it
+        }
+        let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        let zooming = dom::now_ms() < self.zoom_gesture_until;
+        match self
+            .painter
+            .painted_at()
+            .filter(|p| zooming && p.scale != t.scale)
+        {
+            Some(painted) => {
+                // Mid-gesture: the last sharp strokes image, scaled from its view to this one.
+                let k = t.scale / painted.scale;
+                let _ = ctx.set_transform(
+                    k,
+                    0.0,
+                    0.0,
+                    k,
+                    t.offset[0] - painted.offset[0] * k,
+                    t.offset[1] - painted.offset[1] * k,
+                );
+                let _ = ctx.draw_image_with_html_canvas_element(layer, 0.0, 0.0);
+                complete = false;
+            }
+            None => {
+                let strokes: Vec<_> = doc
+                    .strokes()
+                    .iter()
+                    .enumerate()
+                    .map(|(i, s)| {
+                        let (alpha, shift) = look(Item::Stroke(i));
+                        (s, alpha, shift)
+                    })
+                    .collect();
+                let changed = match self.painter.update(t, bw as usize, bh as usize, &strokes) {
+                    Repaint::Nothing => None,
+                    Repaint::Region(r) => Some(r),
+                    Repaint::Full => Some([0, 0, bw as usize, bh as usize]),
+                };
+                let raster = &self.painter.raster;
+                if let Some(r) = changed {
+                    raster.copy_region(r, &mut self.upload);
+                    let (w, h) = ((r[2] - r[0]) as u32, (r[3] - r[1]) as u32);
+                    if w > 0
+                        && h > 0
+                        && let Ok(img) = web_sys::ImageData::new_with_u8_clamped_array_and_sh(
+                            wasm_bindgen::Clamped(&self.upload),
+                            w,
+                            h,
+                        )
+                    {
+                        self.strokes_ctx
+                            .put_image_data(&img, r[0] as f64, r[1] as f64)
+                            .ok();
+                    }
+                }
+                // Only the box anything was ever painted in holds strokes.
+                if let Some([x, y, w, h]) = raster.painted() {
+                    let [x, y, w, h] = [x, y, w, h].map(f64::from);
+                    let _ = ctx
+                        .draw_image_with_html_canvas_element_and_sw_and_sh_and_dx_and_dy_and_dw_and_dh(
+                            layer, x, y, w, h, x, y, w, h,
+                        );
+                }
+            }
         }
         self.last_raster_ms = dom::now_ms() - raster_start;
-        if let Some(area) = raster.painted() {
-            let layer = &self.strokes_layer;
-            if layer.width() != bw || layer.height() != bh {
-                layer.set_width(bw);
-                layer.set_height(bh);
-            }
-            if let Ok(img) = web_sys::ImageData::new_with_u8_clamped_array_and_sh(
-                wasm_bindgen::Clamped(&raster.rgba),
-                bw,
-                bh,
-            ) {
-                // Only the painted box is copied and composited: the rest is transparent.
-                let [x, y, w, h] = area.map(f64::from);
-                self.strokes_ctx
-                    .put_image_data_with_dirty_x_and_dirty_y_and_dirty_width_and_dirty_height(
-                        &img, 0.0, 0.0, x, y, w, h,
-                    )
-                    .ok();
-                let _ = ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0);
-                let _ = ctx
-                    .draw_image_with_html_canvas_element_and_sw_and_sh_and_dx_and_dy_and_dw_and_dh(
-                        layer, x, y, w, h, x, y, w, h,
-                    );
-            }
-        }
         view_transform(ctx, dpr, v);
         let editing = self.editor.text_prompt.as_ref().and_then(|p| p.index);
         let labels = doc
@@ -251,6 +305,7 @@ impl EditorPage {
                 (t, alpha, shift)
             });
         draw::labels(ctx, labels);
+        complete
     }
 
     /// Toolbar state, test hooks and the text field's position.
@@ -353,6 +408,27 @@ impl EditorPage {
         self.request_draw();
     }
 
+    /// Marks a zoom gesture as under way (a wheel notch, a pinch move): until it rests, frames
+    /// scale the last sharp strokes image instead of repainting every stroke.
+    fn zoom_gesture(&mut self) {
+        self.zoom_gesture_until = dom::now_ms() + ZOOM_RESTS_MS;
+    }
+
+    /// One frame after the zoom gesture rests, with the strokes repainted sharp.
+    fn redraw_when_zoom_rests(&mut self) {
+        if self.rest_timer {
+            return;
+        }
+        self.rest_timer = true;
+        let wait = (self.zoom_gesture_until - dom::now_ms()).max(0.0) + 1.0;
+        dom::after_ms(wait, || {
+            with(|p| {
+                p.rest_timer = false;
+                p.request_draw();
+            });
+        });
+    }
+
     pub fn request_draw(&mut self) {
         if self.frame_pending {
             return;
@@ -437,7 +513,10 @@ pub fn init() -> Option<()> {
         layer,
         layer_ctx,
         layer_key: None,
-        raster: Raster::default(),
+        painter: Painter::default(),
+        upload: Vec::new(),
+        zoom_gesture_until: 0.0,
+        rest_timer: false,
         strokes_layer,
         strokes_ctx,
         loads: 0,
@@ -504,6 +583,7 @@ pub fn init() -> Option<()> {
                         (before.as_slice(), p.touches.as_slice())
                     {
                         p.view.pinch([*a0, *b0], [*a1, *b1]);
+                        p.zoom_gesture();
                         p.fit_pending = false;
                         p.request_draw();
                     }
@@ -577,6 +657,7 @@ pub fn init() -> Option<()> {
             let factor = (-e.delta_y() * 0.0015).exp().clamp(0.5, 2.0);
             p.view
                 .zoom_at([f64::from(e.offset_x()), f64::from(e.offset_y())], factor);
+            p.zoom_gesture();
             p.fit_pending = false;
             p.request_draw();
         });
@@ -1057,11 +1138,10 @@ async fn delete_current() {
     }
 }
 
-/// Benchmark hook: loads `strokes` synthetic strokes and redraws `frames` times through the
-/// editor's real draw path on its real canvas; returns the mean frame time in ms. `drawing`
-/// measures frames while a new pen stroke is being drawn over them (the interactive case, the
-/// committed strokes come from the cached layer); otherwise every frame redraws everything.
-pub fn bench(strokes: usize, frames: usize, drawing: bool) -> f64 {
+/// Benchmark hook: loads `strokes` synthetic strokes and draws `frames` frames of `mode` (see
+/// `bench_editor_frame`) through the editor's real draw path on its real canvas; returns the
+/// mean frame time in ms.
+pub fn bench(strokes: usize, frames: usize, mode: &str) -> f64 {
     use crossinstruct_core::domain::{Stroke, StrokeKind};
     with(|p| {
         let (w, h) = (1280.0, 960.0);
@@ -1086,18 +1166,54 @@ pub fn bench(strokes: usize, frames: usize, drawing: bool) -> f64 {
         p.fit_pending = true;
         p.loads += 1;
         p.draw();
-        if drawing {
-            p.editor.set_tool(Tool::Pen);
-            p.editor.pointer_down([100.0, 100.0], 1.0, false);
+        p.fit_pending = false;
+        let first = p
+            .editor
+            .doc
+            .strokes()
+            .first()
+            .and_then(|s| s.points.first().copied())
+            .unwrap_or([0.0, 0.0]);
+        match mode {
+            "drawing" => {
+                p.editor.set_tool(Tool::Pen);
+                p.editor.pointer_down([100.0, 100.0], 1.0, false);
+            }
+            "drag" => {
+                p.editor.set_tool(Tool::Select);
+                p.editor.pointer_down(first, p.tolerance(), false);
+            }
+            _ => {}
         }
         let mut total = 0.0;
         for f in 0..frames.max(1) {
-            if drawing {
-                let t = f as f64;
-                p.editor
-                    .pointer_move([100.0 + 5.0 * t, 100.0 + 3.0 * t], 1.0, false);
-            } else {
-                p.layer_key = None;
+            let t = f as f64;
+            match mode {
+                "drawing" => p
+                    .editor
+                    .pointer_move([100.0 + 5.0 * t, 100.0 + 3.0 * t], 1.0, false),
+                "drag" => p.editor.pointer_move(
+                    [first[0] + 2.0 * (t + 1.0), first[1] + t + 1.0],
+                    p.tolerance(),
+                    false,
+                ),
+                "undo" => {
+                    let _ = if f % 2 == 0 {
+                        p.editor.doc.undo()
+                    } else {
+                        p.editor.doc.redo()
+                    };
+                }
+                "pan" => p.view.pan(3.0, -2.0),
+                "zoom" => {
+                    p.zoom_gesture();
+                    p.view.zoom_at([640.0, 400.0], 1.02);
+                }
+                // "full": everything repainted, as after a zoom comes to rest.
+                _ => {
+                    p.layer_key = None;
+                    p.painter.invalidate();
+                }
             }
             // Reading a pixel back forces the canvas to rasterise what was recorded, so the
             // time includes the painting, not only the recording of draw calls.

@@ -142,10 +142,11 @@ fn route() {
     }
 }
 
-/// Frame time of the editor with `strokes` strokes on screen, mean over `frames` redraws (ms):
-/// full redraws, or (`drawing`) frames while a pen stroke is drawn over them. Called by the
-/// browser benchmark test.
+/// Frame time of the editor with `strokes` strokes on screen, mean over `frames` frames (ms),
+/// by `mode`: `full` (every stroke repainted, as when a zoom comes to rest), `drawing` (a pen
+/// stroke drawn over them), `drag` (one moved), `undo` (undo and redo in turn), `pan` (by whole
+/// pixels), `zoom` (frames of a wheel or pinch gesture). Called by the browser benchmark test.
 #[wasm_bindgen]
-pub fn bench_editor_frame(strokes: usize, frames: usize, drawing: bool) -> f64 {
-    editor::bench(strokes, frames, drawing)
+pub fn bench_editor_frame(strokes: usize, frames: usize, mode: &str) -> f64 {
+    editor::bench(strokes, frames, mode)
 }
