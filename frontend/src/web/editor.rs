@@ -260,13 +260,26 @@ impl EditorPage {
                         (s, alpha, shift)
                     })
                     .collect();
-                let changed = match self.painter.update(t, bw as usize, bh as usize, &strokes) {
-                    Repaint::Nothing => None,
-                    Repaint::Region(r) => Some(r),
-                    Repaint::Full => Some([0, 0, bw as usize, bh as usize]),
-                };
+                let repaint = self.painter.update(t, bw as usize, bh as usize, &strokes);
                 let raster = &self.painter.raster;
-                if let Some(r) = changed {
+                if repaint == Repaint::Full
+                    && let Ok(img) = web_sys::ImageData::new_with_u8_clamped_array_and_sh(
+                        wasm_bindgen::Clamped(&raster.rgba),
+                        bw,
+                        bh,
+                    )
+                {
+                    // The whole buffer as it is, no copy; only the painted box is transferred,
+                    // the rest cleared, so the layer stays an exact copy of the raster.
+                    let [x, y, w, h] = raster.painted().unwrap_or([0, 0, bw, bh]).map(f64::from);
+                    self.strokes_ctx
+                        .clear_rect(0.0, 0.0, f64::from(bw), f64::from(bh));
+                    self.strokes_ctx
+                        .put_image_data_with_dirty_x_and_dirty_y_and_dirty_width_and_dirty_height(
+                            &img, 0.0, 0.0, x, y, w, h,
+                        )
+                        .ok();
+                } else if let Repaint::Region(r) = repaint {
                     raster.copy_region(r, &mut self.upload);
                     let (w, h) = ((r[2] - r[0]) as u32, (r[3] - r[1]) as u32);
                     if w > 0
