@@ -211,7 +211,23 @@ fn a_short_eval_prints_table_one_and_writes_json() {
     assert!(rows.iter().all(|r| r["seed"] != 0));
     for r in rows {
         assert!(r["success"].is_boolean() && r["reason"].is_string());
+        // Each lifted keypoint names the ground-truth point it is nearest to.
+        let keypoints = r["keypoints"].as_array().expect("keypoints");
+        if r["keypoint_error_mm"].is_number() {
+            assert!(!keypoints.is_empty(), "{r}");
+        }
+        for k in keypoints {
+            assert!(k["label"].is_string() && k["nearest"].is_string(), "{k}");
+            assert!(k["error_mm"].as_f64().is_some_and(|e| e >= 0.0), "{k}");
+        }
     }
+    // Pressing a button: the button's keypoint is found on the button.
+    assert!(rows.iter().any(|r| {
+        r["task"] == "push-button"
+            && r["keypoints"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k["nearest"] == "button"))
+    }));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -329,13 +329,17 @@ const OBJECT_COLOURS: [&str; 9] = [
 
 /// The colour the instruction image shows at the centre of a sketched keypoint, when one named
 /// colour clearly dominates there: the reasoner names what it sees ("the red object"), so the
-/// pointer can tell apart objects of one shape (four cups, four plates).
+/// pointer can tell apart objects of one shape (four cups, four plates). A colour covering a
+/// good part of the whole image is the table or the floor, not an object's.
 fn seen_colour(image: &Prepared, uv: [f64; 2], radius: f64) -> Option<String> {
+    let whole = [image.w as f64 / 2.0, image.h as f64 / 2.0];
+    let everywhere = image.w.max(image.h) as f64;
     let mut fractions: Vec<(f64, &str)> = OBJECT_COLOURS
         .iter()
         .filter_map(|name| {
             let range = matching::colour_range(name)?;
-            Some((matching::colour_fraction(image, uv, radius, &range), *name))
+            (matching::colour_fraction(image, whole, everywhere, &range) < 0.15)
+                .then(|| (matching::colour_fraction(image, uv, radius, &range), *name))
         })
         .collect();
     fractions.sort_by(|a, b| b.0.total_cmp(&a.0));

@@ -36,7 +36,20 @@ pub struct EvalRow {
     pub reason: String,
     /// Mean distance of the plan's lifted keypoints to the nearest ground-truth point, mm.
     pub keypoint_error_mm: Option<f64>,
+    /// Each lifted keypoint with the ground-truth point nearest to it: what a failure was
+    /// mistaken for.
+    #[serde(default)]
+    pub keypoints: Vec<KeypointOutcome>,
     pub plan_ms: f64,
+}
+
+/// A lifted keypoint of a plan, against the scene's ground truth.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct KeypointOutcome {
+    pub label: String,
+    /// The ground-truth point nearest to it (an object's name, or `gripper`).
+    pub nearest: String,
+    pub error_mm: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -99,22 +112,32 @@ pub fn job_input(instruction: &crate::Instruction, scene: &Scene, mode: Mode) ->
     }
 }
 
-fn keypoint_error_mm(scene: &Scene, plan: &Plan) -> Option<f64> {
+fn keypoint_outcomes(scene: &Scene, plan: &Plan) -> Vec<KeypointOutcome> {
     let truth = scene.truth_points();
-    let errors: Vec<f64> = plan
-        .keypoints
+    plan.keypoints
         .iter()
-        .filter_map(|k| k.position)
-        .map(|p| {
-            truth
+        .filter_map(|k| {
+            let p = k.position?;
+            let (name, d) = truth
                 .iter()
-                .map(|(_, t)| {
-                    ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+                .map(|(name, t)| {
+                    let d = ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2))
+                        .sqrt();
+                    (name, d)
                 })
-                .fold(f64::INFINITY, f64::min)
+                .min_by(|a, b| a.1.total_cmp(&b.1))?;
+            Some(KeypointOutcome {
+                label: k.label.clone(),
+                nearest: name.clone(),
+                error_mm: 1000.0 * d,
+            })
         })
-        .collect();
-    (!errors.is_empty()).then(|| 1000.0 * errors.iter().sum::<f64>() / errors.len() as f64)
+        .collect()
+}
+
+fn mean_error_mm(keypoints: &[KeypointOutcome]) -> Option<f64> {
+    (!keypoints.is_empty())
+        .then(|| keypoints.iter().map(|k| k.error_mm).sum::<f64>() / keypoints.len() as f64)
 }
 
 /// Runs the evaluation; `on_row` sees each result as it comes (for progress output).
@@ -142,13 +165,15 @@ pub async fn run(
                 let row = match result {
                     Ok(plan) => {
                         let outcome = check(&scene, &plan.waypoints);
+                        let keypoints = keypoint_outcomes(&scene, &plan);
                         EvalRow {
                             task,
                             mode,
                             seed,
                             success: outcome.success,
                             reason: outcome.reason,
-                            keypoint_error_mm: keypoint_error_mm(&scene, &plan),
+                            keypoint_error_mm: mean_error_mm(&keypoints),
+                            keypoints,
                             plan_ms,
                         }
                     }
@@ -164,6 +189,7 @@ pub async fn run(
                             PipelineError::Cancelled => "cancelled".into(),
                         },
                         keypoint_error_mm: None,
+                        keypoints: Vec::new(),
                         plan_ms,
                     },
                 };
