@@ -304,6 +304,49 @@ fn a_place_with_one_arrow_per_object_moves_every_object() {
     );
 }
 
+/// "3×" over an arrow drawn along a red line, with no circle: the plan finds the line's ends by
+/// its colour in both views and saws along it, three times, on the table.
+#[test]
+fn a_path_drawn_along_a_marked_line_follows_the_line() {
+    let (plan, out_path) = plan_task_fixture("saw");
+    let _ = std::fs::remove_file(out_path);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/saw");
+    let truth = read_json(root.join("scene/truth.json"));
+    let line = &truth["objects"][0];
+    let centre = [0, 1].map(|k| line["position"][k].as_f64().expect("number"));
+    let yaw = line["yaw"].as_f64().expect("yaw");
+    let half = line["shape"]["half"][0].as_f64().expect("half length");
+    let (axis, normal) = ([yaw.cos(), yaw.sin()], [-yaw.sin(), yaw.cos()]);
+    let waypoints = plan["waypoints"].as_array().expect("waypoints");
+    let mut along = Vec::new();
+    for w in waypoints {
+        let p = [0, 1, 2].map(|k| w["mean"][k].as_f64().expect("number"));
+        let d = [p[0] - centre[0], p[1] - centre[1]];
+        // On the line (its half-width 6 mm plus the check's 1.5 cm), on the table.
+        let off = d[0] * normal[0] + d[1] * normal[1];
+        assert!(off.abs() < 0.015, "{off} m off the line at {p:?}");
+        assert!(p[2].abs() < 0.02, "{p:?} is not on the table");
+        along.push(d[0] * axis[0] + d[1] * axis[1]);
+    }
+    // Three strokes end to end: the path reverses twice and covers nearly the whole line.
+    let reversals = along
+        .windows(3)
+        .filter(|w| (w[1] - w[0]) * (w[2] - w[1]) < 0.0)
+        .count();
+    assert_eq!(reversals, 2, "{along:?}");
+    let (lo, hi) = along
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(*v), h.max(*v))
+        });
+    assert!(
+        hi - lo > 1.8 * half,
+        "covers {:.3} m of {:.3}",
+        hi - lo,
+        2.0 * half
+    );
+}
+
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
 /// plan, and the file it was written to (the caller removes it).
 fn plan_task_fixture(task: &str) -> (Value, PathBuf) {

@@ -9,7 +9,10 @@
 //!   per-view trajectories agree by construction. Free-space points of the sketch (an arrow's end
 //!   in the air, the corner of a chained arrow) are transferred to the view most like the
 //!   instruction image and lifted with a plane constraint: horizontal motions keep their height,
-//!   vertical ones stay on the vertical through their object.
+//!   vertical ones stay on the vertical through their object. A place sketched as several
+//!   circles with an arrow each is one pick-and-place per circle; an arrow drawn along a
+//!   coloured mark with no circle (a line to saw along) follows the mark, whose ends the
+//!   pointer finds by its colour in every view.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -198,8 +201,14 @@ pub fn point_all(
     let mut out = PointingOut::default();
     let sigma = ctx.input.options.pixel_sigma;
     let levels = Levels::default();
-    for spec in keypoints {
+    let marks = mark_ends_in_views(ctx, &levels, keypoints, consistent);
+    for (i, spec) in keypoints.iter().enumerate() {
         ctx.check_cancelled()?;
+        if let Some(pixels) = marks.get(&i) {
+            out.pixels.push(pixels.clone());
+            out.scales.push(vec![None; ctx.views.len()]);
+            continue;
+        }
         let skip = spec.metadata.get("point").and_then(Value::as_bool) == Some(false);
         let found = if skip {
             None
@@ -243,6 +252,90 @@ pub fn point_all(
             .push(choice.iter().map(|c| c.map(|c| c.scale)).collect());
     }
     Ok(out)
+}
+
+/// The pixels of keypoints that are the ends of a coloured mark (`mark_end` metadata), found
+/// by the mark's colour in every view, by keypoint index. With `consistent`, the two ends are
+/// told apart the same way in every view: each view's pairing with the first view is the one
+/// that triangulates. Without it (the `vlm_only` ablation, no cross-view reasoning), each view
+/// on its own calls the end further left the first.
+fn mark_ends_in_views(
+    ctx: &Context<'_>,
+    levels: &Levels,
+    keypoints: &[KeypointSpec],
+    consistent: bool,
+) -> HashMap<usize, Vec<Option<PointedPixel>>> {
+    let mut found = HashMap::new();
+    let mark = |i: usize| -> Option<(String, u64)> {
+        let m = keypoints[i].metadata.get("mark_end")?;
+        Some((
+            m.get("colour")?.as_str()?.to_string(),
+            m.get("end")?.as_u64()?,
+        ))
+    };
+    for first in 0..keypoints.len() {
+        let Some((colour, 0)) = mark(first) else {
+            continue;
+        };
+        let Some(second) = (0..keypoints.len()).find(|&j| mark(j) == Some((colour.clone(), 1)))
+        else {
+            continue;
+        };
+        let Some(range) = matching::colour_range(&colour) else {
+            continue;
+        };
+        let ends: Vec<Option<[[f64; 2]; 2]>> = (0..ctx.views.len())
+            .map(|v| matching::mark_ends(&levels.get(ctx, Source::View, v, 1), &range))
+            .collect();
+        let Some(reference) = ends.iter().position(Option::is_some) else {
+            continue;
+        };
+        let pixel = |uv: [f64; 2]| {
+            Some(PointedPixel {
+                uv,
+                confidence: 1.0,
+            })
+        };
+        let (mut a, mut b) = (vec![None; ctx.views.len()], vec![None; ctx.views.len()]);
+        let [r0, r1] = ends[reference].unwrap_or_default();
+        a[reference] = pixel(r0);
+        b[reference] = pixel(r1);
+        for (v, e) in ends.iter().enumerate() {
+            let Some([e0, e1]) = *e else { continue };
+            if v == reference {
+                continue;
+            }
+            // Keep the pairing whose two ends both lift with the smaller reprojection error.
+            let error = |x: [f64; 2], y: [f64; 2]| {
+                let mut pair = vec![None; ctx.views.len()];
+                pair[reference] = pixel(x);
+                pair[v] = pixel(y);
+                reprojection_px(ctx, &pair)
+            };
+            let straight = if consistent {
+                error(r0, e0) + error(r1, e1) <= error(r0, e1) + error(r1, e0)
+            } else {
+                (e0[0] <= e1[0]) == (r0[0] <= r1[0])
+            };
+            let (x, y) = if straight { (e0, e1) } else { (e1, e0) };
+            a[v] = pixel(x);
+            b[v] = pixel(y);
+        }
+        found.insert(first, a);
+        found.insert(second, b);
+    }
+    found
+}
+
+/// Reprojection error (px) of lifting one keypoint's pixels; infinite when they do not lift.
+fn reprojection_px(ctx: &Context<'_>, pixels: &[Option<PointedPixel>]) -> f64 {
+    let obs: Vec<Option<Observation>> = pixels
+        .iter()
+        .map(|p| p.map(|p| Observation::isotropic(Point2::new(p.uv[0], p.uv[1]), 1.0)))
+        .collect();
+    Lifter::new()
+        .lift(&ctx.cameras, &obs, &LiftOptions::default(), 0)
+        .map_or(f64::INFINITY, |p| p.reprojection_error_px)
 }
 
 impl Pointer for BuiltinPointer {
@@ -351,6 +444,44 @@ fn seen_colour(image: &Prepared, uv: [f64; 2], radius: f64) -> Option<String> {
     }
 }
 
+/// The colour of a mark a drawn path runs along in the instruction image, if one colour (not
+/// the table's) lies within a few pixels of nearly all of the path.
+fn traced_colour(image: &Prepared, path: &[[f64; 2]]) -> Option<String> {
+    // Samples every 2 px along the path.
+    let mut samples = Vec::new();
+    for w in path.windows(2) {
+        let n = (sketch::dist(w[0], w[1]) / 2.0).ceil().max(1.0) as usize;
+        for k in 0..n {
+            let f = k as f64 / n as f64;
+            samples.push([
+                w[0][0] + (w[1][0] - w[0][0]) * f,
+                w[0][1] + (w[1][1] - w[0][1]) * f,
+            ]);
+        }
+    }
+    if samples.len() < 5 {
+        return None;
+    }
+    let whole = [image.w as f64 / 2.0, image.h as f64 / 2.0];
+    let everywhere = image.w.max(image.h) as f64;
+    OBJECT_COLOURS
+        .iter()
+        .filter_map(|name| {
+            let range = matching::colour_range(name)?;
+            if matching::colour_fraction(image, whole, everywhere, &range) >= 0.15 {
+                return None;
+            }
+            let near = samples
+                .iter()
+                .filter(|p| matching::colour_fraction(image, **p, 4.0, &range) > 0.0)
+                .count();
+            Some((near as f64 / samples.len() as f64, *name))
+        })
+        .filter(|(f, _)| *f >= 0.8)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, name)| name.to_string())
+}
+
 fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), PipelineError> {
     let mut errors = Vec::new();
     for (index, instruction) in ctx.input.instructions.iter().enumerate() {
@@ -436,7 +567,35 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 colour.as_deref(),
             ));
         }
-        if let Some(p) = path {
+        // A path drawn along a coloured mark (a line on the table) with no circle and no verb
+        // means: along that mark. Its ends are found by colour in every view.
+        let traced = match (path, region, reading.verb) {
+            (Some(p), None, Verb::Move) => ctx
+                .instructions
+                .get(index)
+                .and_then(|img| traced_colour(&Prepared::new(img, 1), &p.points)),
+            _ => None,
+        };
+        if let (Some(p), Some(colour)) = (path, traced.as_deref()) {
+            roles.start = Some(keypoints.len());
+            for (end, (label, role, uv)) in [
+                (format!("one end of the {colour} mark"), "start", p.start()),
+                (
+                    format!("the other end of the {colour} mark"),
+                    "target",
+                    p.end(),
+                ),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let mut k = spec(label, role, index, uv, default_r, true, Some(colour));
+                k.metadata
+                    .insert("mark_end".into(), json!({"colour": colour, "end": end}));
+                keypoints.push(k);
+            }
+            roles.target = Some(keypoints.len() - 1);
+        } else if let Some(p) = path {
             if !path_starts_in_region {
                 // A path from outside any circle starts at the robot's hand, unless there is no
                 // circle and the verb acts on an object: then the path starts on that object.

@@ -439,6 +439,52 @@ pub fn matches_colour(range: &ColourRange, p: [f32; 3]) -> bool {
     }
 }
 
+/// The two ends of a thin mark of one colour (a line drawn on the table), in the image's pixels:
+/// the 2nd and 98th percentiles of that colour's pixels along their principal axis. `None`
+/// when too few pixels have the colour or they do not form an elongated mark.
+pub fn mark_ends(img: &Prepared, range: &ColourRange) -> Option<[[f64; 2]; 2]> {
+    let mut pts: Vec<[f64; 2]> = Vec::new();
+    for y in 0..img.h {
+        for x in 0..img.w {
+            let i = (y * img.w + x) * 3;
+            if matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]) {
+                pts.push(img.to_original([x as f64, y as f64]));
+            }
+        }
+    }
+    if pts.len() < 20 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let mean = pts
+        .iter()
+        .fold([0.0, 0.0], |m, p| [m[0] + p[0] / n, m[1] + p[1] / n]);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in &pts {
+        let (dx, dy) = (p[0] - mean[0], p[1] - mean[1]);
+        sxx += dx * dx / n;
+        sxy += dx * dy / n;
+        syy += dy * dy / n;
+    }
+    // Eigenvalues of the 2×2 covariance; a mark is at least 3× longer than wide (λ ratio 9).
+    let half_trace = (sxx + syy) / 2.0;
+    let root = (((sxx - syy) / 2.0).powi(2) + sxy * sxy).sqrt();
+    let (major, minor) = (half_trace + root, (half_trace - root).max(0.0));
+    if !(major > 9.0 * minor && major > 4.0) {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let axis = [angle.cos(), angle.sin()];
+    let mut along: Vec<f64> = pts
+        .iter()
+        .map(|p| (p[0] - mean[0]) * axis[0] + (p[1] - mean[1]) * axis[1])
+        .collect();
+    along.sort_by(f64::total_cmp);
+    let at = |q: f64| along[((along.len() - 1) as f64 * q).round() as usize];
+    let end = |s: f64| [mean[0] + axis[0] * s, mean[1] + axis[1] * s];
+    Some([end(at(0.02)), end(at(0.98))])
+}
+
 /// Fraction of pixels of a colour in the disc of `radius` around `c` (level coordinates).
 pub fn colour_fraction(img: &Prepared, c: [f64; 2], radius: f64, range: &ColourRange) -> f64 {
     let r = radius.max(1.0);
