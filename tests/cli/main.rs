@@ -347,6 +347,41 @@ fn a_path_drawn_along_a_marked_line_follows_the_line() {
     );
 }
 
+/// "Pick" the ball, "drop" it at an arrow that ends in the air above a red hoop: the plan
+/// releases the ball over the middle of the ring, not where the arrow's tip happens to be.
+#[test]
+fn a_drop_above_a_ring_releases_over_its_middle() {
+    let (plan, out_path) = plan_task_fixture("basketball-in-hoop");
+    let _ = std::fs::remove_file(out_path);
+    let root =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/basketball-in-hoop");
+    let truth = read_json(root.join("scene/truth.json"));
+    let hoop = truth["objects"]
+        .as_array()
+        .and_then(|a| a.iter().find(|o| o["name"] == "hoop"))
+        .expect("a hoop in the truth");
+    let centre = [0, 1].map(|k| hoop["position"][k].as_f64().expect("number"));
+    let ring_radius = hoop["shape"]["ring_radius"].as_f64().expect("ring radius");
+    let height = hoop["shape"]["height"].as_f64().expect("height");
+    let waypoints = plan["waypoints"].as_array().expect("waypoints");
+    let grip = |i: usize| waypoints[i]["gripper"].as_f64().expect("gripper") > 0.5;
+    let release = (1..waypoints.len())
+        .find(|&i| grip(i - 1) && !grip(i))
+        .expect("the ball is released");
+    let p = [0, 1, 2].map(|k| waypoints[release]["mean"][k].as_f64().expect("number"));
+    let off = (p[0] - centre[0]).hypot(p[1] - centre[1]);
+    // Within the ring by a margin of a third of its radius, and not below it.
+    assert!(
+        off < ring_radius / 3.0,
+        "released {off:.3} m from the ring's middle"
+    );
+    assert!(
+        p[2] >= height,
+        "released at {:.3} m, the ring is at {height} m",
+        p[2]
+    );
+}
+
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
 /// plan, and the file it was written to (the caller removes it).
 fn plan_task_fixture(task: &str) -> (Value, PathBuf) {

@@ -12,7 +12,8 @@
 //!   vertical ones stay on the vertical through their object. A place sketched as several
 //!   circles with an arrow each is one pick-and-place per circle; an arrow drawn along a
 //!   coloured mark with no circle (a line to saw along) follows the mark, whose ends the
-//!   pointer finds by its colour in every view.
+//!   pointer finds by its colour in every view; a drop whose arrow ends in the air above a ring
+//!   of a colour seen nowhere else (a hoop) goes through the ring's middle, found by colour.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -43,8 +44,10 @@ const HOVER: f64 = 0.10;
 /// How far a press goes past the pressed surface, metres (the controller stops when blocked).
 const PRESS_DEPTH: f64 = 0.11;
 /// A pushed object whose centre stands at least this high above the floor, and at most
-/// `GRASP_MAX_HEIGHT`, is grasped and slid; lower (flat) ones are pushed from behind.
-const GRASP_MIN_HEIGHT: f64 = 0.025;
+/// `GRASP_MAX_HEIGHT`, is grasped and slid; lower (flat) ones are pushed from behind. Well
+/// below the centre of a 5 cm block (2.5 cm), so that a few millimetres of lifting error do not
+/// decide between the two (sliding a grasped block is exact; pushing from behind is not).
+const GRASP_MIN_HEIGHT: f64 = 0.015;
 const GRASP_MAX_HEIGHT: f64 = 0.12;
 
 /// Search level for an exemplar of this radius: about 5 px at the coarse level (coarser loses
@@ -206,6 +209,26 @@ pub fn point_all(
         ctx.check_cancelled()?;
         if let Some(pixels) = marks.get(&i) {
             out.pixels.push(pixels.clone());
+            out.scales.push(vec![None; ctx.views.len()]);
+            continue;
+        }
+        if let Some(range) = spec
+            .metadata
+            .get("colour_blob")
+            .and_then(Value::as_str)
+            .and_then(matching::colour_range)
+        {
+            out.pixels.push(
+                (0..ctx.views.len())
+                    .map(|v| {
+                        matching::colour_blob_centre(&levels.get(ctx, Source::View, v, 1), &range)
+                            .map(|uv| PointedPixel {
+                                uv,
+                                confidence: 1.0,
+                            })
+                    })
+                    .collect(),
+            );
             out.scales.push(vec![None; ctx.views.len()]);
             continue;
         }
@@ -444,6 +467,34 @@ fn seen_colour(image: &Prepared, uv: [f64; 2], radius: f64) -> Option<String> {
     }
 }
 
+/// The colour of a ring (a hoop) just below `tip` (within three radii, straight down the image)
+/// when nothing coloured is at the tip itself, that colour is seen only there (nearly all the
+/// image's pixels of it lie within three radii of where it was met) and the thing is hollow
+/// (its centre is not of its colour): dropping "into" it means through its middle. A solid
+/// thing under the tip (a peg) keeps the arrow's end as the target, released above its top.
+fn colour_below(image: &Prepared, tip: [f64; 2], radius: f64) -> Option<String> {
+    if seen_colour(image, tip, 0.5 * radius).is_some() {
+        return None;
+    }
+    let step = (radius / 4.0).max(1.0);
+    let (met, name) = (1..=12).find_map(|k| {
+        let p = [tip[0], tip[1] + step * k as f64];
+        seen_colour(image, p, 0.3 * radius).map(|c| (p, c))
+    })?;
+    let range = matching::colour_range(&name)?;
+    let everywhere = image.w.max(image.h) as f64;
+    let whole = [image.w as f64 / 2.0, image.h as f64 / 2.0];
+    let all = matching::colour_fraction(image, whole, everywhere, &range);
+    // Fractions of discs: compare pixel counts.
+    let disc = |r: f64| std::f64::consts::PI * r * r;
+    let clipped_whole = (image.w * image.h) as f64;
+    let near = matching::colour_fraction(image, met, 3.0 * radius, &range) * disc(3.0 * radius);
+    let total = all * clipped_whole.min(disc(everywhere));
+    let centre = matching::colour_blob_centre(image, &range)?;
+    let hollow = matching::colour_fraction(image, centre, (0.15 * radius).max(2.0), &range) == 0.0;
+    (total > 0.0 && near >= 0.8 * total && hollow).then_some(name)
+}
+
 /// The colour of a mark a drawn path runs along in the instruction image, if one colour (not
 /// the table's) lies within a few pixels of nearly all of the path.
 fn traced_colour(image: &Prepared, path: &[[f64; 2]]) -> Option<String> {
@@ -659,7 +710,7 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             } else {
                 "the place at the arrow's end".into()
             };
-            keypoints.push(spec(
+            let mut target = spec(
                 label,
                 if on_object { "object" } else { "target" },
                 index,
@@ -667,7 +718,20 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 default_r,
                 true,
                 colour.as_deref(),
-            ));
+            );
+            // A drop whose arrow ends in the air above something of a colour seen nowhere else
+            // (a hoop): the target is that thing, found by its colour.
+            if reading.verb == Verb::Place
+                && colour.is_none()
+                && let Some(blob) = ctx
+                    .instructions
+                    .get(index)
+                    .and_then(|img| colour_below(&Prepared::new(img, 1), p.end(), default_r))
+            {
+                target.label = format!("the {blob} thing under the arrow's end");
+                target.metadata.insert("colour_blob".into(), json!(blob));
+            }
+            keypoints.push(target);
             if on_object && roles.object.is_none() {
                 roles.object = roles.target;
             }

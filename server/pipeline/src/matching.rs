@@ -485,6 +485,32 @@ pub fn mark_ends(img: &Prepared, range: &ColourRange) -> Option<[[f64; 2]; 2]> {
     Some([end(at(0.02)), end(at(0.98))])
 }
 
+/// The centre of the one compact thing of a colour in the image (the centroid of its pixels),
+/// `None` when too few pixels have the colour or they spread over much of the image.
+pub fn colour_blob_centre(img: &Prepared, range: &ColourRange) -> Option<[f64; 2]> {
+    let (mut n, mut sx, mut sy, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for y in 0..img.h {
+        for x in 0..img.w {
+            let i = (y * img.w + x) * 3;
+            if matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]) {
+                let p = img.to_original([x as f64, y as f64]);
+                n += 1.0;
+                sx += p[0];
+                sy += p[1];
+                sxx += p[0] * p[0];
+                syy += p[1] * p[1];
+            }
+        }
+    }
+    if n < 20.0 {
+        return None;
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let spread = ((sxx / n - mx * mx).max(0.0) + (syy / n - my * my).max(0.0)).sqrt();
+    let size = (img.w.max(img.h) * img.factor) as f64;
+    (spread < 0.1 * size).then_some([mx, my])
+}
+
 /// Fraction of pixels of a colour in the disc of `radius` around `c` (level coordinates).
 pub fn colour_fraction(img: &Prepared, c: [f64; 2], radius: f64, range: &ColourRange) -> f64 {
     let r = radius.max(1.0);

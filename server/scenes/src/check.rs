@@ -414,7 +414,14 @@ fn judge(scene: &Scene, world: &World) -> Outcome {
             if d <= Tolerances::PEG_XY && released.z >= peg.top().z - 0.02 {
                 Outcome::pass()
             } else {
-                Outcome::fail(format!("block released {:.0} mm off the peg", d * 1000.0))
+                Outcome::fail(if d <= Tolerances::PEG_XY {
+                    format!(
+                        "block released over the peg but {:.0} cm below its top",
+                        (peg.top().z - released.z) * 100.0
+                    )
+                } else {
+                    format!("block released {:.0} mm off the peg", d * 1000.0)
+                })
             }
         }
         Task::Jenga => {
