@@ -453,25 +453,22 @@ const MAX_ITERATIONS: usize = 20;
 const CONVERGED_CHI2: f64 = 1e-4;
 
 /// Inverse of a symmetric 3×3 information matrix by its adjugate, refusing matrices that are not
-/// positive definite (Sylvester's criterion) or too ill-conditioned to invert.
+/// positive definite (Sylvester's criterion) or too ill-conditioned to invert (the test lives
+/// with the two-view kernel, which runs it on lanes).
 fn inverse_of_information(h: &Matrix3<f64>) -> Result<Matrix3<f64>, LiftError> {
-    let (a, b, c) = (h[(0, 0)], h[(0, 1)], h[(0, 2)]);
-    let (d, e, f) = (h[(1, 1)], h[(1, 2)], h[(2, 2)]);
-    let co_a = d * f - e * e;
-    let co_b = c * e - b * f;
-    let co_c = b * e - c * d;
-    let det = a * co_a + b * co_b + c * co_c;
-    let minor2 = a * d - b * b;
-    let scale = a.abs().max(d.abs()).max(f.abs());
-    let positive = a > 0.0 && minor2 > 0.0 && det > 1e-15 * scale * scale * scale;
-    if !positive || !det.is_finite() {
+    let upper = [
+        h[(0, 0)],
+        h[(0, 1)],
+        h[(0, 2)],
+        h[(1, 1)],
+        h[(1, 2)],
+        h[(2, 2)],
+    ];
+    let ([c00, c01, c02, c11, c12, c22], positive) = pair::inverse_of_information(&upper);
+    if !positive {
         return Err(LiftError::Degenerate("singular information matrix"));
     }
-    let inv_det = 1.0 / det;
-    let co_d = a * f - c * c;
-    let co_e = b * c - a * e;
-    let co_f = minor2;
-    Ok(Matrix3::new(co_a, co_b, co_c, co_b, co_d, co_e, co_c, co_e, co_f) * inv_det)
+    Ok(Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, c22))
 }
 
 fn covariance_of(h: Matrix3<f64>) -> Result<Matrix3<f64>, LiftError> {

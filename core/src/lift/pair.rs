@@ -298,7 +298,7 @@ fn closest_approach<L: Lane>(
 /// it is positive definite (Sylvester) and well enough conditioned: the same test as the
 /// general path's.
 #[inline(always)]
-fn inverse_of_information<L: Lane>(h: &[L; 6]) -> ([L; 6], L::Mask) {
+pub(super) fn inverse_of_information<L: Lane>(h: &[L; 6]) -> ([L; 6], L::Mask) {
     let [a, b, c, d, e, f] = *h;
     let co_a = d * f - e * e;
     let co_b = c * e - b * f;
