@@ -300,9 +300,8 @@ impl Raster {
             return None;
         }
         let moved = |p: &[f64; 2]| t.apply([p[0] + shift[0], p[1] + shift[1]]);
-        let pts: Vec<[f64; 2]> = s.points.iter().map(moved).collect();
         let r = (s.width * t.scale / 2.0).max(0.0);
-        let line = self.clip(bounds(&pts), r + 1.0);
+        let line = self.clip(bounds_of_points(s.points.iter().map(moved)), r + 1.0);
         let head = (s.kind == StrokeKind::Arrow)
             .then(|| {
                 let base = arrow_base(&s.points, s.width)?;
@@ -810,7 +809,11 @@ fn distance2_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 fn bounds(pts: &[[f64; 2]]) -> [f64; 4] {
-    pts.iter().fold(
+    bounds_of_points(pts.iter().copied())
+}
+
+fn bounds_of_points(pts: impl Iterator<Item = [f64; 2]>) -> [f64; 4] {
+    pts.fold(
         [
             f64::INFINITY,
             f64::INFINITY,
