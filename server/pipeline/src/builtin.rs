@@ -33,6 +33,7 @@ use crate::backend::{
     Context, DrawInput, DrawingOut, KeypointSpec, OrientInput, OrientingOut, Pointer, PointingOut,
     Reasoner, ReasoningOut,
 };
+use crate::imaging::Rgb;
 use crate::matching::{self, Candidate, Prepared, Query};
 use crate::sketch::{self, Reading, Verb};
 
@@ -443,94 +444,109 @@ const OBJECT_COLOURS: [&str; 9] = [
     "red", "green", "blue", "yellow", "orange", "purple", "pink", "brown", "cyan",
 ];
 
-/// The colour the instruction image shows at the centre of a sketched keypoint, when one named
-/// colour clearly dominates there: the reasoner names what it sees ("the red object"), so the
-/// pointer can tell apart objects of one shape (four cups, four plates). A colour covering a
-/// good part of the whole image is the table or the floor, not an object's.
-fn seen_colour(image: &Prepared, uv: [f64; 2], radius: f64) -> Option<String> {
-    let whole = [image.w as f64 / 2.0, image.h as f64 / 2.0];
-    let everywhere = image.w.max(image.h) as f64;
-    let mut fractions: Vec<(f64, &str)> = OBJECT_COLOURS
-        .iter()
-        .filter_map(|name| {
-            let range = matching::colour_range(name)?;
-            (matching::colour_fraction(image, whole, everywhere, &range) < 0.15)
-                .then(|| (matching::colour_fraction(image, uv, radius, &range), *name))
-        })
-        .collect();
-    fractions.sort_by(|a, b| b.0.total_cmp(&a.0));
-    match fractions.as_slice() {
-        [(best, name), (second, _), ..] if *best >= 0.25 && *best >= 2.0 * second => {
-            Some(name.to_string())
-        }
-        _ => None,
-    }
+/// An instruction image's colours, as the reasoner reads them: the image prepared once, and how
+/// many of its pixels have each object colour. A colour covering a good part of the whole image
+/// is the table or the floor, never an object's.
+struct Palette {
+    image: Prepared,
+    /// `(name, range, pixels of it in the whole image)` for the colours that are not background.
+    objects: Vec<(&'static str, matching::ColourRange, usize)>,
 }
 
-/// The colour of a ring (a hoop) just below `tip` (within three radii, straight down the image)
-/// when nothing coloured is at the tip itself, that colour is seen only there (nearly all the
-/// image's pixels of it lie within three radii of where it was met) and the thing is hollow
-/// (its centre is not of its colour): dropping "into" it means through its middle. A solid
-/// thing under the tip (a peg) keeps the arrow's end as the target, released above its top.
-fn colour_below(image: &Prepared, tip: [f64; 2], radius: f64) -> Option<String> {
-    if seen_colour(image, tip, 0.5 * radius).is_some() {
-        return None;
+impl Palette {
+    fn of(image: &Rgb) -> Palette {
+        let image = Prepared::new(image, 1);
+        let named: Vec<(&'static str, matching::ColourRange)> = OBJECT_COLOURS
+            .iter()
+            .filter_map(|name| Some((*name, matching::colour_range(name)?)))
+            .collect();
+        let ranges: Vec<matching::ColourRange> = named.iter().map(|(_, r)| *r).collect();
+        let counts = matching::colour_counts(&image, &ranges);
+        let background = 0.15 * (image.w * image.h) as f64;
+        let objects = named
+            .into_iter()
+            .zip(counts)
+            .filter(|(_, count)| (*count as f64) < background)
+            .map(|((name, range), count)| (name, range, count))
+            .collect();
+        Palette { image, objects }
     }
-    let step = (radius / 4.0).max(1.0);
-    let (met, name) = (1..=12).find_map(|k| {
-        let p = [tip[0], tip[1] + step * k as f64];
-        seen_colour(image, p, 0.3 * radius).map(|c| (p, c))
-    })?;
-    let range = matching::colour_range(&name)?;
-    let everywhere = image.w.max(image.h) as f64;
-    let whole = [image.w as f64 / 2.0, image.h as f64 / 2.0];
-    let all = matching::colour_fraction(image, whole, everywhere, &range);
-    // Fractions of discs: compare pixel counts.
-    let disc = |r: f64| std::f64::consts::PI * r * r;
-    let clipped_whole = (image.w * image.h) as f64;
-    let near = matching::colour_fraction(image, met, 3.0 * radius, &range) * disc(3.0 * radius);
-    let total = all * clipped_whole.min(disc(everywhere));
-    let centre = matching::colour_blob_centre(image, &range)?;
-    let hollow = matching::colour_fraction(image, centre, (0.15 * radius).max(2.0), &range) == 0.0;
-    (total > 0.0 && near >= 0.8 * total && hollow).then_some(name)
-}
 
-/// The colour of a mark a drawn path runs along in the instruction image, if one colour (not
-/// the table's) lies within a few pixels of nearly all of the path.
-fn traced_colour(image: &Prepared, path: &[[f64; 2]]) -> Option<String> {
-    // Samples every 2 px along the path.
-    let mut samples = Vec::new();
-    for w in path.windows(2) {
-        let n = (sketch::dist(w[0], w[1]) / 2.0).ceil().max(1.0) as usize;
-        for k in 0..n {
-            let f = k as f64 / n as f64;
-            samples.push([
-                w[0][0] + (w[1][0] - w[0][0]) * f,
-                w[0][1] + (w[1][1] - w[0][1]) * f,
-            ]);
+    /// The colour at the centre of a sketched keypoint, when one object colour clearly
+    /// dominates there: the reasoner names what it sees ("the red object"), so the pointer can
+    /// tell apart objects of one shape (four cups, four plates).
+    fn seen(&self, uv: [f64; 2], radius: f64) -> Option<&'static str> {
+        let mut fractions: Vec<(f64, &str)> = self
+            .objects
+            .iter()
+            .map(|(name, range, _)| {
+                (
+                    matching::colour_fraction(&self.image, uv, radius, range),
+                    *name,
+                )
+            })
+            .collect();
+        fractions.sort_by(|a, b| b.0.total_cmp(&a.0));
+        match fractions.as_slice() {
+            [(best, name), (second, _), ..] if *best >= 0.25 && *best >= 2.0 * second => Some(name),
+            _ => None,
         }
     }
-    if samples.len() < 5 {
-        return None;
+
+    /// The colour of a ring (a hoop) just below `tip` (within three radii, straight down the
+    /// image) when nothing coloured is at the tip itself, that colour is seen only there (nearly
+    /// all the image's pixels of it lie within three radii of where it was met) and the thing is
+    /// hollow (its centre is not of its colour): dropping "into" it means through its middle. A
+    /// solid thing under the tip (a peg) keeps the arrow's end as the target, released above its
+    /// top.
+    fn ring_below(&self, tip: [f64; 2], radius: f64) -> Option<&'static str> {
+        if self.seen(tip, 0.5 * radius).is_some() {
+            return None;
+        }
+        let step = (radius / 4.0).max(1.0);
+        let (met, name) = (1..=12).find_map(|k| {
+            let p = [tip[0], tip[1] + step * k as f64];
+            self.seen(p, 0.3 * radius).map(|c| (p, c))
+        })?;
+        let (_, range, total) = self.objects.iter().find(|(n, _, _)| *n == name)?;
+        let (near, _) = matching::colour_pixels(&self.image, met, 3.0 * radius, range);
+        let centre = matching::colour_blob_centre(&self.image, range)?;
+        let (at_centre, _) =
+            matching::colour_pixels(&self.image, centre, (0.15 * radius).max(2.0), range);
+        (*total > 0 && near as f64 >= 0.8 * *total as f64 && at_centre == 0).then_some(name)
     }
-    let whole = [image.w as f64 / 2.0, image.h as f64 / 2.0];
-    let everywhere = image.w.max(image.h) as f64;
-    OBJECT_COLOURS
-        .iter()
-        .filter_map(|name| {
-            let range = matching::colour_range(name)?;
-            if matching::colour_fraction(image, whole, everywhere, &range) >= 0.15 {
-                return None;
+
+    /// The colour of a mark a drawn path runs along, if one object colour lies within a few
+    /// pixels of nearly all of the path.
+    fn traced(&self, path: &[[f64; 2]]) -> Option<&'static str> {
+        // Samples every 2 px along the path.
+        let mut samples = Vec::new();
+        for w in path.windows(2) {
+            let n = (sketch::dist(w[0], w[1]) / 2.0).ceil().max(1.0) as usize;
+            for k in 0..n {
+                let f = k as f64 / n as f64;
+                samples.push([
+                    w[0][0] + (w[1][0] - w[0][0]) * f,
+                    w[0][1] + (w[1][1] - w[0][1]) * f,
+                ]);
             }
-            let near = samples
-                .iter()
-                .filter(|p| matching::colour_fraction(image, **p, 4.0, &range) > 0.0)
-                .count();
-            Some((near as f64 / samples.len() as f64, *name))
-        })
-        .filter(|(f, _)| *f >= 0.8)
-        .max_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, name)| name.to_string())
+        }
+        if samples.len() < 5 {
+            return None;
+        }
+        self.objects
+            .iter()
+            .map(|(name, range, _)| {
+                let near = samples
+                    .iter()
+                    .filter(|p| matching::colour_pixels(&self.image, **p, 4.0, range).0 > 0)
+                    .count();
+                (near as f64 / samples.len() as f64, *name)
+            })
+            .filter(|(f, _)| *f >= 0.8)
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, name)| name)
+    }
 }
 
 fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), PipelineError> {
@@ -554,15 +570,22 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 .min_by(|a, b| sketch::dist(a.1, p).total_cmp(&sketch::dist(b.1, p)))
                 .map(|c| c.0.clone())
         };
+        // Read once per instruction image, and only when a reading below needs it.
+        let palette = std::cell::OnceCell::new();
+        let palette = || {
+            palette
+                .get_or_init(|| ctx.instructions.get(index).map(Palette::of))
+                .as_ref()
+        };
         // With no colour words at all, each further object of a multi-object place is named by
         // the colour seen under its circle, and its target by the colour under its arrow's end.
-        let image = (reading.colours.is_empty() && reading.paths.len() > 1)
-            .then(|| ctx.instructions.get(index).map(|img| Prepared::new(img, 1)))
-            .flatten();
+        let names_by_sight = reading.colours.is_empty() && reading.paths.len() > 1;
         let seen = |uv: [f64; 2]| {
-            image
-                .as_ref()
-                .and_then(|img| seen_colour(img, uv, 0.5 * default_r))
+            names_by_sight
+                .then(palette)
+                .flatten()
+                .and_then(|p| p.seen(uv, 0.5 * default_r))
+                .map(str::to_string)
         };
         let mut keypoints = Vec::new();
         let mut roles = Roles {
@@ -621,13 +644,10 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
         // A path drawn along a coloured mark (a line on the table) with no circle and no verb
         // means: along that mark. Its ends are found by colour in every view.
         let traced = match (path, region, reading.verb) {
-            (Some(p), None, Verb::Move) => ctx
-                .instructions
-                .get(index)
-                .and_then(|img| traced_colour(&Prepared::new(img, 1), &p.points)),
+            (Some(p), None, Verb::Move) => palette().and_then(|pal| pal.traced(&p.points)),
             _ => None,
         };
-        if let (Some(p), Some(colour)) = (path, traced.as_deref()) {
+        if let (Some(p), Some(colour)) = (path, traced) {
             roles.start = Some(keypoints.len());
             for (end, (label, role, uv)) in [
                 (format!("one end of the {colour} mark"), "start", p.start()),
@@ -723,10 +743,7 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             // (a hoop): the target is that thing, found by its colour.
             if reading.verb == Verb::Place
                 && colour.is_none()
-                && let Some(blob) = ctx
-                    .instructions
-                    .get(index)
-                    .and_then(|img| colour_below(&Prepared::new(img, 1), p.end(), default_r))
+                && let Some(blob) = palette().and_then(|pal| pal.ring_below(p.end(), default_r))
             {
                 target.label = format!("the {blob} thing under the arrow's end");
                 target.metadata.insert("colour_blob".into(), json!(blob));

@@ -428,7 +428,10 @@ fn hsv(r: f32, g: f32, b: f32) -> (f64, f64, f64) {
 }
 
 pub fn matches_colour(range: &ColourRange, p: [f32; 3]) -> bool {
-    let (h, s, v) = hsv(p[0], p[1], p[2]);
+    in_range(range, hsv(p[0], p[1], p[2]))
+}
+
+fn in_range(range: &ColourRange, (h, s, v): (f64, f64, f64)) -> bool {
     if s < range.sat.0 || s > range.sat.1 || v < range.val.0 || v > range.val.1 {
         return false;
     }
@@ -513,6 +516,18 @@ pub fn colour_blob_centre(img: &Prepared, range: &ColourRange) -> Option<[f64; 2
 
 /// Fraction of pixels of a colour in the disc of `radius` around `c` (level coordinates).
 pub fn colour_fraction(img: &Prepared, c: [f64; 2], radius: f64, range: &ColourRange) -> f64 {
+    let (hit, n) = colour_pixels(img, c, radius, range);
+    if n == 0 { 0.0 } else { hit as f64 / n as f64 }
+}
+
+/// How many pixels of the disc of `radius` around `c` (level coordinates) have a colour, and
+/// how many pixels the disc holds inside the image.
+pub fn colour_pixels(
+    img: &Prepared,
+    c: [f64; 2],
+    radius: f64,
+    range: &ColourRange,
+) -> (usize, usize) {
     let r = radius.max(1.0);
     let (mut hit, mut n) = (0usize, 0usize);
     let (x0, x1) = (
@@ -535,7 +550,19 @@ pub fn colour_fraction(img: &Prepared, c: [f64; 2], radius: f64, range: &ColourR
             }
         }
     }
-    if n == 0 { 0.0 } else { hit as f64 / n as f64 }
+    (hit, n)
+}
+
+/// How many pixels of the whole image have each colour, in one pass.
+pub fn colour_counts(img: &Prepared, ranges: &[ColourRange]) -> Vec<usize> {
+    let mut counts = vec![0; ranges.len()];
+    for p in img.data.chunks_exact(3) {
+        let hsv = hsv(p[0], p[1], p[2]);
+        for (count, range) in counts.iter_mut().zip(ranges) {
+            *count += usize::from(in_range(range, hsv));
+        }
+    }
+    counts
 }
 
 /// The choice per view, `None` where not visible.
