@@ -24,6 +24,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, in_front};
+use lanes::V3;
 use pair::{Measured, PairTerms};
 
 mod lanes;
@@ -313,18 +314,14 @@ fn closest_approach(
     ob: Vector3<f64>,
     db: Vector3<f64>,
 ) -> Option<Point3<f64>> {
-    let w = oa - ob;
-    let (aa, ab, bb) = (da.dot(&da), da.dot(&db), db.dot(&db));
-    let (aw, bw) = (da.dot(&w), db.dot(&w));
-    let denom = aa * bb - ab * ab;
-    if denom <= 1e-12 * aa * bb {
-        return None;
-    }
-    let inv_denom = 1.0 / denom;
-    let s = (ab * bw - bb * aw) * inv_denom;
-    let t = (aa * bw - ab * aw) * inv_denom;
-    let x = (oa + da * s + ob + db * t) * 0.5;
-    x.iter().all(|v| v.is_finite()).then(|| Point3::from(x))
+    let v = |v: Vector3<f64>| V3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    };
+    let mut ok = true;
+    let x = pair::closest_approach(v(oa), v(da), v(ob), v(db), &mut ok);
+    ok.then(|| Point3::new(x.x, x.y, x.z))
 }
 
 /// Starting point for Gauss–Newton. For two views, the optimal two-view correction of the

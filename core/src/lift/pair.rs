@@ -271,7 +271,7 @@ pub(super) fn epipolar_correction<L: Lane>(
 
 /// The midpoint of two rays' closest approach (parallel rays fail the mask).
 #[inline(always)]
-fn closest_approach<L: Lane>(
+pub(super) fn closest_approach<L: Lane>(
     oa: V3<L>,
     da: V3<L>,
     ob: V3<L>,

@@ -45,7 +45,8 @@ pub struct EditorPage {
     fit_pending: bool,
     /// Duration of the last redraw, ms (shown to tests as `data-frame-ms`).
     pub last_frame_ms: f64,
-    /// Of the last full repaint, the time spent painting strokes in Rust (the rest is canvas).
+    /// Of the last document paint, the time spent on strokes: repainting in Rust what changed
+    /// and handing it to the canvas.
     pub last_raster_ms: f64,
     /// Offscreen copy of the committed document, and what it was drawn for.
     layer: HtmlCanvasElement,

@@ -587,6 +587,22 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 .and_then(|p| p.seen(uv, 0.5 * default_r))
                 .map(str::to_string)
         };
+        // The object a circle marks, named by its colour (from the labels, else as seen) when
+        // there is one, else `unnamed`.
+        let circled = |r: &sketch::Region, unnamed: String| {
+            let colour = colour_near(r.centre).or_else(|| seen(r.centre));
+            spec(
+                colour
+                    .as_ref()
+                    .map_or(unnamed, |c| format!("the {c} object")),
+                "object",
+                index,
+                r.centre,
+                r.radius.clamp(0.6 * default_r, 2.0 * default_r),
+                true,
+                colour.as_deref(),
+            )
+        };
         let mut keypoints = Vec::new();
         let mut roles = Roles {
             verb: reading.verb,
@@ -624,22 +640,9 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
             _ => false,
         };
         if let Some(r) = region {
-            let colour = colour_near(r.centre).or_else(|| seen(r.centre));
-            let label = match &colour {
-                Some(c) => format!("the {c} object"),
-                None => "the circled object".to_string(),
-            };
             roles.object = Some(keypoints.len());
             roles.region_radius_px = Some(r.radius);
-            keypoints.push(spec(
-                label,
-                "object",
-                index,
-                r.centre,
-                r.radius.clamp(0.6 * default_r, 2.0 * default_r),
-                true,
-                colour.as_deref(),
-            ));
+            keypoints.push(circled(r, "the circled object".into()));
         }
         // A path drawn along a coloured mark (a line on the table) with no circle and no verb
         // means: along that mark. Its ends are found by colour in every view.
@@ -774,20 +777,8 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                     continue;
                 };
                 used.push(r.centre);
-                let colour = colour_near(r.centre).or_else(|| seen(r.centre));
                 let object = keypoints.len();
-                keypoints.push(spec(
-                    match &colour {
-                        Some(c) => format!("the {c} object"),
-                        None => format!("circled object {}", n + 1),
-                    },
-                    "object",
-                    index,
-                    r.centre,
-                    r.radius.clamp(0.6 * default_r, 2.0 * default_r),
-                    true,
-                    colour.as_deref(),
-                ));
+                keypoints.push(circled(r, format!("circled object {}", n + 1)));
                 let target_colour = seen(p.end());
                 keypoints.push(spec(
                     match &target_colour {
