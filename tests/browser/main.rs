@@ -1326,7 +1326,9 @@ async fn editor_frame_time_with_2000_strokes() {
         times.push(format!("{mode} {ms:.2} ms"));
         if mode == "full" {
             let raster = h.attr("editor-canvas", "data-raster-ms").await;
-            times.push(format!("(of which painting strokes in Rust {raster} ms)"));
+            times.push(format!(
+                "(of which strokes, painted in Rust and handed to the canvas, {raster} ms)"
+            ));
         }
     }
     assert_eq!(h.attr("editor-canvas", "data-strokes").await, "2000");

@@ -1157,6 +1157,14 @@ async fn delete_current() {
 /// mean frame time in ms.
 pub fn bench(strokes: usize, frames: usize, mode: &str) -> f64 {
     use crossinstruct_core::domain::{Stroke, StrokeKind};
+    const MODES: [&str; 6] = ["full", "drawing", "drag", "undo", "pan", "zoom"];
+    if !MODES.contains(&mode) {
+        dom::error(&format!(
+            "bench_editor_frame: unknown mode {mode:?}; one of {}",
+            MODES.join(", ")
+        ));
+        return f64::NAN;
+    }
     with(|p| {
         let (w, h) = (1280.0, 960.0);
         let mut sketch = Sketch::default();
@@ -1223,7 +1231,8 @@ pub fn bench(strokes: usize, frames: usize, mode: &str) -> f64 {
                     p.zoom_gesture();
                     p.view.zoom_at([640.0, 400.0], 1.02);
                 }
-                // "full": everything repainted, as after a zoom comes to rest.
+                // "full" (the modes are checked above): everything repainted, as after a zoom
+                // comes to rest.
                 _ => {
                     p.layer_key = None;
                     p.painter.invalidate();
