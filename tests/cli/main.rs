@@ -263,9 +263,11 @@ fn plan_runs_a_committed_task_fixture_from_files() {
 }
 
 /// "Pick each cup, place on its colour", sketched as four circles with an arrow each: the plan
-/// names every circled cup and its arrow's end, and runs one pick-and-place per cup, each grasp
-/// followed by a release. (Whether each lands on the right cup is the pointer's precision,
-/// measured per colour by `crossinstruct eval`.)
+/// names every circled cup and its arrow's end, and runs one pick-and-place per cup: each grasp
+/// closes on a different cup (within the eval's 1.5 cm grasp tolerance of its axis) and
+/// releases it over the plate of its colour (within the plate's radius less 1 cm, as the eval
+/// checks). The yellow cup and plate look alike to the exemplar search; only their colour
+/// regions' shapes tell them apart.
 #[test]
 fn a_place_with_one_arrow_per_object_moves_every_object() {
     let (plan, out_path) = plan_task_fixture("cups-on-plates");
@@ -302,6 +304,48 @@ fn a_place_with_one_arrow_per_object_moves_every_object() {
         [true, false, true, false, true, false, true, false],
         "close, open, four times"
     );
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/cups-on-plates");
+    let truth = read_json(root.join("scene/truth.json"));
+    let objects = truth["objects"].as_array().expect("objects");
+    let xy = |v: &Value| [0, 1].map(|k| v[k].as_f64().expect("number"));
+    let at = |i: usize| xy(&plan["waypoints"][i]["mean"]);
+    let distance = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    let nearest = |p: [f64; 2], kind: &str| {
+        objects
+            .iter()
+            .filter(|o| o["name"].as_str().is_some_and(|n| n.starts_with(kind)))
+            .map(|o| (distance(p, xy(&o["position"])), o))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .expect("an object of the kind")
+    };
+    let events: Vec<usize> = (1..grips.len())
+        .filter(|&i| grips[i] != grips[i - 1])
+        .collect();
+    let mut moved = Vec::new();
+    for pair in events.chunks(2) {
+        let (grasp, release) = (at(pair[0]), at(pair[1]));
+        let (off_cup, cup) = nearest(grasp, "cup-");
+        assert!(
+            off_cup <= 0.015,
+            "grasp {grasp:?} is {off_cup} m from {}",
+            cup["name"]
+        );
+        let (off_plate, plate) = nearest(release, "plate-");
+        assert_eq!(
+            plate["colour"], cup["colour"],
+            "{} went to {}",
+            cup["name"], plate["name"]
+        );
+        assert!(
+            off_plate <= 0.04,
+            "{} released {off_plate} m from its plate",
+            cup["name"]
+        );
+        moved.push(cup["name"].clone());
+    }
+    moved.sort_by_key(|n| n.to_string());
+    moved.dedup();
+    assert_eq!(moved.len(), 4, "each cup once: {moved:?}");
 }
 
 /// "3×" over an arrow drawn along a red line, with no circle: the plan finds the line's ends by

@@ -3,6 +3,11 @@
 //! - [`BuiltinPointer`] finds each keypoint by its exemplar (the patch of the instruction image
 //!   under the sketch) with multi-scale NCC, plus the colour named in the label, then picks one
 //!   candidate per view that triangulates consistently (epipolar agreement, inside the workspace).
+//!   A named colour also narrows the search to the connected regions of that colour: a region
+//!   no appearance peak fell on (a cup half hidden by the arm) is a candidate too, and an object
+//!   is placed by its region rather than by the peak. A placed object and its destination are
+//!   chosen together, on different regions whose shapes match the instruction image's (the
+//!   standing yellow cup, not the flat yellow plate it goes on).
 //! - [`BuiltinReasoner`] reads the sketch geometry and vocabulary ([`crate::sketch`]), names the
 //!   keypoints, builds the motion in 3D around the lifted keypoints (approach, contact, carry,
 //!   release) keeping the sketch's shape, and draws it into every view by projection, so the
@@ -34,7 +39,7 @@ use crate::backend::{
     Reasoner, ReasoningOut,
 };
 use crate::imaging::Rgb;
-use crate::matching::{self, Candidate, Prepared, Query};
+use crate::matching::{self, Candidate, Choice, ColourRegions, Prepared, Query};
 use crate::sketch::{self, Reading, Verb};
 
 pub const POINTER_NAME: &str = "builtin-pointer";
@@ -97,11 +102,16 @@ fn colour_of(spec: &KeypointSpec) -> Option<String> {
 }
 
 /// The images of one pointing round at the resolutions the search asks for, each prepared
-/// (box-filtered, integral tables) once however many keypoints and exemplar sizes use it.
+/// (box-filtered, integral tables) once however many keypoints and exemplar sizes use it, and
+/// their regions of each colour a keypoint names.
 #[derive(Default)]
 struct Levels {
     prepared: std::sync::Mutex<HashMap<(Source, usize, usize), Arc<Prepared>>>,
+    regions: std::sync::Mutex<HashMap<RegionsKey, Option<Arc<ColourRegions>>>>,
 }
+
+/// An image (source and index) and a colour name.
+type RegionsKey = (Source, usize, String);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 enum Source {
@@ -134,6 +144,35 @@ impl Levels {
             .or_insert(p)
             .clone()
     }
+
+    /// The regions of a named colour in an image, found once per pointing round; `None` for a
+    /// name the colour table does not know.
+    fn regions(
+        &self,
+        ctx: &Context<'_>,
+        source: Source,
+        index: usize,
+        colour: &str,
+    ) -> Option<Arc<ColourRegions>> {
+        let key = (source, index, colour.to_string());
+        let cached = self
+            .regions
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&key)
+            .cloned();
+        if let Some(r) = cached {
+            return r;
+        }
+        let found = matching::colour_range(colour)
+            .map(|range| Arc::new(ColourRegions::new(&self.get(ctx, source, index, 1), &range)));
+        self.regions
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .entry(key)
+            .or_insert(found)
+            .clone()
+    }
 }
 
 /// Per-view candidates of one keypoint. Targets (what an arrow ends on) are searched with two
@@ -144,7 +183,18 @@ fn search(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec) -> Option<Vec
     if exemplar.is_none() && colour.is_none() {
         return None;
     }
-    let is_target = spec.metadata.get("role").and_then(Value::as_str) == Some("target");
+    let role = spec.metadata.get("role").and_then(Value::as_str);
+    let is_target = role == Some("target");
+    // An object's circle is on the thing; where on its colour region, in the instruction image.
+    let anchor = match (&exemplar, &colour) {
+        (Some(e), Some(c)) if role == Some("object") => levels
+            .regions(ctx, Source::Instruction, e.instruction, c)
+            .and_then(|r| {
+                let centre = r.centre(r.region_at(e.uv)?)?;
+                Some([e.uv[0] - centre[0], e.uv[1] - centre[1]])
+            }),
+        _ => None,
+    };
     let base = exemplar.as_ref().map(|e| e.radius).unwrap_or(10.0);
     let radii: Vec<f64> = if is_target && exemplar.is_some() {
         vec![base, 2.0 * base]
@@ -169,12 +219,18 @@ fn search(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec) -> Option<Vec
                     scope.spawn(move || {
                         let full = levels.get(ctx, Source::View, v, 1);
                         let coarse = levels.get(ctx, Source::View, v, factor);
+                        let regions = colour
+                            .as_deref()
+                            .filter(|_| exemplar.is_some())
+                            .and_then(|c| levels.regions(ctx, Source::View, v, c));
                         let query = Query {
                             exemplar: match (ins, exemplar) {
                                 (Some((f, c)), Some(e)) => Some((&**f, &**c, e.uv, radius)),
                                 _ => None,
                             },
                             colour: colour.as_deref(),
+                            regions: regions.as_deref(),
+                            anchor,
                         };
                         matching::candidates(&query, &full, &coarse)
                     })
@@ -195,6 +251,9 @@ fn search(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec) -> Option<Vec
     Some(per_view)
 }
 
+/// A keypoint found by search: its candidates per view and the choice among them.
+type Searched = (Vec<Vec<Candidate>>, Choice);
+
 /// Points every keypoint; `consistent` adds the cross-view choice (off for the `vlm_only`
 /// ablation, where the reasoner locates things on its own, view by view).
 pub fn point_all(
@@ -202,15 +261,19 @@ pub fn point_all(
     keypoints: &[KeypointSpec],
     consistent: bool,
 ) -> Result<PointingOut, PipelineError> {
-    let mut out = PointingOut::default();
     let sigma = ctx.input.options.pixel_sigma;
+    let views = ctx.views.len();
     let levels = Levels::default();
     let marks = mark_ends_in_views(ctx, &levels, keypoints, consistent);
+    let mut out = PointingOut {
+        pixels: vec![vec![None; views]; keypoints.len()],
+        scales: vec![vec![None; views]; keypoints.len()],
+    };
+    let mut searched: Vec<Option<Searched>> = vec![None; keypoints.len()];
     for (i, spec) in keypoints.iter().enumerate() {
         ctx.check_cancelled()?;
         if let Some(pixels) = marks.get(&i) {
-            out.pixels.push(pixels.clone());
-            out.scales.push(vec![None; ctx.views.len()]);
+            out.pixels[i] = pixels.clone();
             continue;
         }
         if let Some(range) = spec
@@ -219,29 +282,22 @@ pub fn point_all(
             .and_then(Value::as_str)
             .and_then(matching::colour_range)
         {
-            out.pixels.push(
-                (0..ctx.views.len())
-                    .map(|v| {
-                        matching::colour_blob_centre(&levels.get(ctx, Source::View, v, 1), &range)
-                            .map(|uv| PointedPixel {
-                                uv,
-                                confidence: 1.0,
-                            })
-                    })
-                    .collect(),
-            );
-            out.scales.push(vec![None; ctx.views.len()]);
+            out.pixels[i] = (0..views)
+                .map(|v| {
+                    matching::colour_blob_centre(&levels.get(ctx, Source::View, v, 1), &range).map(
+                        |uv| PointedPixel {
+                            uv,
+                            confidence: 1.0,
+                        },
+                    )
+                })
+                .collect();
             continue;
         }
-        let skip = spec.metadata.get("point").and_then(Value::as_bool) == Some(false);
-        let found = if skip {
-            None
-        } else {
-            search(ctx, &levels, spec)
-        };
-        let Some(per_view) = found else {
-            out.pixels.push(vec![None; ctx.views.len()]);
-            out.scales.push(vec![None; ctx.views.len()]);
+        if spec.metadata.get("point").and_then(Value::as_bool) == Some(false) {
+            continue;
+        }
+        let Some(per_view) = search(ctx, &levels, spec) else {
             continue;
         };
         let choice = if consistent {
@@ -261,21 +317,118 @@ pub fn point_all(
                 })
                 .collect()
         };
-        out.pixels.push(
-            choice
-                .iter()
-                .map(|c| {
-                    c.map(|c| PointedPixel {
-                        uv: c.uv,
-                        confidence: c.score.clamp(0.0, 1.0),
-                    })
+        searched[i] = Some((per_view, choice));
+    }
+    if consistent {
+        for (object, spec) in keypoints.iter().enumerate() {
+            let target = spec.metadata.get("goes_to").and_then(Value::as_u64);
+            let Some(target) = target.map(|t| t as usize).filter(|&t| t < keypoints.len()) else {
+                continue;
+            };
+            if let Some((o, t)) = choose_apart(ctx, &levels, keypoints, &searched, object, target) {
+                for (i, choice) in [(object, o), (target, t)] {
+                    if let Some(s) = searched[i].as_mut() {
+                        s.1 = choice;
+                    }
+                }
+            }
+        }
+    }
+    for (i, found) in searched.iter().enumerate() {
+        let Some((_, choice)) = found else { continue };
+        out.pixels[i] = choice
+            .iter()
+            .map(|c| {
+                c.map(|c| PointedPixel {
+                    uv: c.uv,
+                    confidence: c.score.clamp(0.0, 1.0),
                 })
-                .collect(),
-        );
-        out.scales
-            .push(choice.iter().map(|c| c.map(|c| c.scale)).collect());
+            })
+            .collect();
+        out.scales[i] = choice.iter().map(|c| c.map(|c| c.scale)).collect();
     }
     Ok(out)
+}
+
+/// How many cross-view choices of each keypoint [`choose_apart`] weighs against each other.
+const APART_CHOICES: usize = 12;
+/// Value lost per unit by which a thing's colour region's shape in a view (its
+/// [`ColourRegions::elongation`]) differs from its shape in the instruction image: what tells a
+/// standing cup from a flat plate of its colour when their appearances match about as well.
+const SHAPE_WEIGHT: f64 = 0.5;
+/// The most a shape misfit counts for: beyond it, shapes say nothing more.
+const SHAPE_MISFIT_CAP: f64 = 1.5;
+
+/// The choices for a placed object of a named colour and its destination, made together: they
+/// must be on different things (never one region of the object's colour in any view: the
+/// yellow plate is not the yellow cup), and where each is on a region of that colour in the
+/// instruction image, its region in every view should have that region's shape. Of the pairs
+/// of each one's best cross-view choices, the one with the largest summed value; `None` when
+/// there is no colour to go by or no pair is apart.
+fn choose_apart(
+    ctx: &Context<'_>,
+    levels: &Levels,
+    keypoints: &[KeypointSpec],
+    searched: &[Option<Searched>],
+    object: usize,
+    target: usize,
+) -> Option<(Choice, Choice)> {
+    let colour = colour_of(&keypoints[object])?;
+    let ((object_views, _), (target_views, _)) =
+        (searched[object].as_ref()?, searched[target].as_ref()?);
+    let (object_exemplar, target_exemplar) = (
+        exemplar_of(&keypoints[object])?,
+        exemplar_of(&keypoints[target])?,
+    );
+    let regions: Vec<Option<Arc<ColourRegions>>> = (0..ctx.views.len())
+        .map(|v| levels.regions(ctx, Source::View, v, &colour))
+        .collect();
+    // Each one's shape in the instruction image, when its exemplar is on a region of the colour.
+    let instruction_shape = |e: &Exemplar| {
+        let r = levels.regions(ctx, Source::Instruction, e.instruction, &colour)?;
+        r.elongation(r.region_near(e.uv, 0.6 * e.radius)?)
+    };
+    let shapes = [
+        instruction_shape(&object_exemplar),
+        instruction_shape(&target_exemplar),
+    ];
+    let on = |r: &ColourRegions, c: &Candidate, e: &Exemplar| {
+        r.region_near(c.uv, 0.6 * e.radius * c.scale)
+    };
+    // The pair's value adjustment, `None` when they share a region in some view.
+    let adjustment = |o: &Choice, t: &Choice| -> Option<f64> {
+        let mut value = 0.0;
+        for ((a, b), r) in o.iter().zip(t).zip(&regions) {
+            let (Some(a), Some(b), Some(r)) = (a, b, r) else {
+                continue;
+            };
+            let (x, y) = (on(r, a, &object_exemplar), on(r, b, &target_exemplar));
+            if x.is_some() && x == y {
+                return None;
+            }
+            for (region, expected) in [(x, shapes[0]), (y, shapes[1])] {
+                let Some(expected) = expected else { continue };
+                // Of the colour in the instruction image but not here: as unlike as can be.
+                let misfit = region
+                    .and_then(|l| r.elongation(l))
+                    .map_or(SHAPE_MISFIT_CAP, |seen| {
+                        (seen - expected).abs().min(SHAPE_MISFIT_CAP)
+                    });
+                value -= SHAPE_WEIGHT * misfit;
+            }
+        }
+        Some(value)
+    };
+    let workspace = ctx.input.scene.workspace.as_ref();
+    let sigma = ctx.input.options.pixel_sigma;
+    let rank = |views| matching::ranked(&ctx.cameras, views, workspace, sigma, APART_CHOICES);
+    let (objects, targets) = (rank(object_views), rank(target_views));
+    objects
+        .iter()
+        .flat_map(|o| targets.iter().map(move |t| (o, t)))
+        .filter_map(|(o, t)| Some((o.0 + t.0 + adjustment(&o.1, &t.1)?, o, t)))
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, o, t)| (o.1.clone(), t.1.clone()))
 }
 
 /// The pixels of keypoints that are the ends of a coloured mark (`mark_end` metadata), found
@@ -800,6 +953,23 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 "instruction {index}: found neither a circled object nor an arrow"
             ));
             continue;
+        }
+        // What is placed is never where it goes: the pointer keeps each placed object and its
+        // destination on different things (a cup is not its own plate).
+        if reading.verb == Verb::Place {
+            let first = roles.object.zip(roles.target);
+            for (object, target) in first.into_iter().chain(roles.more.iter().copied()) {
+                let is_target = keypoints[target]
+                    .metadata
+                    .get("role")
+                    .and_then(Value::as_str)
+                    == Some("target");
+                if object != target && is_target {
+                    keypoints[object]
+                        .metadata
+                        .insert("goes_to".into(), json!(target));
+                }
+            }
         }
         let notes = serde_json::to_value(&roles).unwrap_or(Value::Null);
         return Ok((ReasoningOut { keypoints, notes }, reading));

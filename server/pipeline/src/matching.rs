@@ -194,6 +194,12 @@ pub struct Query<'a> {
     /// Instruction image at full resolution and at the search level.
     pub exemplar: Option<(&'a Prepared, &'a Prepared, [f64; 2], f64)>,
     pub colour: Option<&'a str>,
+    /// The regions of that colour in the view (full resolution), when a colour is named.
+    pub regions: Option<&'a ColourRegions>,
+    /// Where the exemplar's centre lies from the centroid of the region of that colour it is
+    /// on in the instruction image (instruction pixels), when it is on one: a candidate on a
+    /// region is then placed by that region, not by the appearance peak.
+    pub anchor: Option<[f64; 2]>,
 }
 
 /// Finds the best `CANDIDATES` locations of a query in a view, coarse to fine.
@@ -272,6 +278,19 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
                 }
             }
         }
+        // With a colour named, a place showing none of it is not the thing, however well its
+        // surroundings (the table's texture, most of a small object's exemplar) match.
+        if let Some(regions) = query.regions {
+            let shows = |&(_, x, y, scale): &(f64, usize, usize, f64)| {
+                let uv = view_coarse.to_original([x as f64, y as f64]);
+                regions.any_within(uv, (radius * scale * 0.6).max(k))
+            };
+            let (with, without): (Vec<_>, Vec<_>) = scored.into_iter().partition(shows);
+            scored = with;
+            if scored.is_empty() {
+                scored = without;
+            }
+        }
     } else if let Some(range) = colour {
         // Colour alone: windows by the fraction of pixels of that colour.
         let half = (view_coarse.w.min(view_coarse.h) / 40).max(2);
@@ -301,7 +320,8 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
             kept.push(s);
         }
     }
-    kept.into_iter()
+    let mut found: Vec<Candidate> = kept
+        .into_iter()
         .map(|(s, x, y, scale)| {
             let coarse_uv = view_coarse.to_original([x as f64, y as f64]);
             let (uv, mut score) = match query.exemplar {
@@ -323,7 +343,61 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
             }
             Candidate { uv, score, scale }
         })
-        .collect()
+        .collect();
+    if let (Some(regions), Some(range), Some((ins_full, _, uv0, radius))) =
+        (query.regions, &colour, query.exemplar)
+    {
+        // A region of the colour that no appearance peak fell on is a candidate too, at its
+        // centroid: the thing may be partly hidden (the arm in front of a cup), which spoils the
+        // correlation but not the colour. Specks far smaller than the exemplar are not things.
+        let min_pixels = ((0.05 * std::f64::consts::PI * radius * radius) as usize).max(20);
+        let reach = |c: &Candidate| radius * c.scale * 0.6;
+        let taken: Vec<u32> = found
+            .iter()
+            .filter_map(|c| regions.region_near(c.uv, reach(c)))
+            .collect();
+        for (label, _, centre) in regions.regions(min_pixels) {
+            if taken.contains(&label) {
+                continue;
+            }
+            let best = SCALES
+                .iter()
+                .filter_map(|&scale| {
+                    let at = view_full.from_original(centre);
+                    refine(ins_full, uv0, radius, scale, view_full, at, 1).map(|r| (r, scale))
+                })
+                .max_by(|a, b| a.0.1.total_cmp(&b.0.1));
+            if let Some(((uv, ncc), scale)) = best {
+                let score = ncc + 0.3 * colour_fraction(view_full, uv, radius * scale * 0.6, range);
+                found.push(Candidate { uv, score, scale });
+            }
+        }
+        // The exemplar holds more than the thing (the table around a small cup, the fingers
+        // over it), and the correlation peak drifts towards whatever of that matches best; the
+        // thing's own colour region does not drift.
+        if let Some(offset) = query.anchor {
+            for c in &mut found {
+                if let Some(centre) = regions
+                    .region_near(c.uv, reach(c))
+                    .and_then(|l| regions.centre(l))
+                {
+                    c.uv = [
+                        centre[0] + c.scale * offset[0],
+                        centre[1] + c.scale * offset[1],
+                    ];
+                }
+            }
+            found.sort_by(|a, b| b.score.total_cmp(&a.score));
+            let mut kept: Vec<Candidate> = Vec::with_capacity(found.len());
+            for c in found {
+                if kept.iter().all(|k| k.uv != c.uv) {
+                    kept.push(c);
+                }
+            }
+            found = kept;
+        }
+    }
+    found
 }
 
 /// Full-resolution search around a coarse hit.
@@ -565,26 +639,200 @@ pub fn colour_counts(img: &Prepared, ranges: &[ColourRange]) -> Vec<usize> {
     counts
 }
 
+/// The connected regions (8-connected) of one colour in a full-resolution image: what tells
+/// apart two things of one colour (a cup and the plate it goes on), and finds a thing of the
+/// named colour that a poor appearance match missed (a cup half hidden by the arm). An integral
+/// table of the colour's pixels answers "any of it near here" in O(1).
+pub struct ColourRegions {
+    w: usize,
+    h: usize,
+    /// Region number per pixel, 0 where the pixel is not of the colour.
+    labels: Vec<u32>,
+    /// Per region (number − 1): pixel count, centroid, and variances along x and y.
+    regions: Vec<(usize, [f64; 2], [f64; 2])>,
+    counts: Vec<u32>,
+}
+
+impl ColourRegions {
+    /// `img` must be at full resolution (factor 1): its coordinates are the view's pixels.
+    pub fn new(img: &Prepared, range: &ColourRange) -> Self {
+        let (w, h) = (img.w, img.h);
+        let mut counts = vec![0u32; (w + 1) * (h + 1)];
+        let mut labels = vec![0u32; w * h];
+        const UNSEEN: u32 = u32::MAX;
+        for y in 0..h {
+            let mut row = 0u32;
+            for x in 0..w {
+                let i = (y * w + x) * 3;
+                let hit = matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]);
+                if hit {
+                    labels[y * w + x] = UNSEEN;
+                }
+                row += u32::from(hit);
+                counts[(y + 1) * (w + 1) + x + 1] = counts[y * (w + 1) + x + 1] + row;
+            }
+        }
+        let mut regions = Vec::new();
+        let mut stack = Vec::new();
+        for start in 0..w * h {
+            if labels[start] != UNSEEN {
+                continue;
+            }
+            let label = regions.len() as u32 + 1;
+            labels[start] = label;
+            stack.push(start);
+            let (mut n, mut sx, mut sy, mut sxx, mut syy) = (0usize, 0.0, 0.0, 0.0, 0.0);
+            while let Some(i) = stack.pop() {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                n += 1;
+                sx += x;
+                sy += y;
+                sxx += x * x;
+                syy += y * y;
+                let (x, y) = (i % w, i / w);
+                for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                    for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                        let j = yy * w + xx;
+                        if labels[j] == UNSEEN {
+                            labels[j] = label;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            let (mx, my) = (sx / n as f64, sy / n as f64);
+            // A pixel is a unit square: its own variance (1/12) keeps a one-pixel-thin region's
+            // finite.
+            let var = |s2: f64, m: f64| (s2 / n as f64 - m * m).max(0.0) + 1.0 / 12.0;
+            regions.push((n, [mx, my], [var(sxx, mx), var(syy, my)]));
+        }
+        ColourRegions {
+            w,
+            h,
+            labels,
+            regions,
+            counts,
+        }
+    }
+
+    /// Whether any pixel of the square of half-side `reach` around `uv` has the colour.
+    pub fn any_within(&self, uv: [f64; 2], reach: f64) -> bool {
+        let (lo, hi) = self.window(uv, reach);
+        let w1 = self.w + 1;
+        let c = &self.counts;
+        c[hi[1] * w1 + hi[0]] + c[lo[1] * w1 + lo[0]]
+            > c[lo[1] * w1 + hi[0]] + c[hi[1] * w1 + lo[0]]
+    }
+
+    /// The region at `uv`, or else the nearest one within `reach` pixels (a point on a rim).
+    pub fn region_near(&self, uv: [f64; 2], reach: f64) -> Option<u32> {
+        let (lo, hi) = self.window(uv, reach);
+        let mut best: Option<(f64, u32)> = None;
+        for y in lo[1]..hi[1] {
+            for x in lo[0]..hi[0] {
+                let label = self.labels[y * self.w + x];
+                if label == 0 {
+                    continue;
+                }
+                let d = (x as f64 - uv[0]).powi(2) + (y as f64 - uv[1]).powi(2);
+                if d <= reach * reach && best.is_none_or(|b| d < b.0) {
+                    best = Some((d, label));
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+
+    /// The region at `uv` itself.
+    pub fn region_at(&self, uv: [f64; 2]) -> Option<u32> {
+        let (x, y) = (uv[0].round(), uv[1].round());
+        if x < 0.0 || y < 0.0 || x >= self.w as f64 || y >= self.h as f64 {
+            return None;
+        }
+        Some(self.labels[y as usize * self.w + x as usize]).filter(|&l| l != 0)
+    }
+
+    /// A region's centroid.
+    pub fn centre(&self, label: u32) -> Option<[f64; 2]> {
+        let i = label.checked_sub(1)?;
+        self.regions.get(i as usize).map(|r| r.1)
+    }
+
+    /// A region's shape as the log of its spread across over its spread down the image
+    /// (0 for a disc seen straight on; a plate seen from the side is wide, above 0; a standing
+    /// cup tall, below 0). Upright cameras keep the sign from any viewpoint.
+    pub fn elongation(&self, label: u32) -> Option<f64> {
+        let i = label.checked_sub(1)?;
+        let r = self.regions.get(i as usize)?;
+        Some(0.5 * (r.2[0] / r.2[1]).ln())
+    }
+
+    /// How many pixels a region (a number from [`ColourRegions::region_near`]) holds.
+    pub fn size(&self, label: u32) -> usize {
+        label
+            .checked_sub(1)
+            .and_then(|i| self.regions.get(i as usize))
+            .map_or(0, |r| r.0)
+    }
+
+    /// Every region of at least `min_pixels`: its number, pixel count and centroid.
+    pub fn regions(&self, min_pixels: usize) -> impl Iterator<Item = (u32, usize, [f64; 2])> + '_ {
+        self.regions
+            .iter()
+            .enumerate()
+            .filter(move |(_, r)| r.0 >= min_pixels)
+            .map(|(i, r)| (i as u32 + 1, r.0, r.1))
+    }
+
+    /// The clamped pixel window `[lo, hi)` of half-side `reach` around `uv`.
+    fn window(&self, uv: [f64; 2], reach: f64) -> ([usize; 2], [usize; 2]) {
+        let r = reach.max(0.0);
+        let lo = |c: f64, n: usize| ((c - r).round().max(0.0) as usize).min(n);
+        let hi = |c: f64, n: usize| (((c + r).round() + 1.0).max(0.0) as usize).min(n);
+        (
+            [lo(uv[0], self.w), lo(uv[1], self.h)],
+            [hi(uv[0], self.w), hi(uv[1], self.h)],
+        )
+    }
+}
+
 /// The choice per view, `None` where not visible.
 pub type Choice = Vec<Option<Candidate>>;
 
 /// Picks one candidate per view (or none) so that the chosen pixels triangulate consistently
 /// inside the workspace: the sum of matching scores, minus a penalty growing with the
 /// reprojection error of their triangulation, which is how far they are from one another's
-/// epipolar lines.
+/// epipolar lines. Without two views' candidates, each view's best above the threshold.
 pub fn choose(
     cameras: &[Camera],
     per_view: &[Vec<Candidate>],
     workspace: Option<&Workspace>,
     pixel_sigma: f64,
 ) -> Choice {
+    match ranked(cameras, per_view, workspace, pixel_sigma, 1)
+        .into_iter()
+        .next()
+    {
+        Some((_, choice)) => choice,
+        None => per_view
+            .iter()
+            .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
+            .collect(),
+    }
+}
+
+/// The `keep` best cross-view choices by the value [`choose`] maximises, best first; empty
+/// when there are not two views with candidates (or too many combinations to try).
+pub fn ranked(
+    cameras: &[Camera],
+    per_view: &[Vec<Candidate>],
+    workspace: Option<&Workspace>,
+    pixel_sigma: f64,
+    keep: usize,
+) -> Vec<(f64, Choice)> {
     let m = per_view.len();
-    let best_single: Choice = per_view
-        .iter()
-        .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
-        .collect();
-    if m < 2 || cameras.len() != m {
-        return best_single;
+    if m < 2 || cameras.len() != m || keep == 0 {
+        return Vec::new();
     }
     let options = LiftOptions::default();
     let mut lifter = Lifter::new();
@@ -601,9 +849,9 @@ pub fn choose(
         .collect();
     let total: usize = lists.iter().map(|l| l.len().max(1)).product();
     if total > 5000 || lists.iter().filter(|l| !l.is_empty()).count() < 2 {
-        return best_single;
+        return Vec::new();
     }
-    let mut best: Option<(f64, Choice)> = None;
+    let mut best: Vec<(f64, Choice)> = Vec::with_capacity(keep + 1);
     let mut idx = vec![0usize; m];
     loop {
         let choice: Choice = (0..m).map(|v| lists[v].get(idx[v]).copied()).collect();
@@ -629,14 +877,17 @@ pub fn choose(
             }
             Err(_) => score_sum - 2.0,
         };
-        if best.as_ref().is_none_or(|b| value > b.0) {
-            best = Some((value, choice));
+        // Insert keeping the list sorted, best first; ties keep the earlier combination.
+        if best.len() < keep || best.last().is_some_and(|b| value > b.0) {
+            let at = best.partition_point(|b| b.0 >= value);
+            best.insert(at, (value, choice));
+            best.truncate(keep);
         }
         // Next combination.
         let mut v = 0;
         loop {
             if v == m {
-                return best.map(|b| b.1).unwrap_or(best_single);
+                return best;
             }
             idx[v] += 1;
             if idx[v] < lists[v].len().max(1) {
