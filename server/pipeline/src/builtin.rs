@@ -4,10 +4,11 @@
 //!   under the sketch) with multi-scale NCC, plus the colour named in the label, then picks one
 //!   candidate per view that triangulates consistently (epipolar agreement, inside the workspace).
 //!   A named colour also narrows the search to the connected regions of that colour: a region
-//!   no appearance peak fell on (a cup half hidden by the arm) is a candidate too, and an object
-//!   is placed by its region rather than by the peak. A placed object and its destination are
-//!   chosen together, on different regions whose shapes match the instruction image's (the
-//!   standing yellow cup, not the flat yellow plate it goes on).
+//!   no appearance peak fell on (a cup half hidden by the arm) is a candidate too, a region
+//!   shaped like the exemplar's own scores higher (a handle, not the gripper's black fingers),
+//!   and an object is placed by its region rather than by the peak. A placed object and its
+//!   destination are chosen together, never on one region (the standing yellow cup is not the
+//!   flat yellow plate it goes on).
 //! - [`BuiltinReasoner`] reads the sketch geometry and vocabulary ([`crate::sketch`]), names the
 //!   keypoints, builds the motion in 3D around the lifted keypoints (approach, contact, carry,
 //!   release) keeping the sketch's shape, and draws it into every view by projection, so the
@@ -55,6 +56,9 @@ const PRESS_DEPTH: f64 = 0.11;
 /// decide between the two (sliding a grasped block is exact; pushing from behind is not).
 const GRASP_MIN_HEIGHT: f64 = 0.015;
 const GRASP_MAX_HEIGHT: f64 = 0.12;
+/// How far a close pushes past the arrow's end, metres (a closed drawer stops the hand, as a
+/// pressed surface does).
+const CLOSE_OVERTRAVEL: f64 = 0.03;
 
 /// Search level for an exemplar of this radius: about 5 px at the coarse level (coarser loses
 /// the weaker cross-view matches on the fixtures), refined at full resolution afterwards.
@@ -195,6 +199,13 @@ fn search(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec) -> Option<Vec
             }),
         _ => None,
     };
+    // The shape of the thing's colour region in the instruction image, next to the sketch.
+    let shape = match (&exemplar, &colour) {
+        (Some(e), Some(c)) => levels
+            .regions(ctx, Source::Instruction, e.instruction, c)
+            .and_then(|r| r.shape(r.region_near(e.uv, 0.6 * e.radius)?)),
+        _ => None,
+    };
     let base = exemplar.as_ref().map(|e| e.radius).unwrap_or(10.0);
     let radii: Vec<f64> = if is_target && exemplar.is_some() {
         vec![base, 2.0 * base]
@@ -231,6 +242,7 @@ fn search(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec) -> Option<Vec
                             colour: colour.as_deref(),
                             regions: regions.as_deref(),
                             anchor,
+                            shape,
                         };
                         matching::candidates(&query, &full, &coarse)
                     })
@@ -336,12 +348,20 @@ pub fn point_all(
     }
     for (i, found) in searched.iter().enumerate() {
         let Some((_, choice)) = found else { continue };
+        // A score's best is 1, or more when a colour is named (its weight and the region's
+        // shape): confidences on one scale, so the view that matched best stays the best (the
+        // reasoner draws free space through it) instead of tying at 1.
+        let best = if colour_of(&keypoints[i]).is_some() {
+            1.0 + matching::COLOUR_WEIGHT + matching::SHAPE_WEIGHT
+        } else {
+            1.0
+        };
         out.pixels[i] = choice
             .iter()
             .map(|c| {
                 c.map(|c| PointedPixel {
                     uv: c.uv,
-                    confidence: c.score.clamp(0.0, 1.0),
+                    confidence: (c.score / best).clamp(0.0, 1.0),
                 })
             })
             .collect();
@@ -352,19 +372,11 @@ pub fn point_all(
 
 /// How many cross-view choices of each keypoint [`choose_apart`] weighs against each other.
 const APART_CHOICES: usize = 12;
-/// Value lost per unit by which a thing's colour region's shape in a view (its
-/// [`ColourRegions::elongation`]) differs from its shape in the instruction image: what tells a
-/// standing cup from a flat plate of its colour when their appearances match about as well.
-const SHAPE_WEIGHT: f64 = 0.5;
-/// The most a shape misfit counts for: beyond it, shapes say nothing more.
-const SHAPE_MISFIT_CAP: f64 = 1.5;
-
-/// The choices for a placed object of a named colour and its destination, made together: they
-/// must be on different things (never one region of the object's colour in any view: the
-/// yellow plate is not the yellow cup), and where each is on a region of that colour in the
-/// instruction image, its region in every view should have that region's shape. Of the pairs
-/// of each one's best cross-view choices, the one with the largest summed value; `None` when
-/// there is no colour to go by or no pair is apart.
+/// The choices for a placed object of a named colour and its destination, made together when
+/// their own choices share a region of the object's colour in some view (the pointer took the
+/// yellow plate for the yellow cup, or the cup for the plate): of the pairs of each one's best
+/// cross-view choices that are on different regions in every view, the one with the largest
+/// summed value. `None` when there is no colour to go by, they are already apart, or no pair is.
 fn choose_apart(
     ctx: &Context<'_>,
     levels: &Levels,
@@ -374,7 +386,7 @@ fn choose_apart(
     target: usize,
 ) -> Option<(Choice, Choice)> {
     let colour = colour_of(&keypoints[object])?;
-    let ((object_views, _), (target_views, _)) =
+    let ((object_views, object_choice), (target_views, target_choice)) =
         (searched[object].as_ref()?, searched[target].as_ref()?);
     let (object_exemplar, target_exemplar) = (
         exemplar_of(&keypoints[object])?,
@@ -383,42 +395,24 @@ fn choose_apart(
     let regions: Vec<Option<Arc<ColourRegions>>> = (0..ctx.views.len())
         .map(|v| levels.regions(ctx, Source::View, v, &colour))
         .collect();
-    // Each one's shape in the instruction image, when its exemplar is on a region of the colour.
-    let instruction_shape = |e: &Exemplar| {
-        let r = levels.regions(ctx, Source::Instruction, e.instruction, &colour)?;
-        r.elongation(r.region_near(e.uv, 0.6 * e.radius)?)
-    };
-    let shapes = [
-        instruction_shape(&object_exemplar),
-        instruction_shape(&target_exemplar),
-    ];
     let on = |r: &ColourRegions, c: &Candidate, e: &Exemplar| {
         r.region_near(c.uv, 0.6 * e.radius * c.scale)
     };
-    // The pair's value adjustment, `None` when they share a region in some view.
-    let adjustment = |o: &Choice, t: &Choice| -> Option<f64> {
-        let mut value = 0.0;
-        for ((a, b), r) in o.iter().zip(t).zip(&regions) {
-            let (Some(a), Some(b), Some(r)) = (a, b, r) else {
-                continue;
-            };
-            let (x, y) = (on(r, a, &object_exemplar), on(r, b, &target_exemplar));
-            if x.is_some() && x == y {
-                return None;
-            }
-            for (region, expected) in [(x, shapes[0]), (y, shapes[1])] {
-                let Some(expected) = expected else { continue };
-                // Of the colour in the instruction image but not here: as unlike as can be.
-                let misfit = region
-                    .and_then(|l| r.elongation(l))
-                    .map_or(SHAPE_MISFIT_CAP, |seen| {
-                        (seen - expected).abs().min(SHAPE_MISFIT_CAP)
-                    });
-                value -= SHAPE_WEIGHT * misfit;
-            }
-        }
-        Some(value)
+    let apart = |o: &Choice, t: &Choice| {
+        o.iter()
+            .zip(t)
+            .zip(&regions)
+            .all(|((a, b), r)| match (a, b, r) {
+                (Some(a), Some(b), Some(r)) => {
+                    let x = on(r, a, &object_exemplar);
+                    x.is_none() || x != on(r, b, &target_exemplar)
+                }
+                _ => true,
+            })
     };
+    if apart(object_choice, target_choice) {
+        return None;
+    }
     let workspace = ctx.input.scene.workspace.as_ref();
     let sigma = ctx.input.options.pixel_sigma;
     let rank = |views| matching::ranked(&ctx.cameras, views, workspace, sigma, APART_CHOICES);
@@ -426,9 +420,9 @@ fn choose_apart(
     objects
         .iter()
         .flat_map(|o| targets.iter().map(move |t| (o, t)))
-        .filter_map(|(o, t)| Some((o.0 + t.0 + adjustment(&o.1, &t.1)?, o, t)))
-        .max_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, o, t)| (o.1.clone(), t.1.clone()))
+        .filter(|(o, t)| apart(&o.1, &t.1))
+        .max_by(|a, b| (a.0.0 + a.1.0).total_cmp(&(b.0.0 + b.1.0)))
+        .map(|(o, t)| (o.1.clone(), t.1.clone()))
 }
 
 /// The pixels of keypoints that are the ends of a coloured mark (`mark_end` metadata), found
@@ -592,9 +586,10 @@ fn spec(
     KeypointSpec { label, metadata }
 }
 
-/// Colours an object can be told apart by; white, black and gray are backgrounds and tables.
-const OBJECT_COLOURS: [&str; 9] = [
-    "red", "green", "blue", "yellow", "orange", "purple", "pink", "brown", "cyan",
+/// Colours an object can be told apart by. White and gray are backgrounds, tables and walls;
+/// black is a thing's colour too (a drawer's handle) where it covers little of the image.
+const OBJECT_COLOURS: [&str; 10] = [
+    "red", "green", "blue", "yellow", "orange", "purple", "pink", "brown", "cyan", "black",
 ];
 
 /// An instruction image's colours, as the reasoner reads them: the image prepared once, and how
@@ -730,9 +725,10 @@ fn reason_builtin(ctx: &Context<'_>) -> Result<(ReasoningOut, Reading), Pipeline
                 .get_or_init(|| ctx.instructions.get(index).map(Palette::of))
                 .as_ref()
         };
-        // With no colour words at all, each further object of a multi-object place is named by
-        // the colour seen under its circle, and its target by the colour under its arrow's end.
-        let names_by_sight = reading.colours.is_empty() && reading.paths.len() > 1;
+        // With no colour words at all, a circled object is named by the colour seen under its
+        // circle, and a target by the colour under its arrow's end, as a person describing the
+        // sketch would ("the black handle", "the yellow plate").
+        let names_by_sight = reading.colours.is_empty();
         let seen = |uv: [f64; 2]| {
             names_by_sight
                 .then(palette)
@@ -1254,8 +1250,12 @@ fn draw_builtin(
         // A horizontal motion keeps its height: a "destination" found far above or below the
         // object is something else seen through the empty space at the arrow's end.
         // A place target is a surface or opening at any height (a bin, a hoop, a peg).
+        // Nothing the robot is asked to reach lies beside its workspace (the pointer allows a
+        // margin there for calibration error; a destination gets none). Heights are judged
+        // below: a destination on the table may lift to a hair under it.
         let plausible = |p: &[f64; 3]| {
-            vertical || roles.verb == Verb::Place || (p[2] - anchor[2]).abs() <= 0.05
+            let reachable = ws.is_none_or(|w| (0..2).all(|a| p[a] >= w.min[a] && p[a] <= w.max[a]));
+            reachable && (vertical || roles.verb == Verb::Place || (p[2] - anchor[2]).abs() <= 0.05)
         };
         let chosen = match (pointed.filter(plausible), transferred) {
             (Some(p), _) => Some((p, "pointed")),
@@ -1440,7 +1440,14 @@ fn draw_builtin(
                 // when the object (ahead of the gripper by about its extent) is at the target.
                 // A hand-drawn circle is looser than the object, hence the 0.7.
                 let behind = add(o, d.map(|v| -v * (region_m + 0.015)));
-                let end = add(t, d.map(|v| -v * 0.7 * region_m));
+                // Closing pushes on the circled part itself (a drawer's handle): it goes all
+                // the way to the arrow's end and a little past it, since how far this drawer
+                // is open is not what the sketch showed; what it closes stops it.
+                let end = if roles.verb == Verb::Close {
+                    add(t, d.map(|v| v * CLOSE_OVERTRAVEL))
+                } else {
+                    add(t, d.map(|v| -v * 0.7 * region_m))
+                };
                 sparse.push(s(up(behind, HOVER), 1.0));
                 sparse.push(s(behind, 1.0));
                 for r in 0..roles.repeat {

@@ -14,6 +14,9 @@ use crate::imaging::Rgb;
 pub const SCALES: [f64; 6] = [0.6, 0.75, 0.9, 1.05, 1.25, 1.5];
 /// Below this matching score a view is "not visible".
 pub const VISIBLE_THRESHOLD: f64 = 0.35;
+/// What a named colour adds to a candidate's score at most (all of its window of that colour),
+/// on top of the correlation's 1.
+pub const COLOUR_WEIGHT: f64 = 0.3;
 /// Candidates kept per view before the cross-view choice.
 const CANDIDATES: usize = 8;
 /// Grid scores at or below this are not refined (see `candidates`).
@@ -200,6 +203,9 @@ pub struct Query<'a> {
     /// on in the instruction image (instruction pixels), when it is on one: a candidate on a
     /// region is then placed by that region, not by the appearance peak.
     pub anchor: Option<[f64; 2]>,
+    /// The shape of the region of that colour the exemplar is on, when it is on one: each
+    /// candidate loses value by how unlike its own region is ([`shape_misfit`]).
+    pub shape: Option<RegionShape>,
 }
 
 /// Finds the best `CANDIDATES` locations of a query in a view, coarse to fine.
@@ -339,7 +345,7 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
             };
             if let (Some(range), Some(_)) = (&colour, query.exemplar) {
                 let r = query.exemplar.map(|e| e.3 * scale * 0.6).unwrap_or(6.0);
-                score += 0.3 * colour_fraction(view_full, uv, r, range);
+                score += COLOUR_WEIGHT * colour_fraction(view_full, uv, r, range);
             }
             Candidate { uv, score, scale }
         })
@@ -368,8 +374,20 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
                 })
                 .max_by(|a, b| a.0.1.total_cmp(&b.0.1));
             if let Some(((uv, ncc), scale)) = best {
-                let score = ncc + 0.3 * colour_fraction(view_full, uv, radius * scale * 0.6, range);
+                let score = ncc
+                    + COLOUR_WEIGHT * colour_fraction(view_full, uv, radius * scale * 0.6, range);
                 found.push(Candidate { uv, score, scale });
+            }
+        }
+        if let Some(expected) = query.shape {
+            for c in &mut found {
+                let misfit = regions
+                    .region_near(c.uv, reach(c))
+                    .and_then(|l| regions.shape(l))
+                    .map_or(SHAPE_MISFIT_CAP, |seen| {
+                        shape_misfit(seen, expected, c.scale)
+                    });
+                c.score += SHAPE_WEIGHT * (1.0 - misfit / SHAPE_MISFIT_CAP);
             }
         }
         // The exemplar holds more than the thing (the table around a small cup, the fingers
@@ -377,10 +395,8 @@ pub fn candidates(query: &Query, view_full: &Prepared, view_coarse: &Prepared) -
         // thing's own colour region does not drift.
         if let Some(offset) = query.anchor {
             for c in &mut found {
-                if let Some(centre) = regions
-                    .region_near(c.uv, reach(c))
-                    .and_then(|l| regions.centre(l))
-                {
+                let region = regions.region_near(c.uv, reach(c));
+                if let Some(centre) = region.and_then(|l| regions.centre(l)) {
                     c.uv = [
                         centre[0] + c.scale * offset[0],
                         centre[1] + c.scale * offset[1],
@@ -767,6 +783,14 @@ impl ColourRegions {
         Some(0.5 * (r.2[0] / r.2[1]).ln())
     }
 
+    /// A region's shape, for comparing it with the same thing's region in another image.
+    pub fn shape(&self, label: u32) -> Option<RegionShape> {
+        Some(RegionShape {
+            elongation: self.elongation(label)?,
+            pixels: self.size(label) as f64,
+        })
+    }
+
     /// How many pixels a region (a number from [`ColourRegions::region_near`]) holds.
     pub fn size(&self, label: u32) -> usize {
         label
@@ -794,6 +818,32 @@ impl ColourRegions {
             [hi(uv[0], self.w), hi(uv[1], self.h)],
         )
     }
+}
+
+/// What a colour region looks like: its [`ColourRegions::elongation`] and its size in pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegionShape {
+    pub elongation: f64,
+    pub pixels: f64,
+}
+
+/// What a candidate whose region has just the exemplar region's shape adds to its score; a
+/// misfit of [`SHAPE_MISFIT_CAP`] or more (or no region at all) adds nothing.
+pub const SHAPE_WEIGHT: f64 = 0.5;
+/// The most a shape misfit counts for: beyond it, shapes say nothing more.
+pub const SHAPE_MISFIT_CAP: f64 = 1.5;
+/// Size ratios within this factor of the expected one say nothing: the scale is known to a
+/// step of the search, and a thing may be partly hidden.
+const SIZE_SLACK: f64 = 2.0;
+
+/// How unlike a region seen at `scale` (view pixels per instruction pixel) is to the one the
+/// exemplar is on: the difference of elongations (a standing cup is tall, its plate wide, from
+/// any upright viewpoint) plus the log of the size ratio beyond [`SIZE_SLACK`] (a gripper's
+/// fingers are five times the handle's size at the handle's scale), at most the cap.
+pub fn shape_misfit(seen: RegionShape, expected: RegionShape, scale: f64) -> f64 {
+    let size = (seen.pixels / (expected.pixels * scale * scale)).ln().abs();
+    let misfit = (seen.elongation - expected.elongation).abs() + (size - SIZE_SLACK.ln()).max(0.0);
+    misfit.min(SHAPE_MISFIT_CAP)
 }
 
 /// The choice per view, `None` where not visible.

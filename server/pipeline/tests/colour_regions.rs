@@ -2,7 +2,9 @@
 //! whose counts, centroids and spreads are known exactly.
 
 use crossinstruct_pipeline::imaging::Rgb;
-use crossinstruct_pipeline::matching::{ColourRegions, Prepared, colour_range};
+use crossinstruct_pipeline::matching::{
+    ColourRegions, Prepared, RegionShape, SHAPE_MISFIT_CAP, colour_range, shape_misfit,
+};
 
 const YELLOW: [u8; 3] = [230, 200, 20];
 const WOOD: [u8; 3] = [170, 110, 60];
@@ -82,4 +84,37 @@ fn a_point_just_off_a_region_is_on_it_within_reach_and_not_beyond() {
     assert_eq!(regions.region_near([36.0, 50.0], 100.0), cup);
     assert_eq!(regions.region_near([-50.0, -50.0], 10.0), None);
     assert_eq!(regions.region_at([500.0, 10.0]), None);
+}
+
+#[test]
+fn a_shape_misfit_counts_elongation_and_size_beyond_a_factor_of_two() {
+    let handle = RegionShape {
+        elongation: 0.0,
+        pixels: 500.0,
+    };
+    // The same thing seen twice as large (scale 2 gives 4× the pixels): no misfit.
+    let near = RegionShape {
+        elongation: 0.0,
+        pixels: 2000.0,
+    };
+    assert!(shape_misfit(near, handle, 2.0).abs() < 1e-12);
+    // Within a factor of two of the expected size: still none (a scale step, a part hidden).
+    let half_hidden = RegionShape {
+        elongation: 0.0,
+        pixels: 260.0,
+    };
+    assert!(shape_misfit(half_hidden, handle, 1.0).abs() < 1e-12);
+    // Five times the size at the same scale: ln 5 − ln 2 beyond the slack.
+    let fingers = RegionShape {
+        elongation: -0.3,
+        pixels: 2500.0,
+    };
+    let expected = 0.3 + (5.0f64.ln() - 2.0f64.ln());
+    assert!((shape_misfit(fingers, handle, 1.0) - expected).abs() < 1e-12);
+    // However unlike, at most the cap.
+    let wall = RegionShape {
+        elongation: 3.0,
+        pixels: 50_000.0,
+    };
+    assert_eq!(shape_misfit(wall, handle, 1.0), SHAPE_MISFIT_CAP);
 }
