@@ -348,6 +348,103 @@ fn a_place_with_one_arrow_per_object_moves_every_object() {
     assert_eq!(moved.len(), 4, "each cup once: {moved:?}");
 }
 
+/// "close" with a loop around a drawer's black handle and an arrow into the cabinet, planned on
+/// two held-out scenes: seed 8 (the old pointer missed this handle and pushed beside the drawer)
+/// and seed 10, whose drawer is open further than the sketched one. The handle is found where
+/// it is, told from the gripper's black fingers by its region's shape. The hand comes from in
+/// front of the handle and pushes, at the drawer's height and within its width, far enough for
+/// the front to reach the cabinet: the 1.5 cm hand touches the front at most its radius ahead of
+/// it, and the eval allows 1 cm still open.
+#[test]
+fn closing_a_drawer_pushes_its_handle_until_the_front_is_shut() {
+    let instruction = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/tasks/close-drawer/instruction.json");
+    for seed in [8, 10] {
+        let scene =
+            crossinstruct_scenes::generate(crossinstruct_scenes::Task::CloseDrawer, seed, 2);
+        let dir = std::env::temp_dir().join(format!(
+            "crossinstruct-drawer-{seed}-{}",
+            std::process::id()
+        ));
+        std::fs::create_dir_all(&dir).expect("scene dir");
+        for (i, png) in scene.render_png().iter().enumerate() {
+            std::fs::write(dir.join(format!("view{i}.png")), png).expect("view");
+        }
+        let (body, truth) = crossinstruct_scenes::fixtures::scene_json(&scene, "drawer");
+        std::fs::write(dir.join("scene.json"), body.to_string()).expect("scene.json");
+        let out_path = dir.join("plan.json");
+        let out = run(
+            &[
+                "plan",
+                "--instruction",
+                instruction.to_str().expect("utf-8 path"),
+                "--scene",
+                dir.join("scene.json").to_str().expect("utf-8 path"),
+                "--out",
+                out_path.to_str().expect("utf-8 path"),
+            ],
+            "",
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let plan = read_json(out_path);
+        let _ = std::fs::remove_dir_all(&dir);
+
+        let point = |v: &Value| [0, 1, 2].map(|k| v[k].as_f64().expect("number"));
+        let handle = truth["points"]
+            .as_array()
+            .expect("points")
+            .iter()
+            .find(|p| p["name"] == "drawer")
+            .map(|p| point(&p["position"]))
+            .expect("the handle's truth point");
+        let drawer = &truth["objects"][0];
+        let centre = point(&drawer["position"]);
+        let half = [0, 1, 2].map(|k| drawer["shape"]["half"][k].as_f64().expect("half size"));
+        let closed_front = centre[1] - half[1];
+        let found = plan["keypoints"]
+            .as_array()
+            .expect("keypoints")
+            .iter()
+            .find(|k| k["metadata"]["role"] == "object")
+            .map(|k| point(&k["position"]))
+            .expect("the circled object was lifted");
+        let off = (0..3)
+            .map(|k| (found[k] - handle[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(
+            off < 0.01,
+            "seed {seed}: handle found {off} m from where it is: {found:?}"
+        );
+        let pushing: Vec<[f64; 3]> = plan["waypoints"]
+            .as_array()
+            .expect("waypoints")
+            .iter()
+            .map(|w| point(&w["mean"]))
+            .filter(|p| p[2] < 2.0 * half[2] && (p[0] - centre[0]).abs() < half[0])
+            .collect();
+        let first = pushing
+            .first()
+            .expect("the hand comes down in front of the drawer");
+        assert!(
+            first[1] < handle[1],
+            "seed {seed}: the push starts at {first:?}"
+        );
+        let furthest = pushing
+            .iter()
+            .map(|p| p[1])
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            furthest >= closed_front - 0.015 - 0.01,
+            "seed {seed}: the hand stops at y = {furthest}; the front closes at {closed_front}"
+        );
+    }
+}
+
 /// "3×" over an arrow drawn along a red line, with no circle: the plan finds the line's ends by
 /// its colour in both views and saws along it, three times, on the table.
 #[test]
