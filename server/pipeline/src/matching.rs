@@ -32,6 +32,9 @@ pub struct Prepared {
     sq: Vec<f64>,
     /// Integer factor from the original image.
     pub factor: usize,
+    /// Hue, saturation and value per pixel, computed on first use (every colour's regions read
+    /// them).
+    hsv: std::sync::OnceLock<Vec<(f64, f64, f64)>>,
 }
 
 impl Prepared {
@@ -76,7 +79,18 @@ impl Prepared {
             sum,
             sq,
             factor,
+            hsv: std::sync::OnceLock::new(),
         }
+    }
+
+    /// Hue (degrees), saturation and value of every pixel, row by row.
+    fn hsv(&self) -> &[(f64, f64, f64)] {
+        self.hsv.get_or_init(|| {
+            self.data
+                .chunks_exact(3)
+                .map(|p| hsv(p[0], p[1], p[2]))
+                .collect()
+        })
     }
 
     fn window(&self, table: &[f64], x: usize, y: usize, s: usize) -> f64 {
@@ -537,10 +551,10 @@ fn in_range(range: &ColourRange, (h, s, v): (f64, f64, f64)) -> bool {
 /// when too few pixels have the colour or they do not form an elongated mark.
 pub fn mark_ends(img: &Prepared, range: &ColourRange) -> Option<[[f64; 2]; 2]> {
     let mut pts: Vec<[f64; 2]> = Vec::new();
+    let hsv = img.hsv();
     for y in 0..img.h {
         for x in 0..img.w {
-            let i = (y * img.w + x) * 3;
-            if matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]) {
+            if in_range(range, hsv[y * img.w + x]) {
                 pts.push(img.to_original([x as f64, y as f64]));
             }
         }
@@ -582,10 +596,10 @@ pub fn mark_ends(img: &Prepared, range: &ColourRange) -> Option<[[f64; 2]; 2]> {
 /// `None` when too few pixels have the colour or they spread over much of the image.
 pub fn colour_blob_centre(img: &Prepared, range: &ColourRange) -> Option<[f64; 2]> {
     let (mut n, mut sx, mut sy, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let hsv = img.hsv();
     for y in 0..img.h {
         for x in 0..img.w {
-            let i = (y * img.w + x) * 3;
-            if matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]) {
+            if in_range(range, hsv[y * img.w + x]) {
                 let p = img.to_original([x as f64, y as f64]);
                 n += 1.0;
                 sx += p[0];
@@ -646,8 +660,7 @@ pub fn colour_pixels(
 /// How many pixels of the whole image have each colour, in one pass.
 pub fn colour_counts(img: &Prepared, ranges: &[ColourRange]) -> Vec<usize> {
     let mut counts = vec![0; ranges.len()];
-    for p in img.data.chunks_exact(3) {
-        let hsv = hsv(p[0], p[1], p[2]);
+    for &hsv in img.hsv() {
         for (count, range) in counts.iter_mut().zip(ranges) {
             *count += usize::from(in_range(range, hsv));
         }
@@ -676,11 +689,11 @@ impl ColourRegions {
         let mut counts = vec![0u32; (w + 1) * (h + 1)];
         let mut labels = vec![0u32; w * h];
         const UNSEEN: u32 = u32::MAX;
+        let hsv = img.hsv();
         for y in 0..h {
             let mut row = 0u32;
             for x in 0..w {
-                let i = (y * w + x) * 3;
-                let hit = matches_colour(range, [img.data[i], img.data[i + 1], img.data[i + 2]]);
+                let hit = in_range(range, hsv[y * w + x]);
                 if hit {
                     labels[y * w + x] = UNSEEN;
                 }
