@@ -125,28 +125,13 @@ enum Source {
 
 impl Levels {
     fn get(&self, ctx: &Context<'_>, source: Source, index: usize, factor: usize) -> Arc<Prepared> {
-        let key = (source, index, factor);
-        let cached = self
-            .prepared
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(&key)
-            .cloned();
-        if let Some(p) = cached {
-            return p;
-        }
-        // Prepared outside the lock, so the per-view threads do not queue behind each other.
-        let image = match source {
-            Source::View => &ctx.views[index],
-            Source::Instruction => &ctx.instructions[index],
-        };
-        let p = Arc::new(Prepared::new(image, factor));
-        self.prepared
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .entry(key)
-            .or_insert(p)
-            .clone()
+        cached(&self.prepared, (source, index, factor), || {
+            let image = match source {
+                Source::View => &ctx.views[index],
+                Source::Instruction => &ctx.instructions[index],
+            };
+            Arc::new(Prepared::new(image, factor))
+        })
     }
 
     /// The regions of a named colour in an image, found once per pointing round; `None` for a
@@ -158,25 +143,30 @@ impl Levels {
         index: usize,
         colour: &str,
     ) -> Option<Arc<ColourRegions>> {
-        let key = (source, index, colour.to_string());
-        let cached = self
-            .regions
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .get(&key)
-            .cloned();
-        if let Some(r) = cached {
-            return r;
-        }
-        let found = matching::colour_range(colour)
-            .map(|range| Arc::new(ColourRegions::new(&self.get(ctx, source, index, 1), &range)));
-        self.regions
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .entry(key)
-            .or_insert(found)
-            .clone()
+        cached(&self.regions, (source, index, colour.to_string()), || {
+            let range = matching::colour_range(colour)?;
+            Some(Arc::new(ColourRegions::new(
+                &self.get(ctx, source, index, 1),
+                &range,
+            )))
+        })
     }
+}
+
+/// The value stored under `key`, made on a miss outside the lock, so the per-view threads do
+/// not queue behind each other's work (if two make it at once, the first stored is kept).
+fn cached<K: Eq + std::hash::Hash, V: Clone>(
+    map: &std::sync::Mutex<HashMap<K, V>>,
+    key: K,
+    make: impl FnOnce() -> V,
+) -> V {
+    let lock = || map.lock().unwrap_or_else(|p| p.into_inner());
+    let hit = lock().get(&key).cloned();
+    if let Some(v) = hit {
+        return v;
+    }
+    let made = make();
+    lock().entry(key).or_insert(made).clone()
 }
 
 /// Per-view candidates of one keypoint. Targets (what an arrow ends on) are searched with two

@@ -217,8 +217,9 @@ pub struct Query<'a> {
     /// on in the instruction image (instruction pixels), when it is on one: a candidate on a
     /// region is then placed by that region, not by the appearance peak.
     pub anchor: Option<[f64; 2]>,
-    /// The shape of the region of that colour the exemplar is on, when it is on one: each
-    /// candidate loses value by how unlike its own region is ([`shape_misfit`]).
+    /// The shape of the region of that colour the exemplar is on, when it is on one: a
+    /// candidate gains up to [`SHAPE_WEIGHT`] by how like it its own region is
+    /// ([`shape_misfit`]).
     pub shape: Option<RegionShape>,
 }
 
