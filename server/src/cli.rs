@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use crossinstruct_core::lift_request::LiftRequest;
 
+use std::num::NonZeroUsize;
 use std::path::PathBuf;
 
 use crossinstruct_core::plan::Mode;
@@ -171,6 +172,9 @@ pub struct EvalArgs {
     /// Also write every result as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Plans run at once (default: one per CPU core). Results do not depend on it.
+    #[arg(long)]
+    pub jobs: Option<NonZeroUsize>,
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -333,23 +337,22 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         seeds,
         modes: args.mode.modes(),
         views: args.views,
+        workers: args
+            .jobs
+            .or_else(|| std::thread::available_parallelism().ok())
+            .unwrap_or(NonZeroUsize::MIN),
     };
     let total = eval_config.tasks.len() * eval_config.seeds.len() * eval_config.modes.len();
     let mut done = 0;
-    let report = runtime()?.block_on(crossinstruct_scenes::eval::run(
-        &eval_config,
-        &pipeline,
-        backends,
-        |row| {
-            done += 1;
-            eprint!(
-                "\r[{done}/{total}] {} seed {} {}        ",
-                row.task.name(),
-                row.seed,
-                if row.success { "ok" } else { "failed" }
-            );
-        },
-    ));
+    let report = crossinstruct_scenes::eval::run(&eval_config, &pipeline, backends, |row| {
+        done += 1;
+        eprint!(
+            "\r[{done}/{total}] {} seed {} {}        ",
+            row.task.name(),
+            row.seed,
+            if row.success { "ok" } else { "failed" }
+        );
+    })?;
     eprintln!();
     println!(
         "{}",

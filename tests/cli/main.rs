@@ -175,27 +175,33 @@ fn lift_names_the_bad_field_of_a_calibration() {
 fn a_short_eval_prints_table_one_and_writes_json() {
     let dir = std::env::temp_dir().join(format!("crossinstruct-eval-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let json_path = dir.join("eval.json");
-    let out = run(
-        &[
-            "eval",
-            "--tasks",
-            "push-button,lift-block",
-            "--seeds",
-            "2",
-            "--mode",
-            "both",
-            "--json",
-            json_path.to_str().expect("utf-8 path"),
-        ],
-        "",
-    );
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let table = String::from_utf8_lossy(&out.stdout);
+    let short_eval = |jobs: &str| {
+        let json_path = dir.join(format!("eval-{jobs}.json"));
+        let out = run(
+            &[
+                "eval",
+                "--tasks",
+                "push-button,lift-block",
+                "--seeds",
+                "2",
+                "--mode",
+                "both",
+                "--jobs",
+                jobs,
+                "--json",
+                json_path.to_str().expect("utf-8 path"),
+            ],
+            "",
+        );
+        assert!(
+            out.status.success(),
+            "stderr: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let report: Value = read_json(json_path);
+        (String::from_utf8_lossy(&out.stdout).into_owned(), report)
+    };
+    let (table, report) = short_eval("2");
     assert!(
         table.contains("| task | crossinstruct success | vlm_only success"),
         "{table}"
@@ -204,7 +210,6 @@ fn a_short_eval_prints_table_one_and_writes_json() {
         table.contains("| push-button |") && table.contains("| lift-block |"),
         "{table}"
     );
-    let report: Value = read_json(json_path);
     let rows = report["rows"].as_array().expect("rows");
     // 2 tasks × 2 held-out seeds × 2 modes, none on the demo seed.
     assert_eq!(rows.len(), 8);
@@ -228,7 +233,28 @@ fn a_short_eval_prints_table_one_and_writes_json() {
                 .as_array()
                 .is_some_and(|k| k.iter().any(|k| k["nearest"] == "button"))
     }));
+    // Plans run side by side give the rows one worker gives, in the same order (timings aside).
+    let (_, alone) = short_eval("1");
+    let without_timing = |rows: &Value| -> Vec<Value> {
+        let mut rows = rows.as_array().expect("rows").clone();
+        for r in &mut rows {
+            r.as_object_mut().expect("row object").remove("plan_ms");
+        }
+        rows
+    };
+    assert_eq!(
+        without_timing(&report["rows"]),
+        without_timing(&alone["rows"])
+    );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn eval_refuses_zero_workers() {
+    let out = run(&["eval", "--jobs", "0"], "");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--jobs"), "{stderr}");
 }
 
 #[test]

@@ -3,7 +3,9 @@
 //! the same pipeline the server runs, and judges the plan with the task's kinematic check.
 
 use std::collections::BTreeMap;
+use std::num::NonZeroUsize;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crossinstruct_core::plan::{Mode, Plan};
@@ -23,6 +25,8 @@ pub struct EvalConfig {
     pub seeds: Vec<u64>,
     pub modes: Vec<Mode>,
     pub views: usize,
+    /// Plans run at once, each on its own thread.
+    pub workers: NonZeroUsize,
 }
 
 /// One plan of one task on one seed.
@@ -140,68 +144,127 @@ fn mean_error_mm(keypoints: &[KeypointOutcome]) -> Option<f64> {
         .then(|| keypoints.iter().map(|k| k.error_mm).sum::<f64>() / keypoints.len() as f64)
 }
 
-/// Runs the evaluation; `on_row` sees each result as it comes (for progress output).
-pub async fn run(
+/// Runs the evaluation on `config.workers` threads; `on_row` sees each result as it comes (for
+/// progress output), on the calling thread. Each plan is independent of the others, so the rows
+/// are the same whatever the number of workers; the report lists them task by task, seed by seed,
+/// mode by mode.
+pub fn run(
     config: &EvalConfig,
     pipeline: &Pipeline,
     backends: String,
     mut on_row: impl FnMut(&EvalRow),
-) -> EvalReport {
+) -> Result<EvalReport, EvalError> {
     let start = Instant::now();
-    let mut rows = Vec::new();
-    for &task in &config.tasks {
-        let instruction = instruction_on(task, config.demo_seed);
-        for &seed in &config.seeds {
-            let scene = generate(task, seed, config.views);
-            let inputs: Vec<(Mode, JobInput)> = config
-                .modes
-                .iter()
-                .map(|&m| (m, job_input(&instruction, &scene, m)))
-                .collect();
-            for (mode, input) in inputs {
-                let t0 = Instant::now();
-                let result = pipeline.run(&input, &Quiet).await;
-                let plan_ms = t0.elapsed().as_secs_f64() * 1000.0;
-                let row = match result {
-                    Ok(plan) => {
-                        let outcome = check(&scene, &plan.waypoints);
-                        let keypoints = keypoint_outcomes(&scene, &plan);
-                        EvalRow {
-                            task,
-                            mode,
-                            seed,
-                            success: outcome.success,
-                            reason: outcome.reason,
-                            keypoint_error_mm: mean_error_mm(&keypoints),
-                            keypoints,
-                            plan_ms,
+    let instructions: Vec<crate::Instruction> = config
+        .tasks
+        .iter()
+        .map(|&task| instruction_on(task, config.demo_seed))
+        .collect();
+    // One unit of work is one scene, planned in every mode: it is rendered once.
+    let units: Vec<(usize, u64)> = (0..config.tasks.len())
+        .flat_map(|t| config.seeds.iter().map(move |&seed| (t, seed)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let workers = config.workers.get().min(units.len().max(1));
+    let mut by_unit: Vec<Option<Vec<EvalRow>>> = vec![None; units.len()];
+    std::thread::scope(|scope| -> Result<(), EvalError> {
+        let (sender, receiver) = std::sync::mpsc::channel::<(usize, EvalRow)>();
+        let mut handles = Vec::with_capacity(workers);
+        for _ in 0..workers {
+            let sender = sender.clone();
+            let (units, next, instructions) = (&units, &next, &instructions);
+            handles.push(scope.spawn(move || -> Result<(), EvalError> {
+                // Backends that call a service need a runtime with I/O and timers.
+                let runtime = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .map_err(EvalError::Runtime)?;
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(t, seed)) = units.get(i) else {
+                        return Ok(());
+                    };
+                    let task = config.tasks[t];
+                    let scene = generate(task, seed, config.views);
+                    for &mode in &config.modes {
+                        let input = job_input(&instructions[t], &scene, mode);
+                        let row = runtime
+                            .block_on(plan_and_check(pipeline, task, seed, &scene, mode, &input));
+                        if sender.send((i, row)).is_err() {
+                            return Ok(());
                         }
                     }
-                    Err(e) => EvalRow {
-                        task,
-                        mode,
-                        seed,
-                        success: false,
-                        reason: match e {
-                            PipelineError::Permanent(m) | PipelineError::Transient(m) => {
-                                format!("planner: {}", first_clause(&m))
-                            }
-                            PipelineError::Cancelled => "cancelled".into(),
-                        },
-                        keypoint_error_mm: None,
-                        keypoints: Vec::new(),
-                        plan_ms,
-                    },
-                };
-                on_row(&row);
-                rows.push(row);
-            }
+                }
+            }));
         }
-    }
-    EvalReport {
-        rows,
+        drop(sender);
+        for (i, row) in receiver {
+            on_row(&row);
+            by_unit[i].get_or_insert_with(Vec::new).push(row);
+        }
+        for handle in handles {
+            handle.join().map_err(|_| EvalError::WorkerPanicked)??;
+        }
+        Ok(())
+    })?;
+    Ok(EvalReport {
+        rows: by_unit.into_iter().flatten().flatten().collect(),
         backends,
         wall_seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Why an evaluation could not run at all (a failed plan is a row, not an error).
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("starting an async runtime for an eval worker: {0}")]
+    Runtime(std::io::Error),
+    #[error("an eval worker panicked")]
+    WorkerPanicked,
+}
+
+/// Plans one job and judges the plan: one row of the report.
+async fn plan_and_check(
+    pipeline: &Pipeline,
+    task: Task,
+    seed: u64,
+    scene: &Scene,
+    mode: Mode,
+    input: &JobInput,
+) -> EvalRow {
+    let t0 = Instant::now();
+    let result = pipeline.run(input, &Quiet).await;
+    let plan_ms = t0.elapsed().as_secs_f64() * 1000.0;
+    match result {
+        Ok(plan) => {
+            let outcome = check(scene, &plan.waypoints);
+            let keypoints = keypoint_outcomes(scene, &plan);
+            EvalRow {
+                task,
+                mode,
+                seed,
+                success: outcome.success,
+                reason: outcome.reason,
+                keypoint_error_mm: mean_error_mm(&keypoints),
+                keypoints,
+                plan_ms,
+            }
+        }
+        Err(e) => EvalRow {
+            task,
+            mode,
+            seed,
+            success: false,
+            reason: match e {
+                PipelineError::Permanent(m) | PipelineError::Transient(m) => {
+                    format!("planner: {}", first_clause(&m))
+                }
+                PipelineError::Cancelled => "cancelled".into(),
+            },
+            keypoint_error_mm: None,
+            keypoints: Vec::new(),
+            plan_ms,
+        },
     }
 }
 
