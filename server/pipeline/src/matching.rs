@@ -41,24 +41,33 @@ impl Prepared {
     pub fn new(img: &Rgb, factor: usize) -> Self {
         let factor = factor.max(1);
         let (w, h) = (img.width / factor, img.height / factor);
-        let mut data = vec![0f32; w * h * 3];
-        let n = (factor * factor) as f32;
-        for y in 0..h {
-            for x in 0..w {
-                let mut acc = [0f32; 3];
-                for yy in 0..factor {
-                    for xx in 0..factor {
-                        let p = img.get(x * factor + xx, y * factor + yy);
-                        for k in 0..3 {
-                            acc[k] += f32::from(p[k]);
+        // At full resolution a pixel is its own box: the same values without the box loops.
+        let data: Vec<f32> = if factor == 1 {
+            img.data[..w * h * 3]
+                .iter()
+                .map(|&v| f32::from(v) / 255.0)
+                .collect()
+        } else {
+            let n = (factor * factor) as f32;
+            let mut data = vec![0f32; w * h * 3];
+            for y in 0..h {
+                for x in 0..w {
+                    let mut acc = [0f32; 3];
+                    for yy in 0..factor {
+                        for xx in 0..factor {
+                            let p = img.get(x * factor + xx, y * factor + yy);
+                            for k in 0..3 {
+                                acc[k] += f32::from(p[k]);
+                            }
                         }
                     }
-                }
-                for k in 0..3 {
-                    data[(y * w + x) * 3 + k] = acc[k] / n / 255.0;
+                    for k in 0..3 {
+                        data[(y * w + x) * 3 + k] = acc[k] / n / 255.0;
+                    }
                 }
             }
-        }
+            data
+        };
         let (mut sum, mut sq) = (vec![0f64; (w + 1) * (h + 1)], vec![0f64; (w + 1) * (h + 1)]);
         for y in 0..h {
             let (mut rs, mut rq) = (0f64, 0f64);
@@ -160,6 +169,7 @@ fn template(src: &Prepared, centre: [f64; 2], half: usize, scale: f64) -> Option
 
 /// Dot product in eight independent lanes, so the compiler can vectorise it (a plain
 /// iterator sum of floats must keep its order and cannot).
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
@@ -173,8 +183,9 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
-/// NCC of the template with the window whose top-left is (x, y).
-fn ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
+/// Σ template × window over the window whose top-left is (x, y).
+#[inline(always)]
+fn window_dot(img: &Prepared, t: &Template, x: usize, y: usize) -> f32 {
     let side = 2 * t.half + 1;
     let mut total = 0f32;
     for j in 0..side {
@@ -185,6 +196,33 @@ fn ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
             &t.values[trow..trow + side * 3],
         );
     }
+    total
+}
+
+/// [`window_dot`] with the widest vector instructions this processor has: the eight lanes of
+/// [`dot`] are one AVX register where the processor has AVX (checked at run time; the build
+/// targets the baseline), two SSE2 registers otherwise. The same IEEE operations in the same
+/// order either way (Rust never fuses a multiply and an add on its own), so a match does not
+/// depend on the processor.
+fn window_dot_widest(img: &Prepared, t: &Template, x: usize, y: usize) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: `window_dot_avx` only requires AVX, which the processor was just found to have.
+        return unsafe { window_dot_avx(img, t, x, y) };
+    }
+    window_dot(img, t, x, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn window_dot_avx(img: &Prepared, t: &Template, x: usize, y: usize) -> f32 {
+    window_dot(img, t, x, y)
+}
+
+/// NCC of the template with the window whose top-left is (x, y).
+fn ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
+    let side = 2 * t.half + 1;
+    let total = window_dot_widest(img, t, x, y);
     let n = (side * side * 3) as f64;
     let s = img.window(&img.sum, x, y, side);
     let q = img.window(&img.sq, x, y, side);
@@ -522,7 +560,9 @@ fn hsv(r: f32, g: f32, b: f32) -> (f64, f64, f64) {
     let h = if d < 1e-9 {
         0.0
     } else if max == r {
-        60.0 * (((g - b) / d).rem_euclid(6.0))
+        // (g − b)/d is in [−1, 1]: rem_euclid(6) without the general remainder.
+        let x = (g - b) / d;
+        60.0 * if x < 0.0 { x + 6.0 } else { x }
     } else if max == g {
         60.0 * ((b - r) / d + 2.0)
     } else {
