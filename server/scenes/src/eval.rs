@@ -166,7 +166,7 @@ pub fn run(
         .collect();
     let next = AtomicUsize::new(0);
     let workers = config.workers.get().min(units.len().max(1));
-    let mut by_unit: Vec<Option<Vec<EvalRow>>> = vec![None; units.len()];
+    let mut by_unit: Vec<Vec<EvalRow>> = vec![Vec::new(); units.len()];
     std::thread::scope(|scope| -> Result<(), EvalError> {
         let (sender, receiver) = std::sync::mpsc::channel::<(usize, EvalRow)>();
         let mut handles = Vec::with_capacity(workers);
@@ -200,7 +200,7 @@ pub fn run(
         drop(sender);
         for (i, row) in receiver {
             on_row(&row);
-            by_unit[i].get_or_insert_with(Vec::new).push(row);
+            by_unit[i].push(row);
         }
         for handle in handles {
             handle.join().map_err(|_| EvalError::WorkerPanicked)??;
@@ -208,7 +208,7 @@ pub fn run(
         Ok(())
     })?;
     Ok(EvalReport {
-        rows: by_unit.into_iter().flatten().flatten().collect(),
+        rows: by_unit.into_iter().flatten().collect(),
         backends,
         wall_seconds: start.elapsed().as_secs_f64(),
     })
