@@ -344,15 +344,22 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     };
     let total = eval_config.tasks.len() * eval_config.seeds.len() * eval_config.modes.len();
     let mut done = 0;
-    let report = crossinstruct_scenes::eval::run(&eval_config, &pipeline, backends, |row| {
-        done += 1;
-        eprint!(
-            "\r[{done}/{total}] {} seed {} {}        ",
-            row.task.name(),
-            row.seed,
-            if row.success { "ok" } else { "failed" }
-        );
-    })?;
+    let runtime = runtime()?;
+    let report = crossinstruct_scenes::eval::run(
+        &eval_config,
+        &pipeline,
+        runtime.handle(),
+        backends,
+        |row| {
+            done += 1;
+            eprint!(
+                "\r[{done}/{total}] {} seed {} {}        ",
+                row.task.name(),
+                row.seed,
+                if row.success { "ok" } else { "failed" }
+            );
+        },
+    )?;
     eprintln!();
     println!(
         "{}",

@@ -148,9 +148,14 @@ fn mean_error_mm(keypoints: &[KeypointOutcome]) -> Option<f64> {
 /// progress output), on the calling thread. Each plan is independent of the others, so the rows
 /// are the same whatever the number of workers; the report lists them task by task, seed by seed,
 /// mode by mode.
+///
+/// Every worker drives its plans on the one multi-threaded `runtime`: a service backend's pooled
+/// connections are tasks of the runtime that opened them, and must keep running while another
+/// worker's plan uses them.
 pub fn run(
     config: &EvalConfig,
     pipeline: &Pipeline,
+    runtime: &tokio::runtime::Handle,
     backends: String,
     mut on_row: impl FnMut(&EvalRow),
 ) -> Result<EvalReport, EvalError> {
@@ -173,16 +178,11 @@ pub fn run(
         for _ in 0..workers {
             let sender = sender.clone();
             let (units, next, instructions) = (&units, &next, &instructions);
-            handles.push(scope.spawn(move || -> Result<(), EvalError> {
-                // Backends that call a service need a runtime with I/O and timers.
-                let runtime = tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                    .map_err(EvalError::Runtime)?;
+            handles.push(scope.spawn(move || {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&(t, seed)) = units.get(i) else {
-                        return Ok(());
+                        return;
                     };
                     let task = config.tasks[t];
                     let scene = generate(task, seed, config.views);
@@ -191,7 +191,7 @@ pub fn run(
                         let row = runtime
                             .block_on(plan_and_check(pipeline, task, seed, &scene, mode, &input));
                         if sender.send((i, row)).is_err() {
-                            return Ok(());
+                            return;
                         }
                     }
                 }
@@ -203,7 +203,7 @@ pub fn run(
             by_unit[i].push(row);
         }
         for handle in handles {
-            handle.join().map_err(|_| EvalError::WorkerPanicked)??;
+            handle.join().map_err(|_| EvalError::WorkerPanicked)?;
         }
         Ok(())
     })?;
@@ -217,8 +217,6 @@ pub fn run(
 /// Why an evaluation could not run at all (a failed plan is a row, not an error).
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
-    #[error("starting an async runtime for an eval worker: {0}")]
-    Runtime(std::io::Error),
     #[error("an eval worker panicked")]
     WorkerPanicked,
 }
