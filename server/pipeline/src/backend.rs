@@ -12,18 +12,101 @@ use serde::{Deserialize, Serialize};
 use crate::imaging::Rgb;
 use crate::{JobInput, PipelineError, ProgressSink};
 
+/// What a keypoint is for in the motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Something acted on (circled, grasped, pushed, pressed).
+    #[default]
+    Object,
+    /// Where something goes.
+    Target,
+    /// Where the motion starts (the hand, if it is there).
+    Start,
+    /// A point of the path in free space.
+    Via,
+}
+
+/// The patch of an instruction image a keypoint looks like.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Exemplar {
+    pub instruction: usize,
+    /// Centre, instruction pixels.
+    pub uv: [f64; 2],
+    pub radius_px: f64,
+    /// The loop drawn around it, when it was circled: only what is inside is the thing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outline: Option<Vec<[f64; 2]>>,
+}
+
+/// What the reasoner tells the pointer and the drawing stage about a keypoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct KeypointHints {
+    pub role: Role,
+    /// Which instruction it was named in.
+    pub instruction: usize,
+    /// Where it is in that instruction's image, when it is there.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub instruction_uv: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exemplar: Option<Exemplar>,
+    /// A colour name from the labels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub colour: Option<String>,
+    /// Whether the pointer should look for it (false for points in free space).
+    pub point: bool,
+    /// The path of the instruction it anchors (built-in reasoner), for messages.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path: Option<usize>,
+}
+
+impl Default for KeypointHints {
+    fn default() -> Self {
+        KeypointHints {
+            role: Role::Object,
+            instruction: 0,
+            instruction_uv: None,
+            exemplar: None,
+            colour: None,
+            point: true,
+            path: None,
+        }
+    }
+}
+
 /// A keypoint descriptor k_i from the reasoning stage.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct KeypointSpec {
     pub label: String,
     #[serde(default)]
+    pub hints: KeypointHints,
+    /// Anything else the reasoner said about it (external reasoners).
+    #[serde(default)]
     pub metadata: serde_json::Map<String, serde_json::Value>,
+}
+
+impl KeypointSpec {
+    /// The metadata a plan shows for this keypoint: the hints, then the reasoner's own notes.
+    pub fn plan_metadata(&self) -> serde_json::Map<String, serde_json::Value> {
+        let mut out = match serde_json::to_value(&self.hints) {
+            Ok(serde_json::Value::Object(m)) => m,
+            _ => serde_json::Map::new(),
+        };
+        for (k, v) in &self.metadata {
+            out.entry(k.clone()).or_insert_with(|| v.clone());
+        }
+        out
+    }
 }
 
 /// Result of `reasoning`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReasoningOut {
     pub keypoints: Vec<KeypointSpec>,
+    /// The built-in reasoner's reading of the sketch, which its drawing stage carries out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub program: Option<crate::reasoning::Program>,
     /// What the reasoner understood of the task, passed to its later stages.
     pub notes: serde_json::Value,
 }
@@ -35,6 +118,21 @@ pub struct PointingOut {
     /// Apparent size in each view relative to the instruction image (view px per instruction
     /// px), where the pointer knows it.
     pub scales: Vec<Vec<Option<f64>>>,
+    /// Where in the instruction image the thing it found is (instruction pixels), where the
+    /// pointer knows it: the built-in pointer centres an exemplar on the thing that moved next
+    /// to an anchor drawn beside it.
+    #[serde(default)]
+    pub exemplar_uv: Vec<Option<[f64; 2]>>,
+}
+
+/// How the hand moves along the drawn trajectory, when the drawing stage knows: what the
+/// orienting stage needs.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Motion {
+    /// Gripper per step (0 open, 1 closed).
+    pub gripper: Vec<f64>,
+    /// The horizontal direction of a push or slide (unit, world frame), when there is one.
+    pub push_direction: Option<[f64; 3]>,
 }
 
 /// Result of `drawing`.
@@ -45,6 +143,8 @@ pub struct DrawingOut {
     /// Pixels the drawing placed for keypoints the pointer did not (free-space targets):
     /// `Some(per-view)` replaces that keypoint's pixels.
     pub keypoint_pixels: Vec<Option<Vec<Option<PointedPixel>>>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<Motion>,
     pub notes: serde_json::Value,
 }
 
@@ -63,6 +163,8 @@ pub struct Context<'s> {
     pub instructions: Vec<Rgb>,
     pub sink: &'s dyn ProgressSink,
     pub transcript: Mutex<Vec<TranscriptEntry>>,
+    /// Which view took each instruction image, found on first use.
+    pub registration: std::sync::OnceLock<crate::registration::Registration>,
 }
 
 impl<'s> Context<'s> {
@@ -73,6 +175,12 @@ impl<'s> Context<'s> {
 }
 
 impl Context<'_> {
+    /// Which view, if any, took each instruction image ([`crate::registration`]).
+    pub fn registration(&self) -> &crate::registration::Registration {
+        self.registration
+            .get_or_init(|| crate::registration::Registration::of(&self.instructions, &self.views))
+    }
+
     pub fn check_cancelled(&self) -> Result<(), PipelineError> {
         if self.sink.is_cancelled() {
             Err(PipelineError::Cancelled)

@@ -1,31 +1,39 @@
-//! The planning pipeline (DESIGN §2): `reasoning → pointing → drawing → lifting → orienting`.
+//! The planning pipeline (DESIGN §2): `reasoning → pointing → drawing → lifting → orienting`,
+//! one module per stage ([`reasoning`], [`pointing`], [`drawing`], [`lifting`],
+//! [`orienting`]), each holding the stage's built-in backend; the network backends are
+//! [`openai`] (reasoner) and [`molmo`] (pointer).
 //!
 //! The server's job worker and the `crossinstruct plan` command both call [`Pipeline::run`]: the
 //! one place where jobs meet planning. Backends are chosen by [`PipelineConfig`] (environment
 //! variables, see [`config`]); the built-in pair is the default and needs no network.
 
 pub mod backend;
-pub mod builtin;
 pub mod config;
+pub mod drawing;
 pub mod files;
 pub mod http;
 pub mod imaging;
-pub mod matching;
+pub mod lifting;
 pub mod molmo;
 pub mod openai;
-pub mod sketch;
+pub mod orienting;
+pub mod pointing;
+pub mod reasoning;
+pub mod registration;
 
 pub use config::{PipelineConfig, PointerKind, ReasonerKind};
 pub use files::{PlanFilesError, load_job_input, plan_files, plan_files_with};
 
 use std::sync::Arc;
 
-use backend::{Context, DrawInput, OrientInput, Pointer, Reasoner};
+use backend::{
+    Context, DrawInput, DrawingOut, OrientInput, OrientingOut, Pointer, PointingOut, Reasoner,
+    ReasoningOut,
+};
 use crossinstruct_core::camera::CameraCalibration;
 use crossinstruct_core::domain::{Sketch, Workspace, validate_view_camera};
-use crossinstruct_core::lift::{LiftOptions, Observation, lift_track};
 use crossinstruct_core::plan::{Backends, Keypoint, Mode, Plan, Stage};
-use crossinstruct_core::trajectory::{Correspondence, Waypoint, correspond, resample};
+use crossinstruct_core::trajectory::{Waypoint, resample};
 use imaging::Rgb;
 use serde::{Deserialize, Serialize};
 
@@ -124,9 +132,17 @@ pub struct Pipeline {
     pointer: Box<dyn Pointer>,
 }
 
-/// How far (metres) a lifted waypoint may lie outside the scene's workspace before the plan is
-/// refused as not physically meaningful.
-const WORKSPACE_MARGIN: f64 = 0.05;
+/// What the stages have produced so far in one run.
+#[derive(Default)]
+struct Produced {
+    reasoning: Option<ReasoningOut>,
+    keypoints: Vec<Keypoint>,
+    pointing: Option<PointingOut>,
+    drawing: Option<DrawingOut>,
+    trajectories: Vec<Vec<[f64; 2]>>,
+    lifted: Vec<lifting::LiftedStep>,
+    oriented: Option<OrientingOut>,
+}
 
 impl Pipeline {
     pub fn new(config: PipelineConfig) -> Result<Self, String> {
@@ -136,11 +152,11 @@ impl Pipeline {
             0
         });
         let reasoner: Box<dyn Reasoner> = match config.reasoner {
-            ReasonerKind::Builtin => Box::new(builtin::BuiltinReasoner),
+            ReasonerKind::Builtin => Box::new(reasoning::BuiltinReasoner),
             ReasonerKind::Openai => Box::new(openai::OpenAiReasoner::new(&config, cache.clone())?),
         };
         let pointer: Box<dyn Pointer> = match config.pointer {
-            PointerKind::Builtin => Box::new(builtin::BuiltinPointer),
+            PointerKind::Builtin => Box::new(pointing::BuiltinPointer),
             PointerKind::Molmo => Box::new(molmo::MolmoPointer::new(&config, cache)?),
         };
         Ok(Pipeline {
@@ -154,96 +170,129 @@ impl Pipeline {
         &self.config
     }
 
-    /// Plans one job.
+    /// Plans one job: the stages of its mode ([`Stage::for_mode`]), in order.
     pub async fn run(
         &self,
         input: &JobInput,
         progress: &dyn ProgressSink,
     ) -> Result<Plan, PipelineError> {
         let stages = Stage::for_mode(input.mode);
-        let report = |stage: Stage, done: f64, message: String| {
-            let index = stages.iter().position(|s| *s == stage).unwrap_or(0) as f64;
+        let ctx = prepare(input, progress)?;
+        let mut produced = Produced::default();
+        for (index, &stage) in stages.iter().enumerate() {
+            ctx.check_cancelled()?;
             progress.report(Progress {
                 stage,
-                fraction: ((index + done) / stages.len() as f64).clamp(0.0, 1.0),
-                message,
+                fraction: (index as f64 / stages.len() as f64).clamp(0.0, 1.0),
+                message: self.describe(stage, &ctx, &produced),
             });
-        };
-        let ctx = prepare(input, progress)?;
-        let h = input.options.horizon;
-
-        // reasoning
-        ctx.check_cancelled()?;
-        report(
-            Stage::Reasoning,
-            0.0,
-            format!("{} reads the instruction", self.reasoner.name()),
-        );
-        let reasoning = self.reasoner.reason(&ctx).await?;
-        if reasoning.keypoints.is_empty() {
-            return Err(PipelineError::Permanent(
-                "the reasoner named no keypoints".into(),
-            ));
+            match stage {
+                Stage::Reasoning => self.reasoning(&ctx, &mut produced).await?,
+                Stage::Pointing => self.pointing(&ctx, &mut produced).await?,
+                Stage::Drawing => self.drawing(&ctx, &mut produced).await?,
+                Stage::Lifting => Self::lifting(&ctx, &mut produced)?,
+                Stage::Orienting => self.orienting(&ctx, &mut produced).await?,
+            }
         }
-        let mut keypoints: Vec<Keypoint> = reasoning
+        progress.report(Progress {
+            stage: Stage::Orienting,
+            fraction: 1.0,
+            message: "plan ready".into(),
+        });
+        let oriented = produced.oriented.ok_or_else(|| PipelineError::Permanent("the plan was not oriented".into()))?;
+        let waypoints = produced
+            .lifted
+            .iter()
+            .enumerate()
+            .map(|(t, (mean, cov, _))| Waypoint {
+                t,
+                mean: *mean,
+                cov: *cov,
+                orientation: normalize_quaternion(oriented.orientations[t]),
+                gripper: oriented.gripper[t].clamp(0.0, 1.0),
+            })
+            .collect();
+        let transcript = ctx.transcript.into_inner().unwrap_or_default();
+        Ok(Plan {
+            mode: input.mode,
+            horizon: input.options.horizon,
+            keypoints: produced.keypoints,
+            trajectories_2d: produced.trajectories,
+            waypoints,
+            transcript,
+            backends: Backends {
+                reasoner: self.reasoner.name(),
+                pointer: if input.mode == Mode::Crossinstruct {
+                    self.pointer.name()
+                } else {
+                    "none".into()
+                },
+            },
+        })
+    }
+
+    /// The progress message a stage starts with.
+    fn describe(&self, stage: Stage, ctx: &Context<'_>, produced: &Produced) -> String {
+        match stage {
+            Stage::Reasoning => format!("{} reads the instruction", self.reasoner.name()),
+            Stage::Pointing => format!(
+                "{} points {} keypoints in {} views",
+                self.pointer.name(),
+                produced.keypoints.len(),
+                ctx.views.len()
+            ),
+            Stage::Drawing => format!("{} draws the trajectory in every view", self.reasoner.name()),
+            Stage::Lifting => format!("lifting {} steps from {} views", ctx.input.options.horizon, ctx.views.len()),
+            Stage::Orienting => format!("{} chooses orientation and gripper", self.reasoner.name()),
+        }
+    }
+
+    async fn reasoning(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+        let reasoning = self.reasoner.reason(ctx).await?;
+        if reasoning.keypoints.is_empty() {
+            return Err(PipelineError::Permanent("the reasoner named no keypoints".into()));
+        }
+        produced.keypoints = reasoning
             .keypoints
             .iter()
             .map(|k| Keypoint {
                 label: k.label.clone(),
-                metadata: k.metadata.clone(),
+                metadata: k.plan_metadata(),
                 pixels: vec![None; ctx.views.len()],
                 position: None,
             })
             .collect();
+        produced.reasoning = Some(reasoning);
+        Ok(())
+    }
 
-        // pointing
-        let pointing = if input.mode == Mode::Crossinstruct {
-            ctx.check_cancelled()?;
-            report(
-                Stage::Pointing,
-                0.0,
-                format!(
-                    "{} points {} keypoints in {} views",
-                    self.pointer.name(),
-                    keypoints.len(),
-                    ctx.views.len()
-                ),
-            );
-            let out = self.pointer.point(&ctx, &reasoning.keypoints).await?;
-            if out.pixels.len() != keypoints.len()
-                || out.pixels.iter().any(|p| p.len() != ctx.views.len())
-            {
-                return Err(PipelineError::Permanent(
-                    "the pointer answered for the wrong number of keypoints or views".into(),
-                ));
-            }
-            for (k, px) in keypoints.iter_mut().zip(&out.pixels) {
-                k.pixels = px.clone();
-                k.position = builtin::lift_keypoint(&ctx, px);
-            }
-            Some(out)
-        } else {
-            None
-        };
+    async fn pointing(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+        let reasoning = produced.reasoning.as_ref().ok_or_else(|| PipelineError::Permanent("pointing needs reasoning first".into()))?;
+        let out = self.pointer.point(ctx, &reasoning.keypoints).await?;
+        if out.pixels.len() != produced.keypoints.len() || out.pixels.iter().any(|p| p.len() != ctx.views.len()) {
+            return Err(PipelineError::Permanent(
+                "the pointer answered for the wrong number of keypoints or views".into(),
+            ));
+        }
+        for (k, px) in produced.keypoints.iter_mut().zip(&out.pixels) {
+            k.pixels = px.clone();
+            k.position = lifting::lift_pixels(ctx, px);
+        }
+        produced.pointing = Some(out);
+        Ok(())
+    }
 
-        // drawing
-        ctx.check_cancelled()?;
-        report(
-            Stage::Drawing,
-            0.0,
-            format!(
-                "{} draws the trajectory in every view",
-                self.reasoner.name()
-            ),
-        );
+    async fn drawing(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+        let h = ctx.input.options.horizon;
+        let reasoning = produced.reasoning.as_ref().ok_or_else(|| PipelineError::Permanent("drawing needs reasoning first".into()))?;
         let drawing = self
             .reasoner
             .draw(
-                &ctx,
+                ctx,
                 DrawInput {
-                    reasoning: &reasoning,
-                    keypoints: &keypoints,
-                    pointing: pointing.as_ref(),
+                    reasoning,
+                    keypoints: &produced.keypoints,
+                    pointing: produced.pointing.as_ref(),
                     horizon: h,
                 },
             )
@@ -256,58 +305,50 @@ impl Pipeline {
             )));
         }
         for (i, px) in drawing.keypoint_pixels.iter().enumerate() {
-            if let (Some(px), Some(k)) = (px, keypoints.get_mut(i))
+            if let (Some(px), Some(k)) = (px, produced.keypoints.get_mut(i))
                 && px.len() == ctx.views.len()
             {
                 k.pixels = px.clone();
-                k.position = builtin::lift_keypoint(&ctx, px).or(k.position);
+                k.position = lifting::lift_pixels(ctx, px).or(k.position);
             }
         }
-        let trajectories: Vec<Vec<[f64; 2]>> = drawing
+        produced.trajectories = drawing
             .trajectories_2d
             .iter()
-            .map(|t| {
-                if t.len() == h {
-                    t.clone()
-                } else {
-                    resample(t, h)
-                }
-            })
+            .map(|t| if t.len() == h { t.clone() } else { resample(t, h) })
             .collect();
+        produced.drawing = Some(drawing);
+        Ok(())
+    }
 
-        // lifting
-        ctx.check_cancelled()?;
-        report(
-            Stage::Lifting,
-            0.0,
-            format!("lifting {h} steps from {} views", ctx.views.len()),
-        );
+    fn lifting(ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+        let h = ctx.input.options.horizon;
         let started = std::time::Instant::now();
-        let means_cov = lift_trajectories(&ctx, &trajectories, h)?;
+        produced.lifted = lifting::lift_trajectories(ctx, &produced.trajectories, h)?;
         ctx.record_builtin(
             Stage::Lifting,
             "core-lifter:optimal",
-            serde_json::json!({"horizon": h, "pixel_sigma": input.options.pixel_sigma, "correspondence": "index"}),
-            serde_json::json!({"max_reprojection_error_px": means_cov.iter().map(|m| m.2).fold(0.0, f64::max)}),
+            serde_json::json!({"horizon": h, "pixel_sigma": ctx.input.options.pixel_sigma, "correspondence": "index"}),
+            serde_json::json!({"max_reprojection_error_px": produced.lifted.iter().map(|m| m.2).fold(0.0, f64::max)}),
             started,
         );
-        let means: Vec<[f64; 3]> = means_cov.iter().map(|m| m.0).collect();
+        Ok(())
+    }
 
-        // orienting
-        ctx.check_cancelled()?;
-        report(
-            Stage::Orienting,
-            0.0,
-            format!("{} chooses orientation and gripper", self.reasoner.name()),
-        );
+    async fn orienting(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+        let h = ctx.input.options.horizon;
+        let (Some(reasoning), Some(drawing)) = (produced.reasoning.as_ref(), produced.drawing.as_ref()) else {
+            return Err(PipelineError::Permanent("orienting needs reasoning and drawing first".into()));
+        };
+        let means: Vec<[f64; 3]> = produced.lifted.iter().map(|m| m.0).collect();
         let oriented = self
             .reasoner
             .orient(
-                &ctx,
+                ctx,
                 OrientInput {
-                    reasoning: &reasoning,
-                    drawing: &drawing,
-                    keypoints: &keypoints,
+                    reasoning,
+                    drawing,
+                    keypoints: &produced.keypoints,
                     means: &means,
                 },
             )
@@ -319,39 +360,8 @@ impl Pipeline {
                 oriented.gripper.len()
             )));
         }
-        let waypoints = means_cov
-            .iter()
-            .enumerate()
-            .map(|(t, (mean, cov, _))| Waypoint {
-                t,
-                mean: *mean,
-                cov: *cov,
-                orientation: normalize_quaternion(oriented.orientations[t]),
-                gripper: oriented.gripper[t].clamp(0.0, 1.0),
-            })
-            .collect();
-        progress.report(Progress {
-            stage: Stage::Orienting,
-            fraction: 1.0,
-            message: "plan ready".into(),
-        });
-        let transcript = ctx.transcript.into_inner().unwrap_or_default();
-        Ok(Plan {
-            mode: input.mode,
-            horizon: h,
-            keypoints,
-            trajectories_2d: trajectories,
-            waypoints,
-            transcript,
-            backends: Backends {
-                reasoner: self.reasoner.name(),
-                pointer: if input.mode == Mode::Crossinstruct {
-                    self.pointer.name()
-                } else {
-                    "none".into()
-                },
-            },
-        })
+        produced.oriented = Some(oriented);
+        Ok(())
     }
 }
 
@@ -407,60 +417,8 @@ pub(crate) fn prepare<'s>(
         instructions,
         sink,
         transcript: std::sync::Mutex::new(Vec::new()),
+        registration: std::sync::OnceLock::new(),
     })
-}
-
-/// One lifted step: mean, covariance (row-major, m²), reprojection error (px).
-type LiftedStep = ([f64; 3], [[f64; 3]; 3], f64);
-
-/// The lifting stage: pairs the views' trajectories step by step and lifts each step to a
-/// Gaussian; refuses steps that cannot be lifted or land well outside the workspace.
-fn lift_trajectories(
-    ctx: &Context<'_>,
-    trajectories: &[Vec<[f64; 2]>],
-    h: usize,
-) -> Result<Vec<LiftedStep>, PipelineError> {
-    let tracks = correspond(&ctx.cameras, trajectories, h, Correspondence::Index);
-    let sigma = ctx.input.options.pixel_sigma;
-    let obs: Vec<Vec<Option<Observation>>> = tracks
-        .iter()
-        .map(|step| {
-            step.iter()
-                .map(|p| {
-                    Some(Observation::isotropic(
-                        nalgebra::Point2::new(p[0], p[1]),
-                        sigma,
-                    ))
-                })
-                .collect()
-        })
-        .collect();
-    let lifted = lift_track(&ctx.cameras, &obs, &LiftOptions::default());
-    let mut out = Vec::with_capacity(h);
-    for (t, r) in lifted.into_iter().enumerate() {
-        let p = r.map_err(|e| {
-            PipelineError::Permanent(format!(
-                "step {t} of the drawn trajectories cannot be lifted: {e}"
-            ))
-        })?;
-        let mean = [p.mean.x, p.mean.y, p.mean.z];
-        if let Some(ws) = &ctx.input.scene.workspace
-            && !ws.contains(mean, WORKSPACE_MARGIN)
-        {
-            return Err(PipelineError::Permanent(format!(
-                "step {t} lifts to ({:.3}, {:.3}, {:.3}) m, more than {WORKSPACE_MARGIN} m outside the workspace {:?}–{:?}: the drawn trajectories do not agree between views",
-                mean[0], mean[1], mean[2], ws.min, ws.max
-            )));
-        }
-        let mut cov = [[0.0; 3]; 3];
-        for (i, row) in cov.iter_mut().enumerate() {
-            for (j, c) in row.iter_mut().enumerate() {
-                *c = p.cov[(i, j)];
-            }
-        }
-        out.push((mean, cov, p.reprojection_error_px));
-    }
-    Ok(out)
 }
 
 fn normalize_quaternion(q: [f64; 4]) -> [f64; 4] {

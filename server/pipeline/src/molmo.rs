@@ -9,7 +9,7 @@ use std::time::Instant;
 use crossinstruct_core::plan::{PointedPixel, Stage, TranscriptEntry};
 use futures::StreamExt;
 use futures::future::BoxFuture;
-use serde_json::{Value, json};
+use serde_json::json;
 
 use crate::PipelineError;
 use crate::backend::{Context, KeypointSpec, Pointer, PointingOut};
@@ -118,7 +118,7 @@ impl Pointer for MolmoPointer {
             let calls: Vec<(usize, usize)> = keypoints
                 .iter()
                 .enumerate()
-                .filter(|(_, k)| k.metadata.get("point").and_then(Value::as_bool) != Some(false))
+                .filter(|(_, k)| k.hints.point)
                 .flat_map(|(k, _)| (0..ctx.views.len()).map(move |v| (k, v)))
                 .collect();
             let total = calls.len().max(1);
@@ -190,6 +190,7 @@ impl Pointer for MolmoPointer {
             let mut out = PointingOut {
                 pixels: vec![vec![None; ctx.views.len()]; keypoints.len()],
                 scales: vec![vec![None; ctx.views.len()]; keypoints.len()],
+                exemplar_uv: vec![None; keypoints.len()],
             };
             for r in results {
                 let (k, v, px) = r?;

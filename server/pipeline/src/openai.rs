@@ -15,7 +15,8 @@ use serde_json::{Value, json};
 
 use crate::PipelineError;
 use crate::backend::{
-    Context, DrawInput, DrawingOut, KeypointSpec, OrientInput, OrientingOut, Reasoner, ReasoningOut,
+    Context, DrawInput, DrawingOut, Exemplar, KeypointHints, KeypointSpec, OrientInput, OrientingOut,
+    Reasoner, ReasoningOut, Role,
 };
 use crate::config::PipelineConfig;
 use crate::http::{Cache, ChatClient, SentImage, message_content, sanitize};
@@ -286,9 +287,13 @@ impl Reasoner for OpenAiReasoner {
                     let mut out = Vec::new();
                     for (i, k) in kps.iter().enumerate() {
                         let label = k.get("label").and_then(Value::as_str).filter(|l| !l.trim().is_empty()).ok_or(format!("keypoints[{i}].label must be a non-empty string"))?;
-                        let role = k.get("role").and_then(Value::as_str).unwrap_or("object");
-                        let mut metadata = serde_json::Map::new();
-                        metadata.insert("role".into(), json!(role));
+                        let role = match k.get("role").and_then(Value::as_str).unwrap_or("object") {
+                            "target" => Role::Target,
+                            "start" => Role::Start,
+                            "via" => Role::Via,
+                            _ => Role::Object,
+                        };
+                        let mut hints = KeypointHints { role, ..KeypointHints::default() };
                         match k.get("instruction_uv") {
                             None | Some(Value::Null) => {}
                             Some(uv) => {
@@ -297,15 +302,15 @@ impl Reasoner for OpenAiReasoner {
                                     return Err(format!("keypoints[{i}].instruction_uv {p:?} lies outside the {iw}×{ih} instruction image"));
                                 }
                                 let orig = ins_scale.to_original(p);
-                                metadata.insert("instruction_uv".into(), json!(orig));
+                                hints.instruction_uv = Some(orig);
                                 // Lets the built-in pointer use the patch there as an exemplar.
-                                metadata.insert("exemplar".into(), json!({"instruction": 0, "uv": orig, "radius_px": 14.0 * ins_scale.factor[0].max(1.0)}));
+                                hints.exemplar = Some(Exemplar { instruction: 0, uv: orig, radius_px: 14.0 * ins_scale.factor[0].max(1.0), outline: None });
                             }
                         }
-                        out.push(KeypointSpec { label: label.trim().to_string(), metadata });
+                        out.push(KeypointSpec { label: label.trim().to_string(), hints, metadata: Default::default() });
                     }
                     let task = v.get("task").and_then(Value::as_str).unwrap_or("").to_string();
-                    Ok(ReasoningOut { keypoints: out, notes: json!({"task": task}) })
+                    Ok(ReasoningOut { keypoints: out, program: None, notes: json!({"task": task}) })
                 })
                 .await?;
             Ok(out)
@@ -396,6 +401,7 @@ impl Reasoner for OpenAiReasoner {
                 Ok(DrawingOut {
                     trajectories_2d: out.into_iter().flatten().collect(),
                     keypoint_pixels: vec![None; n_kp],
+                    motion: None,
                     notes: json!({}),
                 })
             })

@@ -1,0 +1,330 @@
+//! The drawing stage (DESIGN §2): one 2D trajectory per view, all of the plan's length. The
+//! OpenAI reasoner draws them itself ([`crate::openai`]); the built-in reasoner carries the
+//! operator's sketch into the new scene — the drawn path is the demonstration:
+//!
+//! 1. **The instruction's camera** ([`camera`]): the view that took the instruction image when
+//!    it is registered to one, else the best-matched view standing in for it.
+//! 2. **Anchors.** Each path's anchors (its tail, head, joints and the circles it passes
+//!    through) as the pointer found them, lifted. A circled thing is trusted; what lies under an
+//!    end that no circle holds is trusted only where the path can be: for a thing moved along
+//!    its support, at about the thing's height (a "destination" far above or below is the floor
+//!    or a wall seen past the arrow's end); for the free hand, at a depth in the instruction's
+//!    scene near the path's other anchors (a corner drawn in the air, where the pointer can only
+//!    find the background behind it, is not).
+//! 3. **Transfer** ([`transfer`]): the path through 3D, carried with its anchors.
+//! 4. **Motion** ([`motion`]): the words' events along the carried geometry; densified to the
+//!    plan's steps and projected into every view, so every view draws the same 3D path.
+
+pub mod camera;
+pub mod motion;
+pub mod transfer;
+
+use std::time::Instant;
+
+use crossinstruct_core::plan::{Keypoint, PointedPixel, Stage};
+use nalgebra::Point3;
+use serde_json::{Value, json};
+
+use crate::PipelineError;
+use crate::backend::{Context, DrawInput, DrawingOut, KeypointSpec, Motion as MotionHints};
+use crate::reasoning::{Action, PathPlan, Program, StopKind};
+use camera::{InstructionCamera, MatchedAnchor};
+use motion::{Carried, Motion, densify};
+use transfer::{Anchored, Surface, carry, in_sketch_scene};
+
+/// How far (metres) an end that no circle holds may lie above or below the thing moved along
+/// its support (at least; the thing's own radius when larger).
+const SUPPORT_HEIGHT_SLACK: f64 = 0.05;
+/// How much nearer or further (metres) from the instruction's camera than the path's other
+/// anchors an end that no circle holds may lie on a free motion.
+const FREE_DEPTH_SLACK: f64 = 0.25;
+
+/// What became of one anchor of a path, for the transcript.
+#[derive(Debug, Clone, serde::Serialize)]
+struct AnchorNote {
+    keypoint: usize,
+    stop: StopKind,
+    used: bool,
+    why: String,
+}
+
+/// Draws the built-in plan: the program's paths carried into the scene, as trajectories.
+pub fn draw_builtin(
+    ctx: &Context<'_>,
+    input: &DrawInput<'_>,
+    vlm_only: bool,
+) -> Result<DrawingOut, PipelineError> {
+    let program: &Program = input.reasoning.program.as_ref().ok_or_else(|| {
+        PipelineError::Permanent("built-in drawing needs the built-in reasoner's reading of the sketch".into())
+    })?;
+    let h = input.horizon;
+    // In vlm_only the reasoner locates the keypoints itself, view by view, without the
+    // pointer's cross-view consistency (the paper's ablation).
+    let mut keypoints: Vec<Keypoint> = input.keypoints.to_vec();
+    let located = if vlm_only {
+        let located = crate::pointing::point_all(ctx, &input.reasoning.keypoints, false)?;
+        for (k, px) in keypoints.iter_mut().zip(&located.pixels) {
+            k.pixels = px.clone();
+            k.position = crate::lifting::lift_pixels(ctx, px);
+        }
+        Some(located)
+    } else {
+        None
+    };
+    let pointing = located.as_ref().or(input.pointing);
+    let scales: Vec<Vec<Option<f64>>> = pointing.map(|p| p.scales.clone()).unwrap_or_default();
+    let specs: &[KeypointSpec] = &input.reasoning.keypoints;
+    // Where each keypoint is in the instruction image: where the pointer centred what it
+    // found, else where the reasoner put it.
+    let found_at: Vec<Option<[f64; 2]>> = pointing.map(|p| p.exemplar_uv.clone()).unwrap_or_default();
+    let instruction_uv = |k: usize| found_at.get(k).copied().flatten().or(specs[k].hints.instruction_uv);
+    let matched: Vec<MatchedAnchor> = specs
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.hints.instruction == program.instruction)
+        .filter_map(|(i, _)| {
+            let uv = instruction_uv(i)?;
+            let per_view = keypoints[i]
+                .pixels
+                .iter()
+                .enumerate()
+                .map(|(v, p)| {
+                    let scale = scales.get(i).and_then(|s| s.get(v).copied().flatten()).unwrap_or(1.0);
+                    p.map(|p| (p.uv, p.confidence, scale))
+                })
+                .collect();
+            keypoints[i].position.map(|_| MatchedAnchor { instruction_uv: uv, per_view })
+        })
+        .collect();
+    let camera = InstructionCamera::new(ctx, program.instruction, &matched).ok_or_else(|| {
+        PipelineError::Permanent(format!(
+            "could not find any of the things the sketch is anchored to ({}) in at least two views; take views where they are visible, or circle them more tightly",
+            specs.iter().map(|s| s.label.as_str()).collect::<Vec<_>>().join("; ")
+        ))
+    })?;
+    let workspace = ctx.input.scene.workspace.clone();
+    let mut motion = Motion::new(workspace.clone());
+    let mut notes = Vec::new();
+    let mut carried_ends: Vec<Option<[f64; 3]>> = Vec::new();
+    let mut placed: Vec<Option<[f64; 3]>> = vec![None; keypoints.len()];
+    for (n, path) in program.paths.iter().enumerate() {
+        let surface = surface_of(path);
+        let (anchors, anchor_notes) = accept_anchors(&camera, path, specs, &keypoints, &instruction_uv, surface, n == 0);
+        let mut anchors = anchors;
+        // A path starting where the previous one ended starts from where that one got to.
+        if anchors.iter().all(|a| a.at != 0)
+            && let (Some(Some(prev_end)), Some(prev)) = (carried_ends.last(), n.checked_sub(1).map(|p| &program.paths[p]))
+            && crate::reasoning::sketch::dist(prev.points[prev.points.len() - 1], path.points[0]) < 40.0
+        {
+            anchors.push(Anchored {
+                at: 0,
+                instruction_uv: path.points[0],
+                scene: *prev_end,
+            });
+        }
+        if anchors.is_empty() {
+            let what: Vec<String> = path
+                .stops
+                .iter()
+                .filter_map(|s| s.anchor)
+                .map(|k| specs[k].label.clone())
+                .collect();
+            return Err(PipelineError::Permanent(format!(
+                "{} cannot be anchored: could not find {} in at least two views; take views where it is visible, or circle it",
+                path.name(),
+                if what.is_empty() { "anything under it".to_string() } else { what.join(" or ") }
+            )));
+        }
+        let points = carry(&camera, &path.points, &anchors, surface).ok_or_else(|| {
+            PipelineError::Permanent(format!("{} could not be carried into the scene (a point's ray misses it)", path.name()))
+        })?;
+        let object_radius = path
+            .region_radius_px
+            .and_then(|r| metres_per_pixel(&camera, &anchors).map(|m| r * m))
+            .unwrap_or(0.05)
+            .clamp(0.02, 0.10);
+        for s in &path.stops {
+            if let Some(k) = s.anchor {
+                placed[k] = Some(points[s.at]);
+            }
+        }
+        carried_ends.push(points.last().copied());
+        motion.add_path(&Carried {
+            plan: path,
+            points,
+            object_radius,
+        });
+        notes.push(json!({
+            "path": path.name(),
+            "action": path.action,
+            "surface": surface,
+            "anchors": anchor_notes,
+            "object_radius_m": object_radius,
+        }));
+    }
+    let (positions, gripper) = densify(&motion.sparse, h);
+    let mut trajectories = vec![Vec::with_capacity(h); ctx.cameras.len()];
+    for (t, p) in positions.iter().enumerate() {
+        for (v, cam) in ctx.cameras.iter().enumerate() {
+            let px = cam.project(&Point3::from(*p)).ok_or_else(|| {
+                PipelineError::Permanent(format!("step {t} of the planned motion lies behind camera {v}"))
+            })?;
+            trajectories[v].push([px.x, px.y]);
+        }
+    }
+    // Keypoints that were not found (or not trusted) get the projection of where the plan put
+    // them; in vlm_only, every keypoint gets the reasoner's own view-by-view pixels.
+    let project_all = |p: [f64; 3]| -> Vec<Option<PointedPixel>> {
+        ctx.cameras
+            .iter()
+            .map(|c| {
+                c.project(&Point3::from(p))
+                    .filter(|q| c.contains(*q, 0.0))
+                    .map(|q| PointedPixel { uv: [q.x, q.y], confidence: 0.5 })
+            })
+            .collect()
+    };
+    let keypoint_pixels: Vec<Option<Vec<Option<PointedPixel>>>> = keypoints
+        .iter()
+        .enumerate()
+        .map(|(i, k)| {
+            if vlm_only && k.position.is_some() {
+                Some(k.pixels.clone())
+            } else if k.position.is_none() || !trusted_somewhere(&notes, i) {
+                placed[i].map(project_all)
+            } else {
+                None
+            }
+        })
+        .collect();
+    let notes = json!({
+        "instruction_camera": {
+            "view": camera.view,
+            "how": if camera.registered { "registered: the instruction image was taken by this view's camera" } else { "stand-in: the view where the anchors matched best" },
+        },
+        "paths": notes,
+        "strategies": motion.strategies,
+        "sparse_waypoints": motion.sparse,
+    });
+    Ok(DrawingOut {
+        trajectories_2d: trajectories,
+        keypoint_pixels,
+        motion: Some(MotionHints {
+            gripper,
+            push_direction: motion.push_direction,
+        }),
+        notes,
+    })
+}
+
+fn trusted_somewhere(notes: &[Value], keypoint: usize) -> bool {
+    notes.iter().any(|n| {
+        n["anchors"].as_array().is_some_and(|a| {
+            a.iter().any(|x| x["keypoint"].as_u64() == Some(keypoint as u64) && x["used"].as_bool() == Some(true))
+        })
+    })
+}
+
+/// The surface a path's motion keeps to: along its support when it moves a thing it does not
+/// lift; free otherwise.
+fn surface_of(path: &PathPlan) -> Surface {
+    if path.action == Action::Move && path.grasp_at.is_none() {
+        Surface::Support
+    } else {
+        Surface::Free
+    }
+}
+
+/// The path's anchors that were found and can be trusted, and a note on each.
+fn accept_anchors(
+    camera: &InstructionCamera,
+    path: &PathPlan,
+    specs: &[KeypointSpec],
+    keypoints: &[Keypoint],
+    instruction_uv: &dyn Fn(usize) -> Option<[f64; 2]>,
+    surface: Surface,
+    first_path: bool,
+) -> (Vec<Anchored>, Vec<AnchorNote>) {
+    let circled = |k: usize| specs[k].hints.exemplar.as_ref().is_some_and(|e| e.outline.is_some());
+    let mut trusted: Vec<Anchored> = Vec::new();
+    let mut notes = Vec::new();
+    let mut pending = Vec::new();
+    for s in &path.stops {
+        let Some(k) = s.anchor else { continue };
+        let (Some(uv), Some(scene)) = (instruction_uv(k), keypoints[k].position) else {
+            notes.push(AnchorNote { keypoint: k, stop: s.kind, used: false, why: "not found in two views".into() });
+            continue;
+        };
+        let a = Anchored { at: s.at, instruction_uv: uv, scene };
+        if circled(k) || (first_path && s.kind == StopKind::Tail) {
+            trusted.push(a);
+            notes.push(AnchorNote { keypoint: k, stop: s.kind, used: true, why: if circled(k) { "circled".into() } else { "where the motion starts".into() } });
+        } else {
+            pending.push((k, s.kind, a));
+        }
+    }
+    let slack = path
+        .region_radius_px
+        .and_then(|r| metres_per_pixel(camera, &trusted).map(|m| r * m))
+        .unwrap_or(0.0)
+        .max(SUPPORT_HEIGHT_SLACK);
+    for (k, kind, a) in pending {
+        let (used, why) = match (surface, trusted.first()) {
+            (_, None) => (true, "the path's only anchor".to_string()),
+            (Surface::Support, Some(thing)) => {
+                let dz = (a.scene[2] - thing.scene[2]).abs();
+                if dz <= slack {
+                    (true, format!("{:.0} mm from the height of what is moved", dz * 1e3))
+                } else {
+                    (false, format!("{:.0} mm above or below what is moved along its support: something seen past the arrow's end", dz * 1e3))
+                }
+            }
+            (Surface::Free, Some(_)) => {
+                let depth = |a: &Anchored| {
+                    let origin = camera.ray(a.instruction_uv).map(|r| r.origin)?;
+                    let p = in_sketch_scene(camera, a.instruction_uv, a.scene)?;
+                    Some((Point3::from(p) - origin).norm())
+                };
+                let range = trusted.iter().filter_map(depth).fold((f64::INFINITY, f64::NEG_INFINITY), |r, d| (r.0.min(d), r.1.max(d)));
+                match depth(&a) {
+                    Some(d) if d >= range.0 - FREE_DEPTH_SLACK && d <= range.1 + FREE_DEPTH_SLACK => (true, "near the path's other anchors".to_string()),
+                    Some(d) => (false, format!("{d:.2} m from the instruction's camera, the path's other anchors {:.2}–{:.2} m: the background past a point drawn in the air", range.0, range.1)),
+                    None => (false, "its ray misses the scene".to_string()),
+                }
+            }
+        };
+        if used {
+            trusted.push(a);
+        }
+        notes.push(AnchorNote { keypoint: k, stop: kind, used, why });
+    }
+    (trusted, notes)
+}
+
+/// Metres per instruction pixel at the first anchor, through the instruction's camera.
+fn metres_per_pixel(camera: &InstructionCamera, anchors: &[Anchored]) -> Option<f64> {
+    let a = anchors.first()?;
+    let p = in_sketch_scene(camera, a.instruction_uv, a.scene)?;
+    let depth = camera.camera.point_in_camera(&Point3::from(p)).z;
+    let scale = {
+        let q0 = camera.to_view(a.instruction_uv);
+        let q1 = camera.to_view([a.instruction_uv[0] + 1.0, a.instruction_uv[1]]);
+        ((q1[0] - q0[0]).powi(2) + (q1[1] - q0[1]).powi(2)).sqrt()
+    };
+    (depth > 0.0).then(|| depth / camera.camera.fx * scale)
+}
+
+/// Built-in drawing as a stage call: runs [`draw_builtin`] and records it.
+pub fn run_builtin(ctx: &Context<'_>, input: &DrawInput<'_>, name: &str) -> Result<DrawingOut, PipelineError> {
+    let started = Instant::now();
+    let vlm_only = input.pointing.is_none();
+    let out = draw_builtin(ctx, input, vlm_only)?;
+    ctx.record_builtin(
+        Stage::Drawing,
+        name,
+        json!({"keypoints": input.keypoints, "horizon": input.horizon, "mode": if vlm_only {"vlm_only"} else {"crossinstruct"}}),
+        json!({"notes": out.notes, "keypoint_pixels": out.keypoint_pixels}),
+        started,
+    );
+    Ok(out)
+}

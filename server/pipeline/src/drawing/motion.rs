@@ -1,0 +1,402 @@
+//! From carried paths to the hand's motion: the sparse waypoints (position and gripper) that
+//! the words of each path ask for along its drawn geometry, then spread over the plan's steps.
+//!
+//! - **follow**: the path as carried, gripper as it is; "N×" runs it back and forth N times.
+//! - **grasp / release** at a stop: the gripper closes or opens there. A grasp at a place the
+//!   hand did not arrive at along a drawn path comes down onto it from [`HOVER`] above (the
+//!   hand points down); after a release at a path's end the hand rises by [`HOVER`].
+//! - **move**: what the path starts on goes along it. A thing standing at least
+//!   [`FINGER_CLEARANCE`] above the workspace floor can be held (the fingertips close that far
+//!   above what supports it), and is: grasped, carried along, released at the end. A flatter
+//!   one is pushed from behind with the closed hand, starting clear of its circle against the
+//!   direction of motion and stopping with the thing (ahead of the hand by its size) on the
+//!   path's end.
+//! - **press**: with the closed hand, along the path to its head and on in the arrow's last
+//!   direction as far again as that arrow is long (the operator draws a longer arrow for a
+//!   deeper press); what is pressed stops the hand, and nothing goes below the workspace floor.
+//!
+//! Every waypoint stays inside the workspace box.
+
+use crossinstruct_core::domain::Workspace;
+use serde::Serialize;
+
+use crate::reasoning::{Action, PathPlan};
+
+/// Height above a place the hand comes down from to grasp it, and rises to after a release.
+pub const HOVER: f64 = 0.10;
+/// How far above its support the centre of a thing must stand for the fingertips (which stop
+/// at the support) to close around it.
+pub const FINGER_CLEARANCE: f64 = 0.015;
+/// Extra room behind a pushed thing's circle where the closed hand starts.
+const PUSH_CLEARANCE: f64 = 0.015;
+/// Points of a carried path closer than this (metres) to the line through their neighbours
+/// are dropped: the densified plan passes through them anyway.
+const SIMPLIFY: f64 = 0.004;
+
+/// A sparse waypoint of the motion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sparse {
+    pub p: [f64; 3],
+    pub gripper: f64,
+}
+
+/// One path ready to become motion.
+pub struct Carried<'a> {
+    pub plan: &'a PathPlan,
+    /// The carried 3D point of every instruction point of the path.
+    pub points: Vec<[f64; 3]>,
+    /// Radius of the thing it acts on, metres.
+    pub object_radius: f64,
+}
+
+/// The motion being built: sparse waypoints, the gripper's state, the direction of a push.
+pub struct Motion {
+    pub sparse: Vec<Sparse>,
+    pub gripper: f64,
+    pub push_direction: Option<[f64; 3]>,
+    pub workspace: Option<Workspace>,
+    pub floor: f64,
+    /// What was done on each path, in words (for the transcript).
+    pub strategies: Vec<String>,
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    a.map(|v| v * s)
+}
+fn norm(a: [f64; 3]) -> f64 {
+    a.iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+fn up(a: [f64; 3], h: f64) -> [f64; 3] {
+    [a[0], a[1], a[2] + h]
+}
+fn horizontal_dir(from: [f64; 3], to: [f64; 3]) -> Option<[f64; 3]> {
+    let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
+    let n = (dx * dx + dy * dy).sqrt();
+    (n > 1e-3).then(|| [dx / n, dy / n, 0.0])
+}
+
+/// Distance of `p` from the segment `a`–`b`.
+fn off_segment(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
+    let ab = sub(b, a);
+    let l2 = ab.iter().map(|v| v * v).sum::<f64>();
+    let t = if l2 > 0.0 { (sub(p, a).iter().zip(&ab).map(|(x, y)| x * y).sum::<f64>() / l2).clamp(0.0, 1.0) } else { 0.0 };
+    norm(sub(p, add(a, scale(ab, t))))
+}
+
+/// Indices of the points kept by Douglas–Peucker at [`SIMPLIFY`], always keeping `fixed`.
+fn simplify(points: &[[f64; 3]], fixed: &[usize]) -> Vec<usize> {
+    let n = points.len();
+    if n <= 2 {
+        return (0..n).collect();
+    }
+    let mut keep = vec![false; n];
+    keep[0] = true;
+    keep[n - 1] = true;
+    for &f in fixed {
+        if f < n {
+            keep[f] = true;
+        }
+    }
+    let mut stack = Vec::new();
+    let mut anchors: Vec<usize> = (0..n).filter(|&i| keep[i]).collect();
+    anchors.dedup();
+    for w in anchors.windows(2) {
+        stack.push((w[0], w[1]));
+    }
+    while let Some((a, b)) = stack.pop() {
+        if b <= a + 1 {
+            continue;
+        }
+        let (i, d) = (a + 1..b)
+            .map(|i| (i, off_segment(points[i], points[a], points[b])))
+            .max_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap_or((a, 0.0));
+        if d > SIMPLIFY {
+            keep[i] = true;
+            stack.push((a, i));
+            stack.push((i, b));
+        }
+    }
+    (0..n).filter(|&i| keep[i]).collect()
+}
+
+impl Motion {
+    pub fn new(workspace: Option<Workspace>) -> Motion {
+        Motion {
+            sparse: Vec::new(),
+            gripper: 0.0,
+            push_direction: None,
+            floor: workspace.as_ref().map_or(f64::NEG_INFINITY, |w| w.min[2]),
+            workspace,
+            strategies: Vec::new(),
+        }
+    }
+
+    fn clamp(&self, p: [f64; 3]) -> [f64; 3] {
+        match &self.workspace {
+            Some(w) => [0, 1, 2].map(|k| p[k].clamp(w.min[k], w.max[k])),
+            None => p,
+        }
+    }
+
+    fn go(&mut self, p: [f64; 3]) {
+        let p = self.clamp(p);
+        self.sparse.push(Sparse { p, gripper: self.gripper });
+    }
+
+    /// Changes the gripper where the hand is (a waypoint of its own, so the change happens
+    /// exactly there).
+    fn set_gripper(&mut self, g: f64) {
+        if self.gripper == g {
+            return;
+        }
+        self.gripper = g;
+        if let Some(last) = self.sparse.last().copied() {
+            self.sparse.push(Sparse { p: last.p, gripper: g });
+        }
+    }
+
+    fn at(&self, p: [f64; 3]) -> bool {
+        self.sparse.last().is_some_and(|s| norm(sub(s.p, self.clamp(p))) < 0.01)
+    }
+
+    /// Comes down onto `p` from above (open), unless the hand is already there.
+    fn approach(&mut self, p: [f64; 3]) {
+        if !self.at(p) {
+            self.go(up(p, HOVER));
+        }
+    }
+
+    /// Appends the motion of one carried path.
+    pub fn add_path(&mut self, c: &Carried<'_>) {
+        let plan = c.plan;
+        let stop_at: Vec<usize> = plan.stops.iter().map(|s| s.at).collect();
+        let keep = simplify(&c.points, &stop_at);
+        let grasp_at = plan.grasp_at.map(|s| plan.stops[s].at);
+        let release_at = plan.release_at.map(|s| plan.stops[s].at);
+        let head = c.points.len() - 1;
+        match plan.action {
+            Action::Follow => {
+                let forward: Vec<usize> = keep.clone();
+                for r in 0..plan.repeat.max(1) {
+                    let leg: Vec<usize> = if r % 2 == 0 { forward.clone() } else { forward.iter().rev().copied().collect() };
+                    for (j, &i) in leg.iter().enumerate() {
+                        if r > 0 && j == 0 {
+                            continue;
+                        }
+                        let p = c.points[i];
+                        if r == 0 && Some(i) == grasp_at {
+                            self.set_gripper(0.0);
+                            if i == 0 {
+                                self.approach(p);
+                            }
+                            self.go(p);
+                            self.set_gripper(1.0);
+                        } else {
+                            self.go(p);
+                        }
+                        if r == 0 && Some(i) == release_at {
+                            self.set_gripper(0.0);
+                            if i == head {
+                                self.go(up(p, HOVER));
+                            }
+                        }
+                    }
+                }
+                self.strategies.push(format!(
+                    "{}: follow the drawn path{}{}{}",
+                    plan.name(),
+                    if grasp_at.is_some() { ", grasping on the way" } else { "" },
+                    if release_at.is_some() { ", releasing on the way" } else { "" },
+                    if plan.repeat > 1 { format!(", {} times back and forth", plan.repeat) } else { String::new() }
+                ));
+            }
+            Action::Move => {
+                let start = c.points[0];
+                let height = start[2] - self.floor;
+                let towards = keep.iter().skip(1).find_map(|&i| horizontal_dir(start, c.points[i]).filter(|_| norm(sub(c.points[i], start)) > 0.015));
+                let d0 = towards.unwrap_or([1.0, 0.0, 0.0]);
+                self.push_direction.get_or_insert(d0);
+                if height >= FINGER_CLEARANCE {
+                    self.set_gripper(0.0);
+                    self.approach(start);
+                    self.go(start);
+                    self.set_gripper(1.0);
+                    for r in 0..plan.repeat.max(1) {
+                        let leg: Vec<usize> = if r % 2 == 0 { keep.clone() } else { keep.iter().rev().copied().collect() };
+                        for &i in leg.iter().skip(1) {
+                            self.go(c.points[i]);
+                        }
+                    }
+                    self.set_gripper(0.0);
+                    let end = self.sparse.last().map_or(start, |s| s.p);
+                    self.go(up(end, HOVER));
+                    self.strategies.push(format!("{}: grasp what it starts on and move it along the path, then let go", plan.name()));
+                } else {
+                    // Behind the thing, against the motion; along the path, the hand trails the
+                    // thing by its size, so that the thing ends on the path's end.
+                    let end_dir = keep
+                        .iter()
+                        .rev()
+                        .skip(1)
+                        .find_map(|&i| horizontal_dir(c.points[i], c.points[head]).filter(|_| norm(sub(c.points[head], c.points[i])) > 0.015))
+                        .unwrap_or(d0);
+                    let total = keep.len().max(2) - 1;
+                    let offset = |j: usize| {
+                        let f = j as f64 / total as f64;
+                        let at_start = scale(d0, -(c.object_radius + PUSH_CLEARANCE));
+                        let at_end = scale(end_dir, -0.7 * c.object_radius);
+                        add(scale(at_start, 1.0 - f), scale(at_end, f))
+                    };
+                    self.set_gripper(1.0);
+                    let behind = add(start, offset(0));
+                    self.approach(behind);
+                    self.go(behind);
+                    for r in 0..plan.repeat.max(1) {
+                        let leg: Vec<(usize, usize)> = if r % 2 == 0 {
+                            keep.iter().copied().enumerate().collect()
+                        } else {
+                            keep.iter().copied().enumerate().rev().collect()
+                        };
+                        for &(j, i) in leg.iter().skip(1) {
+                            self.go(add(c.points[i], offset(j)));
+                        }
+                    }
+                    let end = self.sparse.last().map_or(start, |s| s.p);
+                    self.go(up(end, HOVER));
+                    self.strategies.push(format!("{}: push what it starts on from behind along the path with the closed hand", plan.name()));
+                }
+            }
+            Action::Press => {
+                self.set_gripper(1.0);
+                for &i in &keep {
+                    self.go(c.points[i]);
+                }
+                // The arrow: from the last joint (or the tail) to the head.
+                let back = plan
+                    .stops
+                    .iter()
+                    .rev()
+                    .find(|s| s.at < head && matches!(s.kind, crate::reasoning::StopKind::Joint | crate::reasoning::StopKind::Tail))
+                    .map_or(0, |s| s.at);
+                let arrow = sub(c.points[head], c.points[back]);
+                let length = norm(arrow);
+                let mut end = c.points[head];
+                if length > 1e-3 {
+                    end = add(end, scale(arrow, 1.0));
+                }
+                end[2] = end[2].max(self.floor);
+                for _ in 0..plan.repeat.max(1) {
+                    self.go(end);
+                    self.go(c.points[head]);
+                }
+                self.go(up(c.points[head], HOVER.min(length.max(0.03))));
+                self.strategies.push(format!("{}: press along the arrow with the closed hand, as far again as it is long", plan.name()));
+            }
+        }
+    }
+}
+
+/// Distributes `h` steps along a sparse path, every sparse waypoint on a step, so that gripper
+/// changes happen exactly where planned. Returns positions and gripper per step.
+pub fn densify(sparse: &[Sparse], h: usize) -> (Vec<[f64; 3]>, Vec<f64>) {
+    if sparse.is_empty() || h == 0 {
+        return (Vec::new(), Vec::new());
+    }
+    // More waypoints than steps: keep the gripper changes and spread the rest.
+    let sparse: Vec<Sparse> = if sparse.len() > h {
+        let changes: Vec<usize> = (0..sparse.len())
+            .filter(|&i| i == 0 || i + 1 == sparse.len() || sparse[i].gripper != sparse[i - 1].gripper)
+            .collect();
+        if changes.len() >= h {
+            return (vec![sparse[sparse.len() - 1].p; h], vec![sparse[sparse.len() - 1].gripper; h]);
+        }
+        let others: Vec<usize> = (0..sparse.len()).filter(|i| !changes.contains(i)).collect();
+        let room = h - changes.len();
+        let mut picked: Vec<usize> = changes.clone();
+        for k in 0..room.min(others.len()) {
+            picked.push(others[k * others.len() / room.max(1)]);
+        }
+        picked.sort_unstable();
+        picked.dedup();
+        picked.into_iter().map(|i| sparse[i]).collect()
+    } else {
+        sparse.to_vec()
+    };
+    if sparse.len() == 1 {
+        return (vec![sparse[0].p; h], vec![sparse[0].gripper; h]);
+    }
+    let seg: Vec<f64> = sparse.windows(2).map(|w| norm(sub(w[1].p, w[0].p))).collect();
+    let total: f64 = seg.iter().sum();
+    let free = h - sparse.len();
+    let raw: Vec<f64> = seg
+        .iter()
+        .map(|l| if total > 0.0 { l / total * free as f64 } else { free as f64 / seg.len() as f64 })
+        .collect();
+    let mut n: Vec<usize> = raw.iter().map(|r| r.floor() as usize).collect();
+    let left = free - n.iter().sum::<usize>();
+    let mut order: Vec<usize> = (0..n.len()).collect();
+    order.sort_by(|&a, &b| (raw[b] - raw[b].floor()).total_cmp(&(raw[a] - raw[a].floor())));
+    for &i in order.iter().cycle().take(left) {
+        n[i] += 1;
+    }
+    let (mut pos, mut grip) = (Vec::with_capacity(h), Vec::with_capacity(h));
+    for (i, w) in sparse.windows(2).enumerate() {
+        pos.push(w[0].p);
+        grip.push(w[0].gripper);
+        for j in 1..=n[i] {
+            let f = j as f64 / (n[i] + 1) as f64;
+            pos.push([0, 1, 2].map(|k| w[0].p[k] + (w[1].p[k] - w[0].p[k]) * f));
+            // Between two waypoints the gripper keeps the state it had on leaving the first.
+            grip.push(w[0].gripper);
+        }
+    }
+    let last = sparse[sparse.len() - 1];
+    pos.push(last.p);
+    grip.push(last.gripper);
+    (pos, grip)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(p: [f64; 3], g: f64) -> Sparse {
+        Sparse { p, gripper: g }
+    }
+
+    #[test]
+    fn densify_puts_every_waypoint_on_a_step_and_keeps_gripper_changes_in_place() {
+        let sparse = [s([0.0, 0.0, 0.0], 0.0), s([0.1, 0.0, 0.0], 0.0), s([0.1, 0.0, 0.0], 1.0), s([0.1, 0.3, 0.0], 1.0)];
+        let (pos, grip) = densify(&sparse, 20);
+        assert_eq!(pos.len(), 20);
+        let close = grip.iter().position(|g| *g == 1.0).unwrap();
+        assert_eq!(pos[close], [0.1, 0.0, 0.0]);
+        assert!(grip[..close].iter().all(|g| *g == 0.0));
+        assert_eq!(pos[19], [0.1, 0.3, 0.0]);
+    }
+
+    #[test]
+    fn densify_with_fewer_steps_than_waypoints_keeps_the_changes() {
+        let sparse: Vec<Sparse> = (0..30).map(|i| s([i as f64 * 0.01, 0.0, 0.0], if i >= 20 { 1.0 } else { 0.0 })).collect();
+        let (pos, grip) = densify(&sparse, 10);
+        assert_eq!(pos.len(), 10);
+        let close = grip.iter().position(|g| *g == 1.0).unwrap();
+        assert!((pos[close][0] - 0.20).abs() < 1e-12, "{:?}", pos[close]);
+        assert_eq!(pos[9][0], 0.29);
+    }
+
+    #[test]
+    fn simplify_keeps_corners_and_stops() {
+        let mut pts: Vec<[f64; 3]> = (0..=10).map(|i| [i as f64 * 0.01, 0.0, 0.0]).collect();
+        pts.extend((1..=10).map(|i| [0.1, i as f64 * 0.01, 0.0]));
+        let keep = simplify(&pts, &[3]);
+        assert_eq!(keep, vec![0, 3, 10, 20]);
+    }
+}

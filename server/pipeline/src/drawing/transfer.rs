@@ -1,0 +1,262 @@
+//! Carrying a drawn path into the new scene through 3D.
+//!
+//! 1. **The sketch's own scene.** Each anchor of the path (what its tail, head, joints or a
+//!    circle it passes through were found to be in the new scene) was somewhere in the
+//!    instruction image's scene too: on the instruction camera's ray through its pixel, at the
+//!    height it has now (things are moved about on their supports, not up and down). For an
+//!    anchor that did not move this is exactly where it is.
+//! 2. **The path in that scene.** Every point of the path is on its own ray; its depth comes
+//!    from the anchors by the surface the motion keeps to. A motion that moves a thing along
+//!    its support keeps the thing's height (its first anchor's): the path, and every other
+//!    anchor (a marker it must end on), are read on that level, and the result stays on it. A
+//!    free motion of the hand (reaching, carrying, pressing) stays in the vertical surface
+//!    through the chord between its first and last anchors (through one anchor: facing the
+//!    camera), which is how an arc drawn up and over something is read as going over it. Where
+//!    a ray meets that surface at a grazing angle the depth is instead interpolated between the
+//!    anchors' along the path.
+//! 3. **Carried.** Each point moves with its anchors: by the displacement of each anchor from
+//!    the sketch's scene to the new one, interpolated along the path between them (all the way
+//!    with the nearest anchor beyond the last). So the path's ends land on their anchors, and
+//!    its shape between — the approach drawn before a contact, the arc over a wall, the swing
+//!    of a door — comes along.
+//!
+//! The result is one 3D path, which projects into every view the same way, so the views agree
+//! by construction.
+
+use nalgebra::{Point3, Vector3};
+
+use super::camera::InstructionCamera;
+use crate::reasoning::sketch::dist;
+
+/// The surface a motion keeps to between its anchors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Surface {
+    /// Moving a thing along what it stands on.
+    Support,
+    /// The hand moving freely.
+    Free,
+}
+
+/// An anchor of a path: where along it (index into its points), its own instruction pixel,
+/// and where it is in the new scene.
+#[derive(Debug, Clone, Copy)]
+pub struct Anchored {
+    pub at: usize,
+    pub instruction_uv: [f64; 2],
+    pub scene: [f64; 3],
+}
+
+fn p3(a: [f64; 3]) -> Point3<f64> {
+    Point3::new(a[0], a[1], a[2])
+}
+
+/// Below this |sin| of the angle between a ray and the surface, the depth comes from the
+/// anchors instead; above twice it, from the surface; blended between.
+const GRAZING: f64 = 0.12;
+
+/// Where an anchor was in the instruction's scene: on its instruction ray at its present
+/// height, or — for a ray close to horizontal — the point of the ray nearest to where it is.
+pub fn in_sketch_scene(camera: &InstructionCamera, uv: [f64; 2], scene: [f64; 3]) -> Option<[f64; 3]> {
+    let ray = camera.ray(uv)?;
+    let d = ray.direction.into_inner();
+    let t = if d.z.abs() > 0.15 {
+        (scene[2] - ray.origin.z) / d.z
+    } else {
+        (p3(scene) - ray.origin).dot(&d)
+    };
+    let t = if t > 0.0 { t } else { (p3(scene) - ray.origin).dot(&d).max(0.05) };
+    let p = ray.at(t);
+    Some([p.x, p.y, p.z])
+}
+
+/// Arc length along the polyline at every point.
+fn arc_lengths(points: &[[f64; 2]]) -> Vec<f64> {
+    let mut s = vec![0.0; points.len()];
+    for i in 1..points.len() {
+        s[i] = s[i - 1] + dist(points[i - 1], points[i]);
+    }
+    s
+}
+
+/// Linear interpolation of per-anchor values over arc length, constant beyond the ends.
+fn interpolate(s: f64, at: &[(f64, [f64; 3])]) -> [f64; 3] {
+    match at {
+        [] => [0.0; 3],
+        [only] => only.1,
+        _ => {
+            if s <= at[0].0 {
+                return at[0].1;
+            }
+            for w in at.windows(2) {
+                if s <= w[1].0 {
+                    let f = if w[1].0 > w[0].0 { (s - w[0].0) / (w[1].0 - w[0].0) } else { 1.0 };
+                    return [0, 1, 2].map(|k| w[0].1[k] + f * (w[1].1[k] - w[0].1[k]));
+                }
+            }
+            at[at.len() - 1].1
+        }
+    }
+}
+
+/// The path's points in the new scene (world frame), one per instruction point; `None` when
+/// it has no anchor or a point's ray cannot be formed.
+pub fn carry(
+    camera: &InstructionCamera,
+    points: &[[f64; 2]],
+    anchors: &[Anchored],
+    surface: Surface,
+) -> Option<Vec<[f64; 3]>> {
+    if anchors.is_empty() || points.is_empty() {
+        return None;
+    }
+    let mut anchors = anchors.to_vec();
+    anchors.sort_by_key(|a| a.at);
+    let s = arc_lengths(points);
+    let origin = camera.ray(points[0])?.origin;
+    // What is moved along its support keeps the height of the thing (the first anchor): the
+    // path and every anchor's place in the sketch's scene are read on that level, and only
+    // where the anchors are across it (a marker the thing must end on) carries over.
+    let level = (surface == Surface::Support).then_some(anchors[0].scene[2]);
+    let on_level = |uv: [f64; 2], z: f64| -> Option<[f64; 3]> {
+        let ray = camera.ray(uv)?;
+        let d = ray.direction.into_inner();
+        let t = (z - ray.origin.z) / d.z;
+        (d.z.abs() > 0.15 && t > 0.0).then(|| {
+            let p = ray.at(t);
+            [p.x, p.y, p.z]
+        })
+    };
+    let sketched: Vec<[f64; 3]> = anchors
+        .iter()
+        .map(|a| match level {
+            Some(z) => on_level(a.instruction_uv, z).or_else(|| in_sketch_scene(camera, a.instruction_uv, a.scene)),
+            None => in_sketch_scene(camera, a.instruction_uv, a.scene),
+        })
+        .collect::<Option<_>>()?;
+    let (first, last) = (p3(sketched[0]), p3(sketched[sketched.len() - 1]));
+    let chord = last - first;
+    let horizontal = |v: Vector3<f64>| Vector3::new(v.x, v.y, 0.0);
+    let facing = horizontal(first - origin)
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vector3::y);
+    let normal = match surface {
+        Surface::Free => chord
+            .cross(&Vector3::z())
+            .try_normalize(1e-3)
+            .unwrap_or(facing),
+        Surface::Support => Vector3::z(),
+    };
+    let normal = if normal.z < 0.0 || (normal.z == 0.0 && normal.dot(&facing) < 0.0) { -normal } else { normal };
+    // Depth (distance from the camera centre) of each anchor, to interpolate where the surface
+    // does not say.
+    let depths: Vec<(f64, [f64; 3])> = anchors
+        .iter()
+        .zip(&sketched)
+        .map(|(a, p)| (s[a.at], [(p3(*p) - origin).norm(), 0.0, 0.0]))
+        .collect();
+    let moves: Vec<(f64, [f64; 3])> = anchors
+        .iter()
+        .zip(&sketched)
+        .map(|(a, p)| (s[a.at], [0, 1, 2].map(|k| a.scene[k] - p[k])))
+        .collect();
+    let mut out = Vec::with_capacity(points.len());
+    for (i, &p) in points.iter().enumerate() {
+        let ray = camera.ray(p)?;
+        let d = ray.direction.into_inner();
+        let interpolated = interpolate(s[i], &depths)[0];
+        let cos = normal.dot(&d);
+        let on_surface = if cos.abs() > 1e-9 { normal.dot(&(first - ray.origin)) / cos } else { -1.0 };
+        let w = ((cos.abs() - GRAZING) / GRAZING).clamp(0.0, 1.0);
+        let t = if on_surface > 0.0 { w * on_surface + (1.0 - w) * interpolated } else { interpolated };
+        let q = ray.at(t.max(0.05));
+        let m = interpolate(s[i], &moves);
+        out.push([q.x + m[0], q.y + m[1], level.unwrap_or(q.z + m[2])]);
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crossinstruct_core::camera::Camera;
+
+    fn camera() -> Camera {
+        Camera::look_at(
+            640,
+            480,
+            560.0,
+            Point3::new(0.7, 0.0, 0.7),
+            Point3::new(0.0, 0.6, 0.05),
+            Vector3::z(),
+        )
+        .unwrap()
+    }
+
+    fn view(c: &Camera) -> InstructionCamera<'_> {
+        InstructionCamera::registered(c, 0)
+    }
+
+    fn pixel(c: &Camera, p: [f64; 3]) -> [f64; 2] {
+        let q = c.project(&p3(p)).unwrap();
+        [q.x, q.y]
+    }
+
+    fn close(a: [f64; 3], b: [f64; 3], tol: f64) -> bool {
+        (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt() <= tol
+    }
+
+    #[test]
+    fn an_arc_over_a_wall_stays_in_the_vertical_plane_of_its_ends_and_moves_with_them() {
+        let c = camera();
+        // Drawn in the sketch's scene: from the hand over a wall (apex 15 cm up) to a sphere.
+        let (hand, sphere) = ([0.0, 0.45, 0.15], [-0.1, 0.8, 0.05]);
+        let path: Vec<[f64; 3]> = (0..=20)
+            .map(|i| {
+                let f = i as f64 / 20.0;
+                let up = 0.15 * 4.0 * f * (1.0 - f);
+                [0, 1, 2].map(|k| hand[k] + f * (sphere[k] - hand[k]) + if k == 2 { up } else { 0.0 })
+            })
+            .collect();
+        let pixels: Vec<[f64; 2]> = path.iter().map(|p| pixel(&c, *p)).collect();
+        // In the new scene the sphere is 10 cm further along x; the hand has not moved.
+        let moved = [sphere[0] + 0.1, sphere[1], sphere[2]];
+        let anchors = [
+            Anchored { at: 0, instruction_uv: pixels[0], scene: hand },
+            Anchored { at: 20, instruction_uv: pixels[20], scene: moved },
+        ];
+        let out = carry(&view(&c), &pixels, &anchors, Surface::Free).unwrap();
+        assert!(close(out[0], hand, 1e-6), "{:?}", out[0]);
+        assert!(close(out[20], moved, 1e-6), "{:?}", out[20]);
+        // Every point: where it was drawn, plus the sphere's move in the share of the drawn
+        // length (in pixels) it has come.
+        let s = arc_lengths(&pixels);
+        for (i, p) in path.iter().enumerate() {
+            let f = s[i] / s[20];
+            let expected = [p[0] + 0.1 * f, p[1], p[2]];
+            assert!(close(out[i], expected, 1e-6), "{i}: {:?} vs {expected:?}", out[i]);
+        }
+    }
+
+    #[test]
+    fn a_slide_keeps_to_the_support_and_a_free_end_moves_with_its_one_anchor() {
+        let c = camera();
+        // A swing round a hinge at 15 cm height, drawn from a handle; only the handle is anchored.
+        let (hinge, r) = ([0.1, 0.7, 0.15], 0.2);
+        let path: Vec<[f64; 3]> = (0..=16)
+            .map(|i| {
+                let a = -1.4 * i as f64 / 16.0;
+                [hinge[0] + r * a.cos(), hinge[1] + r * a.sin(), hinge[2]]
+            })
+            .collect();
+        let pixels: Vec<[f64; 2]> = path.iter().map(|p| pixel(&c, *p)).collect();
+        let shift = [-0.05, 0.03, 0.0];
+        let handle = [path[0][0] + shift[0], path[0][1] + shift[1], path[0][2]];
+        let anchors = [Anchored { at: 0, instruction_uv: pixels[0], scene: handle }];
+        let out = carry(&view(&c), &pixels, &anchors, Surface::Support).unwrap();
+        for (p, q) in path.iter().zip(&out) {
+            let expected = [p[0] + shift[0], p[1] + shift[1], p[2]];
+            assert!(close(*q, expected, 1e-6), "{q:?} vs {expected:?}");
+        }
+    }
+}

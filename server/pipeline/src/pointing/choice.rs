@@ -1,0 +1,184 @@
+//! Choosing one place per view for a keypoint, jointly across views. A candidate in one view
+//! (the *primary*) fixes a ray; the same thing must then lie on that ray's image in every other
+//! view — its epipolar line — between where the ray enters and leaves the workspace, and it
+//! must look the size there that its depth says. So the other views are not searched freely
+//! (where a same-coloured distractor may match better) but along that segment, at that size.
+//! The primary candidate whose rays find the best matches wins: the sum of its own score and
+//! the other views' scores.
+
+use crossinstruct_core::camera::Camera;
+use crossinstruct_core::domain::Workspace;
+use nalgebra::{Point2, Point3};
+
+use super::exemplar::{Candidate, Exemplar, Prepared};
+
+/// How much room (metres) the search leaves around the workspace box for calibration error.
+const WORKSPACE_MARGIN: f64 = 0.1;
+/// Pixels between samples along an epipolar segment.
+const LINE_STEP: f64 = 2.0;
+/// Pixels either side of the epipolar line searched (calibration error, a primary pixel off
+/// by a little).
+const LINE_BAND: f64 = 2.0;
+/// A match along the line below this says the thing is not visible in that view.
+pub const SEEN: f64 = 0.3;
+
+/// Where a ray is inside the box `[min − margin, max + margin]`: its parameter range.
+fn clip(origin: Point3<f64>, dir: nalgebra::Vector3<f64>, ws: &Workspace, margin: f64) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (0.05f64, 20.0f64);
+    for a in 0..3 {
+        let (lo, hi) = (ws.min[a] - margin, ws.max[a] + margin);
+        if dir[a].abs() < 1e-12 {
+            if origin[a] < lo || origin[a] > hi {
+                return None;
+            }
+            continue;
+        }
+        let (mut a0, mut a1) = ((lo - origin[a]) / dir[a], (hi - origin[a]) / dir[a]);
+        if a0 > a1 {
+            std::mem::swap(&mut a0, &mut a1);
+        }
+        t0 = t0.max(a0);
+        t1 = t1.min(a1);
+    }
+    (t0 < t1).then_some((t0, t1))
+}
+
+/// The best match of the exemplar in view `v` along the epipolar segment of primary candidate
+/// `c` (seen by `primary`), scored by `score(view, uv, scale)`.
+#[allow(clippy::too_many_arguments)]
+pub fn along_line(
+    exemplar: &Exemplar,
+    cameras: &[Camera],
+    views: &[&Prepared],
+    primary: usize,
+    c: &Candidate,
+    v: usize,
+    workspace: Option<&Workspace>,
+    bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
+) -> Option<Candidate> {
+    let (cp, cv) = (&cameras[primary], &cameras[v]);
+    let ray = cp.unproject(Point2::new(c.uv[0], c.uv[1]))?;
+    let dir = ray.direction.into_inner();
+    let (t0, t1) = match workspace {
+        Some(ws) => clip(ray.origin, dir, ws, WORKSPACE_MARGIN)?,
+        None => (0.1, 5.0),
+    };
+    let a = cv.project(&ray.at(t0));
+    let b = cv.project(&ray.at(t1));
+    let length = match (a, b) {
+        (Some(a), Some(b)) => (b - a).norm(),
+        _ => 400.0,
+    };
+    let n = ((length / LINE_STEP).ceil() as usize).clamp(2, 600);
+    let mut best: Option<Candidate> = None;
+    let consider = |uv: [f64; 2], scale: f64, best: &mut Option<Candidate>| {
+        if !cv.contains(Point2::new(uv[0], uv[1]), 0.0) {
+            return;
+        }
+        if let Some(s) = exemplar.score_at(views[v], uv, scale) {
+            let s = s + bonus(v, uv, exemplar.radius * scale);
+            if best.is_none_or(|b| s > b.score) {
+                *best = Some(Candidate { uv, score: s, scale });
+            }
+        }
+    };
+    for i in 0..n {
+        let t = t0 + (t1 - t0) * i as f64 / (n - 1) as f64;
+        let x = ray.at(t);
+        let (Some(q), dp, dv) = (cv.project(&x), cp.point_in_camera(&x).z, cv.point_in_camera(&x).z) else {
+            continue;
+        };
+        if dv <= 0.0 || dp <= 0.0 {
+            continue;
+        }
+        // The thing's size in view v: its size in the primary, times the ratio of the two
+        // views' pixels per metre at its depth.
+        let scale = c.scale * (cv.fx / dv) / (cp.fx / dp);
+        // Across the line: its direction from the neighbouring sample.
+        let next = cv.project(&ray.at(t + (t1 - t0) / n as f64)).unwrap_or(q);
+        let along = next - q;
+        let normal = if along.norm() > 1e-9 {
+            Point2::new(-along.y, along.x).coords / along.norm()
+        } else {
+            nalgebra::Vector2::zeros()
+        };
+        for k in [-LINE_BAND, 0.0, LINE_BAND] {
+            let p = q + normal * k;
+            consider([p.x, p.y], scale, &mut best);
+        }
+    }
+    let found = best?;
+    if std::env::var_os("CI_DEBUG_POINT").is_some() {
+        eprintln!("line p{primary} {:?} s{:.2} -> v{v}: best {:?}", c.uv, c.scale, found);
+        let probes: Vec<([f64; 2], f64)> = std::env::var("CI_PROBE").unwrap_or_default().split(';').filter_map(|p| {
+            let v: Vec<f64> = p.split(',').filter_map(|x| x.parse().ok()).collect();
+            (v.len() == 3).then(|| ([v[0], v[1]], v[2]))
+        }).collect();
+        for (probe, sc) in probes {
+            unsafe { std::env::set_var("CI_DEBUG_SCORE", "1") };
+            eprintln!("   probe {probe:?} scale {sc}: {:?}", exemplar.score_at(views[v], probe, sc));
+            unsafe { std::env::remove_var("CI_DEBUG_SCORE") };
+        }
+    }
+    // Exact place and size: the best within two pixels.
+    let (uv, score, scale) = exemplar.refine(views[v], found.uv, found.scale, 2)?;
+    let score = score + bonus(v, uv, exemplar.radius * scale);
+    Some(if score > found.score { Candidate { uv, score, scale } } else { found })
+}
+
+/// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
+/// of its candidates, the best match along the epipolar segment in every other view; the
+/// combination with the largest total score. Matches below [`SEEN`] count as not visible.
+#[allow(clippy::too_many_arguments)]
+pub fn choose(
+    exemplar: &Exemplar,
+    cameras: &[Camera],
+    views: &[&Prepared],
+    candidates: &[Vec<Candidate>],
+    primaries: &[usize],
+    workspace: Option<&Workspace>,
+    per_primary: usize,
+    bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
+) -> Vec<Option<Candidate>> {
+    let m = cameras.len();
+    let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
+    for &p in primaries {
+        for c in candidates[p].iter().take(per_primary) {
+            let mut choice: Vec<Option<Candidate>> = vec![None; m];
+            choice[p] = Some(*c);
+            let mut total = c.score;
+            let mut seen = 1;
+            for v in (0..m).filter(|&v| v != p) {
+                if let Some(found) = along_line(exemplar, cameras, views, p, c, v, workspace, bonus)
+                    && found.score >= SEEN
+                {
+                    total += found.score;
+                    seen += 1;
+                    choice[v] = Some(found);
+                }
+            }
+            // A thing seen in one view only cannot be placed: it loses to any seen in two.
+            let value = if seen >= 2 { total } else { total - 10.0 };
+            if best.as_ref().is_none_or(|b| value > b.0) {
+                best = Some((value, choice));
+            }
+        }
+    }
+    best.map(|b| b.1).unwrap_or_else(|| vec![None; m])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ray_is_clipped_to_the_box() {
+        let ws = Workspace {
+            min: [0.0, 0.0, 0.0],
+            max: [1.0, 1.0, 1.0],
+        };
+        let (t0, t1) = clip(Point3::new(-1.0, 0.5, 0.5), nalgebra::Vector3::x(), &ws, 0.0).unwrap();
+        assert!((t0 - 1.0).abs() < 1e-12 && (t1 - 2.0).abs() < 1e-12);
+        assert!(clip(Point3::new(-1.0, 2.0, 0.5), nalgebra::Vector3::x(), &ws, 0.0).is_none());
+    }
+}

@@ -1,0 +1,348 @@
+//! The pointing stage (DESIGN §2): every keypoint the reasoner named, found in pixels in every
+//! view — or "not visible". Backends: Molmo over HTTP ([`crate::molmo`]) or the built-in
+//! pointer here, which needs no model:
+//!
+//! 1. **Exemplar.** The instruction-image patch under the sketch's anchor (inside its loop when
+//!    it was circled), masked to what moved when the instruction is registered to a view
+//!    ([`crate::registration`]), so the robot's gripper and arm — which did not move — never
+//!    stand in for the thing.
+//! 2. **Candidates** in each view by masked NCC over scales ([`exemplar`]); in a registered
+//!    view, only where the scene changed (or where the thing was, if it did not move). A colour
+//!    word in the label adds the share of that colour under a candidate ([`colour`]).
+//! 3. **Joint choice** ([`choice`]): each candidate of the primary view (the registered one,
+//!    else every view in turn) is followed along its epipolar segment inside the workspace in
+//!    the other views, at the size its depth predicts; the best total wins.
+//! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
+//!    things: if they land on one spot, the less sure one takes its next candidate.
+
+pub mod choice;
+pub mod colour;
+pub mod exemplar;
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossinstruct_core::plan::{PointedPixel, Stage};
+use futures::future::BoxFuture;
+use serde_json::{Value, json};
+
+use crate::PipelineError;
+use crate::backend::{Context, KeypointSpec, Pointer, PointingOut};
+use crate::reasoning::sketch::inside;
+use colour::{COLOUR_WEIGHT, ColourRegions, colour_fraction, colour_range};
+use exemplar::{Candidate, Exemplar, Mask, Prepared};
+
+pub const POINTER_NAME: &str = "builtin-pointer";
+
+/// Below this score a view's own best candidate is "not visible" (no cross-view choice).
+pub const VISIBLE_THRESHOLD: f64 = 0.35;
+/// Candidates of a primary view followed into the other views.
+const PER_PRIMARY: usize = 6;
+/// Share of changed pixels under a candidate in a registered view for it to be something that
+/// moved there.
+const MOVED: f64 = 0.15;
+/// How close (metres) two keypoints' positions may be before they count as one spot.
+const SAME_SPOT: f64 = 0.02;
+
+#[derive(Default)]
+pub struct BuiltinPointer;
+
+impl Pointer for BuiltinPointer {
+    fn name(&self) -> String {
+        POINTER_NAME.into()
+    }
+
+    fn point<'a>(
+        &'a self,
+        ctx: &'a Context<'_>,
+        keypoints: &'a [KeypointSpec],
+    ) -> BoxFuture<'a, Result<PointingOut, PipelineError>> {
+        Box::pin(async move {
+            let started = Instant::now();
+            let out = point_all(ctx, keypoints, true)?;
+            let registered: Vec<Value> = ctx
+                .registration()
+                .instructions
+                .iter()
+                .map(|r| match r {
+                    Some(r) => json!({"view": r.view, "shift_px": r.shift, "agreement": r.agreement}),
+                    None => Value::Null,
+                })
+                .collect();
+            ctx.record_builtin(
+                Stage::Pointing,
+                POINTER_NAME,
+                json!({"keypoints": keypoints, "views": ctx.input.scene.views.iter().map(|v| &v.image.sha256).collect::<Vec<_>>()}),
+                json!({"pixels": out.pixels, "scales": out.scales, "exemplar_uv": out.exemplar_uv, "instructions_registered_to": registered}),
+                started,
+            );
+            Ok(out)
+        })
+    }
+}
+
+/// The images of one pointing round at the resolutions the search asks for, each prepared
+/// once however many keypoints use it.
+#[derive(Default)]
+struct Levels {
+    prepared: std::sync::Mutex<HashMap<(bool, usize, usize), Arc<Prepared>>>,
+    regions: std::sync::Mutex<HashMap<(usize, String), Option<Arc<ColourRegions>>>>,
+}
+
+impl Levels {
+    fn get(&self, ctx: &Context<'_>, view: bool, index: usize, factor: usize) -> Arc<Prepared> {
+        cached(&self.prepared, (view, index, factor), || {
+            let image = if view { &ctx.views[index] } else { &ctx.instructions[index] };
+            Arc::new(Prepared::new(image, factor))
+        })
+    }
+
+    fn regions(&self, ctx: &Context<'_>, view: usize, colour: &str) -> Option<Arc<ColourRegions>> {
+        cached(&self.regions, (view, colour.to_string()), || {
+            let range = colour_range(colour)?;
+            Some(Arc::new(ColourRegions::new(&self.get(ctx, true, view, 1), &range)))
+        })
+    }
+}
+
+/// The value stored under `key`, made on a miss outside the lock, so the per-view threads do
+/// not queue behind each other's work (if two make it at once, the first stored is kept).
+fn cached<K: Eq + std::hash::Hash, V: Clone>(
+    map: &std::sync::Mutex<HashMap<K, V>>,
+    key: K,
+    make: impl FnOnce() -> V,
+) -> V {
+    let lock = || map.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(v) = lock().get(&key).cloned() {
+        return v;
+    }
+    let made = make();
+    lock().entry(key).or_insert(made).clone()
+}
+
+/// Search level for an exemplar of this radius: about 5 px at the coarse level, refined at
+/// full resolution afterwards.
+fn coarse_factor(radius: f64) -> usize {
+    ((radius / 5.0).round() as usize).clamp(1, 4)
+}
+
+/// A keypoint's search result: where its exemplar is centred in the instruction image, its
+/// candidates per view and the chosen place per view.
+struct Found {
+    exemplar_uv: [f64; 2],
+    candidates: Vec<Vec<Candidate>>,
+    choice: Vec<Option<Candidate>>,
+}
+
+/// The exemplar actually searched for: its instruction, centre and radius.
+struct Exemplar_ {
+    instruction: usize,
+    uv: [f64; 2],
+    radius_px: f64,
+}
+
+/// Points every keypoint; `consistent` chooses jointly across views (off for the `vlm_only`
+/// ablation, where each view is read on its own).
+pub fn point_all(
+    ctx: &Context<'_>,
+    keypoints: &[KeypointSpec],
+    consistent: bool,
+) -> Result<PointingOut, PipelineError> {
+    let views = ctx.views.len();
+    let levels = Levels::default();
+    let mut found: Vec<Option<Found>> = Vec::with_capacity(keypoints.len());
+    for spec in keypoints {
+        ctx.check_cancelled()?;
+        found.push(if spec.hints.point { point_one(ctx, &levels, spec, consistent) } else { None });
+    }
+    if consistent {
+        keep_apart(ctx, keypoints, &mut found);
+    }
+    let mut out = PointingOut {
+        pixels: vec![vec![None; views]; keypoints.len()],
+        scales: vec![vec![None; views]; keypoints.len()],
+        exemplar_uv: vec![None; keypoints.len()],
+    };
+    for (i, f) in found.iter().enumerate() {
+        let Some(f) = f else { continue };
+        let best = if keypoints[i].hints.colour.is_some() { 1.0 + COLOUR_WEIGHT } else { 1.0 };
+        out.pixels[i] = f
+            .choice
+            .iter()
+            .map(|c| {
+                c.map(|c| PointedPixel {
+                    uv: c.uv,
+                    confidence: (c.score / best).clamp(0.0, 1.0),
+                })
+            })
+            .collect();
+        out.scales[i] = f.choice.iter().map(|c| c.map(|c| c.scale)).collect();
+        out.exemplar_uv[i] = Some(f.exemplar_uv);
+    }
+    Ok(out)
+}
+
+fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent: bool) -> Option<Found> {
+    let e = spec.hints.exemplar.as_ref().filter(|e| e.instruction < ctx.instructions.len())?;
+    let registered = ctx.registration().get(e.instruction).cloned();
+    // The thing's pixels: inside its loop when it was circled; and, when the instruction is
+    // registered, what moved, with a rim — a thing's outline against what is around it tells it
+    // from a larger thing of its colour (the arm), which its inside alone does not. An anchor
+    // drawn beside a small thing that moved (an arrow ending just above a marker) is that thing:
+    // the exemplar is centred on it.
+    let in_loop = |x: i64, y: i64| {
+        e.outline
+            .as_ref()
+            .is_none_or(|o| inside(o, [x as f64, y as f64]))
+    };
+    let mut centre = e.uv;
+    let mut radius = e.radius_px;
+    let mut mask = Mask::new(centre, radius, in_loop);
+    if let Some(r) = &registered {
+        let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
+        if e.outline.is_some() {
+            let moved = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_near_instruction(x, y, rim));
+            if moved.count >= 40 {
+                mask = moved;
+            }
+        } else if let Some(thing) = r.moved_near(e.uv, e.radius_px) {
+            let pixels: std::collections::HashSet<(i64, i64)> = thing.pixels.iter().copied().collect();
+            let near = |x: i64, y: i64| (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))));
+            let c = thing.centroid;
+            let rad = (thing.extent + rim as f64).max(4.0);
+            let moved = Mask::new(c, rad, near);
+            if moved.count >= 40 {
+                centre = c;
+                radius = rad;
+                mask = moved;
+            }
+        }
+    }
+    let e = &Exemplar_ {
+        instruction: e.instruction,
+        uv: centre,
+        radius_px: radius,
+    };
+    let factor = coarse_factor(e.radius_px);
+    let exemplar_uv = e.uv;
+    let (full, coarse) = (
+        levels.get(ctx, false, e.instruction, 1),
+        levels.get(ctx, false, e.instruction, factor),
+    );
+    let exemplar = Exemplar::new(&full, &coarse, e.uv, e.radius_px, mask);
+    let colour = spec.hints.colour.as_deref().and_then(|c| colour_range(c).map(|r| (c, r)));
+    let view_full: Vec<Arc<Prepared>> = (0..ctx.views.len()).map(|v| levels.get(ctx, true, v, 1)).collect();
+    let bonus = |v: usize, uv: [f64; 2], radius: f64| match &colour {
+        Some((_, range)) => COLOUR_WEIGHT * colour_fraction(&view_full[v], uv, 0.6 * radius, range),
+        None => 0.0,
+    };
+    // Candidates per view, each view on its own thread: pure CPU work on shared images.
+    let candidates: Vec<Vec<Candidate>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..ctx.views.len())
+            .map(|v| {
+                let (exemplar, registered, colour, view_full, bonus) = (&exemplar, &registered, &colour, &view_full, &bonus);
+                scope.spawn(move || {
+                    let coarse = levels.get(ctx, true, v, factor);
+                    let regions = colour.as_ref().and_then(|(c, _)| levels.regions(ctx, v, c));
+                    let own = registered.as_ref().filter(|r| r.view == v).map(|r| r.to_view(e.uv));
+                    let allowed = |uv: [f64; 2], radius: f64| {
+                        let moved_here = match (registered, own) {
+                            (Some(r), Some(own)) if r.view == v => {
+                                crate::reasoning::sketch::dist(uv, own) <= 0.5 * e.radius_px
+                                    || r.changed_fraction_in_view(uv, 0.6 * radius) >= MOVED
+                            }
+                            _ => true,
+                        };
+                        // A place showing none of a named colour is not the thing.
+                        let coloured = regions.as_ref().is_none_or(|r| r.any_within(uv, (0.6 * radius).max(2.0)));
+                        moved_here && coloured
+                    };
+                    let mut found = exemplar.search(&view_full[v], &coarse, &allowed);
+                    for c in &mut found {
+                        c.score += bonus(v, c.uv, exemplar.radius * c.scale);
+                    }
+                    found.sort_by(|a, b| b.score.total_cmp(&a.score));
+                    found
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_default()).collect()
+    });
+    let choice = if consistent && ctx.views.len() >= 2 {
+        let primaries: Vec<usize> = match &registered {
+            Some(r) if !candidates[r.view].is_empty() => vec![r.view],
+            _ => (0..ctx.views.len()).collect(),
+        };
+        let refs: Vec<&Prepared> = view_full.iter().map(|p| &**p).collect();
+        choice::choose(
+            &exemplar,
+            &ctx.cameras,
+            &refs,
+            &candidates,
+            &primaries,
+            ctx.input.scene.workspace.as_ref(),
+            PER_PRIMARY,
+            &bonus,
+        )
+    } else {
+        candidates
+            .iter()
+            .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
+            .collect()
+    };
+    Some(Found { exemplar_uv, candidates, choice })
+}
+
+/// Two keypoints drawn at different places are different things: when two land on one spot,
+/// the one whose choice scored less takes the best of its other candidates that is elsewhere.
+fn keep_apart(ctx: &Context<'_>, keypoints: &[KeypointSpec], found: &mut [Option<Found>]) {
+    let position = |f: &Found| crate::lifting::lift_pixels(ctx, &pixels(&f.choice));
+    for _ in 0..keypoints.len() {
+        let mut clash = None;
+        'outer: for i in 0..found.len() {
+            for j in i + 1..found.len() {
+                let (Some(a), Some(b)) = (&found[i], &found[j]) else { continue };
+                let apart_in_sketch = match (&keypoints[i].hints.exemplar, &keypoints[j].hints.exemplar) {
+                    (Some(x), Some(y)) => {
+                        x.instruction != y.instruction
+                            || crate::reasoning::sketch::dist(x.uv, y.uv) > x.radius_px.max(y.radius_px)
+                    }
+                    _ => false,
+                };
+                if !apart_in_sketch {
+                    continue;
+                }
+                if let (Some(p), Some(q)) = (position(a), position(b))
+                    && (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() < SAME_SPOT
+                {
+                    let total = |f: &Found| f.choice.iter().flatten().map(|c| c.score).sum::<f64>();
+                    clash = Some(if total(a) < total(b) { i } else { j });
+                    break 'outer;
+                }
+            }
+        }
+        let Some(k) = clash else { return };
+        let Some(f) = found[k].as_mut() else { return };
+        let taken = f.choice.clone();
+        // Drop the chosen candidates; the next best in each view, each on its own.
+        let mut changed = false;
+        for (v, list) in f.candidates.iter_mut().enumerate() {
+            if let Some(c) = taken[v] {
+                list.retain(|x| crate::reasoning::sketch::dist(x.uv, c.uv) > 2.0);
+                changed = true;
+            }
+            f.choice[v] = list.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD);
+        }
+        if !changed {
+            return;
+        }
+    }
+}
+
+fn pixels(choice: &[Option<Candidate>]) -> Vec<Option<PointedPixel>> {
+    choice
+        .iter()
+        .map(|c| c.map(|c| PointedPixel { uv: c.uv, confidence: 1.0 }))
+        .collect()
+}
