@@ -147,17 +147,17 @@ pub struct Moved {
 /// For each instruction of a job, the view it is registered to, if any.
 #[derive(Debug, Clone, Default)]
 pub struct Registration {
-    pub instructions: Vec<Option<Registered>>,
+    pub instructions: Vec<Option<std::sync::Arc<Registered>>>,
 }
 
 impl Registration {
     pub fn of(instructions: &[Rgb], views: &[Rgb]) -> Registration {
         Registration {
-            instructions: instructions.iter().map(|i| register(i, views)).collect(),
+            instructions: instructions.iter().map(|i| register(i, views).map(std::sync::Arc::new)).collect(),
         }
     }
 
-    pub fn get(&self, instruction: usize) -> Option<&Registered> {
+    pub fn get(&self, instruction: usize) -> Option<&std::sync::Arc<Registered>> {
         self.instructions.get(instruction).and_then(Option::as_ref)
     }
 }

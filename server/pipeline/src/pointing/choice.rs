@@ -10,7 +10,7 @@ use crossinstruct_core::camera::Camera;
 use crossinstruct_core::domain::Workspace;
 use nalgebra::{Point2, Point3};
 
-use super::exemplar::{Candidate, Exemplar, Prepared};
+use super::exemplar::{Candidate, Exemplar, PATTERN_WEIGHT, Prepared};
 
 /// How much room (metres) the search leaves around the workspace box for calibration error.
 const WORKSPACE_MARGIN: f64 = 0.1;
@@ -21,6 +21,15 @@ const LINE_STEP: f64 = 2.0;
 const LINE_BAND: f64 = 2.0;
 /// A match along the line below this says the thing is not visible in that view.
 pub const SEEN: f64 = 0.3;
+/// Views that see a point from directions this far apart (cosine of the angle, 75°) or more
+/// share no pattern worth comparing; only colours are.
+const SIDEWAYS: f64 = 0.26;
+/// How little a match may drop along the line for it to count as one stretch.
+const PLATEAU_DROP: f64 = 0.08;
+/// A stretch longer than this many times the thing's size (plus 4 px) is something larger.
+const PLATEAU_FACTOR: f64 = 3.0;
+/// What such a stretch costs a match.
+const PLATEAU_PENALTY: f64 = 0.25;
 
 /// Where a ray is inside the box `[min − margin, max + margin]`: its parameter range.
 fn clip(origin: Point3<f64>, dir: nalgebra::Vector3<f64>, ws: &Workspace, margin: f64) -> Option<(f64, f64)> {
@@ -70,30 +79,25 @@ pub fn along_line(
         _ => 400.0,
     };
     let n = ((length / LINE_STEP).ceil() as usize).clamp(2, 600);
-    let mut best: Option<Candidate> = None;
-    let consider = |uv: [f64; 2], scale: f64, best: &mut Option<Candidate>| {
-        if !cv.contains(Point2::new(uv[0], uv[1]), 0.0) {
-            return;
-        }
-        if let Some(s) = exemplar.score_at(views[v], uv, scale) {
-            let s = s + bonus(v, uv, exemplar.radius * scale);
-            if best.is_none_or(|b| s > b.score) {
-                *best = Some(Candidate { uv, score: s, scale });
-            }
-        }
-    };
+    // Each sample: its best place across the line, score, size.
+    let mut samples: Vec<Option<(Candidate, f64)>> = Vec::with_capacity(n);
     for i in 0..n {
         let t = t0 + (t1 - t0) * i as f64 / (n - 1) as f64;
         let x = ray.at(t);
         let (Some(q), dp, dv) = (cv.project(&x), cp.point_in_camera(&x).z, cv.point_in_camera(&x).z) else {
+            samples.push(None);
             continue;
         };
         if dv <= 0.0 || dp <= 0.0 {
+            samples.push(None);
             continue;
         }
         // The thing's size in view v: its size in the primary, times the ratio of the two
         // views' pixels per metre at its depth.
         let scale = c.scale * (cv.fx / dv) / (cp.fx / dp);
+        // The pattern counts less the more the two views see the point from different sides.
+        let cos = (cp.centre() - x).normalize().dot(&(cv.centre() - x).normalize());
+        let pattern_weight = if cos < SIDEWAYS { -1.0 } else { PATTERN_WEIGHT };
         // Across the line: its direction from the neighbouring sample.
         let next = cv.project(&ray.at(t + (t1 - t0) / n as f64)).unwrap_or(q);
         let along = next - q;
@@ -102,36 +106,66 @@ pub fn along_line(
         } else {
             nalgebra::Vector2::zeros()
         };
+        let mut best: Option<Candidate> = None;
         for k in [-LINE_BAND, 0.0, LINE_BAND] {
             let p = q + normal * k;
-            consider([p.x, p.y], scale, &mut best);
+            let uv = [p.x, p.y];
+            if !cv.contains(p, 0.0) {
+                continue;
+            }
+            if let Some(s) = exemplar.score_with(views[v], uv, scale, pattern_weight) {
+                let s = s + bonus(v, uv, exemplar.radius * scale);
+                if best.is_none_or(|b| s > b.score) {
+                    best = Some(Candidate { uv, score: s, scale, unmoved: c.unmoved });
+                }
+            }
+        }
+        samples.push(best.map(|b| (b, pattern_weight)));
+    }
+    // A thing is where the match peaks, not where it stays high: a stretch of the line much
+    // longer than the thing over which the match hardly drops is part of something larger of
+    // its colours (the arm behind a red button).
+    let score = |i: usize| samples[i].map_or(f64::NEG_INFINITY, |c| c.0.score);
+    let mut found: Option<(f64, Candidate, f64)> = None;
+    for i in 0..samples.len() {
+        let Some((peak, weight)) = samples[i] else { continue };
+        let is_max = (i == 0 || score(i - 1) <= peak.score) && (i + 1 == samples.len() || score(i + 1) <= peak.score);
+        if !is_max {
+            continue;
+        }
+        let (mut lo, mut hi) = (i, i);
+        while lo > 0 && score(lo - 1) >= peak.score - PLATEAU_DROP {
+            lo -= 1;
+        }
+        while hi + 1 < samples.len() && score(hi + 1) >= peak.score - PLATEAU_DROP {
+            hi += 1;
+        }
+        let stretch = (hi - lo) as f64 * length / n as f64;
+        let size = 2.0 * exemplar.radius * peak.scale;
+        let value = if stretch > PLATEAU_FACTOR * size + 4.0 { peak.score - PLATEAU_PENALTY } else { peak.score };
+        if found.as_ref().is_none_or(|f| value > f.0) {
+            found = Some((value, peak, weight));
         }
     }
-    let found = best?;
+    let (value, found, weight) = found?;
+    let penalty = found.score - value;
     if std::env::var_os("CI_DEBUG_POINT").is_some() {
-        eprintln!("line p{primary} {:?} s{:.2} -> v{v}: best {:?}", c.uv, c.scale, found);
-        let probes: Vec<([f64; 2], f64)> = std::env::var("CI_PROBE").unwrap_or_default().split(';').filter_map(|p| {
-            let v: Vec<f64> = p.split(',').filter_map(|x| x.parse().ok()).collect();
-            (v.len() == 3).then(|| ([v[0], v[1]], v[2]))
-        }).collect();
-        for (probe, sc) in probes {
-            unsafe { std::env::set_var("CI_DEBUG_SCORE", "1") };
-            eprintln!("   probe {probe:?} scale {sc}: {:?}", exemplar.score_at(views[v], probe, sc));
-            unsafe { std::env::remove_var("CI_DEBUG_SCORE") };
-        }
+        eprintln!("line p{primary} {:?} s{:.2} -> v{v}: best {:?} penalty {penalty}", c.uv, c.scale, found);
     }
     // Exact place and size: the best within two pixels.
-    let (uv, score, scale) = exemplar.refine(views[v], found.uv, found.scale, 2)?;
-    let score = score + bonus(v, uv, exemplar.radius * scale);
-    Some(if score > found.score { Candidate { uv, score, scale } } else { found })
+    let (uv, score, scale) = exemplar.refine_with(views[v], found.uv, found.scale, 2, weight)?;
+    let score = score + bonus(v, uv, exemplar.radius * scale) - penalty;
+    Some(if score > value { Candidate { uv, score, scale, unmoved: c.unmoved } } else { Candidate { score: value, ..found } })
 }
 
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates, the best match along the epipolar segment in every other view; the
-/// combination with the largest total score. Matches below [`SEEN`] count as not visible.
+/// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
+/// primary candidate found `unmoved` is followed with the `whole` exemplar.
 #[allow(clippy::too_many_arguments)]
 pub fn choose(
     exemplar: &Exemplar,
+    whole: Option<&Exemplar>,
     cameras: &[Camera],
     views: &[&Prepared],
     candidates: &[Vec<Candidate>],
@@ -149,7 +183,9 @@ pub fn choose(
             let mut total = c.score;
             let mut seen = 1;
             for v in (0..m).filter(|&v| v != p) {
-                if let Some(found) = along_line(exemplar, cameras, views, p, c, v, workspace, bonus)
+                // What did not move is looked for whole in the other views too.
+                let ex = if c.unmoved { whole.unwrap_or(exemplar) } else { exemplar };
+                if let Some(found) = along_line(ex, cameras, views, p, c, v, workspace, bonus)
                     && found.score >= SEEN
                 {
                     total += found.score;

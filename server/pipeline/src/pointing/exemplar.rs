@@ -179,9 +179,11 @@ fn overlap(a: &[f32; BINS], b: &[f32; BINS]) -> f64 {
     a.iter().zip(b).map(|(x, y)| f64::from(x.min(*y))).sum()
 }
 
-/// How much the exact score counts the pattern (NCC) and the colours (histogram overlap).
-const PATTERN_WEIGHT: f64 = 0.6;
-const COLOURS_WEIGHT: f64 = 0.4;
+/// How much the exact score counts the pattern (NCC) when the view sees the thing from about
+/// where the instruction did; the colours (histogram overlap) count the rest.
+pub const PATTERN_WEIGHT: f64 = 0.6;
+/// What colours alone lose against pattern and colours together.
+const SIDEWAYS_DISCOUNT: f64 = 0.05;
 
 /// Which instruction pixels belong to an exemplar, as a bitmap over the square around it.
 #[derive(Debug, Clone)]
@@ -358,24 +360,49 @@ fn coarse_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
     }
 }
 
-/// Exact masked NCC at the window whose top-left is (x, y): mean and contrast over the mask.
-fn masked_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) -> f64 {
+/// Exact masked NCC at the window whose top-left is (x, y): mean and contrast over the mask,
+/// and over those of its pixels whose view pixel `keep` accepts. Returns the NCC and how many
+/// pixels it was taken over.
+fn masked_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize, keep: Option<&ViewFilter>) -> (f64, usize) {
     let side = 2 * t.half + 1;
-    let (mut dot, mut s, mut q) = (0f64, 0f64, 0f64);
+    let (mut dot, mut s, mut q, mut tsum, mut tsq) = (0f64, 0f64, 0f64, 0f64, 0f64);
+    let mut n = 0usize;
     for &(p, tv) in &t.masked {
         let (i, j) = (p % side, p / side);
+        if let Some(keep) = keep
+            && !keep((x + i) as i64, (y + j) as i64)
+        {
+            continue;
+        }
+        n += 1;
         let base = ((y + j) * img.w + x + i) * 3;
         for k in 0..3 {
             let v = f64::from(img.data[base + k]);
-            dot += f64::from(tv[k]) * v;
+            let tk = f64::from(tv[k]);
+            dot += tk * v;
             s += v;
             q += v * v;
+            tsum += tk;
+            tsq += tk * tk;
         }
     }
-    let n = (3 * t.masked.len()) as f64;
-    let energy = (q - s * s / n).max(0.0).sqrt();
-    if energy < 1e-3 { 0.0 } else { dot / energy }
+    if n == 0 {
+        return (0.0, 0);
+    }
+    let m = (3 * n) as f64;
+    // The template is zero-mean and unit-norm over all its pixels; over a subset it is
+    // neither, so both sides are centred and normalised over what is kept.
+    let energy = (q - s * s / m).max(0.0).sqrt();
+    let tenergy = (tsq - tsum * tsum / m).max(0.0).sqrt();
+    if energy < 1e-3 || tenergy < 1e-6 {
+        (0.0, n)
+    } else {
+        ((dot - tsum * s / m) / (energy * tenergy), n)
+    }
 }
+
+/// Which view pixels may show the thing (the others are known to show something else).
+pub type ViewFilter = dyn Fn(i64, i64) -> bool + Send + Sync;
 
 /// A candidate location in one view.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -385,6 +412,8 @@ pub struct Candidate {
     pub score: f64,
     /// View pixels per instruction pixel.
     pub scale: f64,
+    /// Found whole where it was in the instruction (it did not move), not by what moved.
+    pub unmoved: bool,
 }
 
 /// An exemplar ready to be matched: the instruction image at full resolution and at the scan's
@@ -400,6 +429,8 @@ pub struct Exemplar<'a> {
     /// The colours of the disc around it (the thing and what is next to it), which survive a
     /// change of viewpoint that the pattern does not.
     colours: Option<[f32; BINS]>,
+    /// Which view pixels the exact score looks at (all when `None`).
+    view_filter: Option<Arc<ViewFilter>>,
 }
 
 impl<'a> Exemplar<'a> {
@@ -412,7 +443,14 @@ impl<'a> Exemplar<'a> {
             mask,
             templates: Mutex::new(HashMap::new()),
             colours: full.histogram(uv, radius),
+            view_filter: None,
         }
+    }
+
+    /// The same exemplar, scored only on the view pixels `keep` accepts.
+    pub fn with_view_filter(mut self, keep: Arc<ViewFilter>) -> Self {
+        self.view_filter = Some(keep);
+        self
     }
 
     /// The full-resolution template at `scale`, quantised to steps of 2 % (one template serves
@@ -434,6 +472,12 @@ impl<'a> Exemplar<'a> {
     /// overlap of the colours around it, weighted. `None` where the window leaves the image or
     /// the patch is flat.
     pub fn score_at(&self, view: &Prepared, uv: [f64; 2], scale: f64) -> Option<f64> {
+        self.score_with(view, uv, scale, PATTERN_WEIGHT)
+    }
+
+    /// [`Exemplar::score_at`] with the pattern counted `pattern_weight` (the colours the rest):
+    /// the pattern says less the more the view sees the thing from another side.
+    pub fn score_with(&self, view: &Prepared, uv: [f64; 2], scale: f64, pattern_weight: f64) -> Option<f64> {
         let t = self.full_template(scale)?;
         let half = t.half as i64;
         let (x, y) = (uv[0].round() as i64 - half, uv[1].round() as i64 - half);
@@ -444,8 +488,12 @@ impl<'a> Exemplar<'a> {
         // A correlation over few pixels is high by chance: its chance level (one standard
         // deviation of the NCC of unrelated patches, 1/√n) is taken off, with n the pixels that
         // carry information — the view's, or the instruction's where the view's are upsampled.
-        let n = t.masked.len().min(self.mask.count).max(1) as f64;
-        let pattern = masked_ncc_at(view, &t, x as usize, y as usize) - 1.0 / n.sqrt();
+        let (ncc, kept) = masked_ncc_at(view, &t, x as usize, y as usize, self.view_filter.as_deref());
+        if kept < 20 {
+            return Some(0.0);
+        }
+        let n = kept.min(self.mask.count).max(1) as f64;
+        let pattern = ncc - 1.0 / n.sqrt();
         let colours = match (&self.colours, view.histogram([uv[0].round(), uv[1].round()], self.radius * scale)) {
             (Some(a), Some(b)) => overlap(a, &b),
             _ => 0.0,
@@ -453,25 +501,34 @@ impl<'a> Exemplar<'a> {
         if std::env::var_os("CI_DEBUG_SCORE").is_some() {
             eprintln!("      score_at {uv:?} s{scale:.2}: pattern {pattern:.3} colours {colours:.3} masked {}", t.masked.len());
         }
-        Some(PATTERN_WEIGHT * pattern + COLOURS_WEIGHT * colours)
+        // From another side, either the pattern still holds (a round thing) or the colours do.
+        if pattern_weight < 0.0 {
+            return Some((PATTERN_WEIGHT * pattern + (1.0 - PATTERN_WEIGHT) * colours).max(colours - SIDEWAYS_DISCOUNT));
+        }
+        Some(pattern_weight * pattern + (1.0 - pattern_weight) * colours)
     }
 
     /// The best exact score within `reach` pixels of `around`, at `scale` and a step either
     /// side of it.
     pub fn refine(&self, view: &Prepared, around: [f64; 2], scale: f64, reach: i64) -> Option<([f64; 2], f64, f64)> {
+        self.refine_with(view, around, scale, reach, PATTERN_WEIGHT)
+    }
+
+    /// [`Exemplar::refine`] with the pattern counted `pattern_weight` ([`Exemplar::score_with`]).
+    pub fn refine_with(&self, view: &Prepared, around: [f64; 2], scale: f64, reach: i64, pattern_weight: f64) -> Option<([f64; 2], f64, f64)> {
         [scale / 1.1, scale, scale * 1.1]
             .into_iter()
-            .filter_map(|s| self.refine_at(view, around, s, reach))
+            .filter_map(|s| self.refine_at(view, around, s, reach, pattern_weight))
             .max_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// The best exact score within `reach` pixels of `around` at `scale`.
-    fn refine_at(&self, view: &Prepared, around: [f64; 2], scale: f64, reach: i64) -> Option<([f64; 2], f64, f64)> {
+    fn refine_at(&self, view: &Prepared, around: [f64; 2], scale: f64, reach: i64, pattern_weight: f64) -> Option<([f64; 2], f64, f64)> {
         let mut best: Option<([f64; 2], f64, f64)> = None;
         for dy in -reach..=reach {
             for dx in -reach..=reach {
                 let uv = [around[0].round() + dx as f64, around[1].round() + dy as f64];
-                if let Some(v) = self.score_at(view, uv, scale)
+                if let Some(v) = self.score_with(view, uv, scale, pattern_weight)
                     && best.is_none_or(|b| v > b.1)
                 {
                     best = Some((uv, v, scale));
@@ -573,10 +630,10 @@ impl<'a> Exemplar<'a> {
                 let reach = view_coarse.factor as i64 + 1;
                 let (uv, _, scale) = SCALES
                     .iter()
-                    .filter_map(|&s| self.refine_at(view_full, at, s, reach))
+                    .filter_map(|&s| self.refine_at(view_full, at, s, reach, PATTERN_WEIGHT))
                     .max_by(|a, b| a.1.total_cmp(&b.1))?;
                 let (uv, score, scale) = self.refine(view_full, uv, scale, 1)?;
-                Some(Candidate { uv, score, scale })
+                Some(Candidate { uv, score, scale, unmoved: false })
             })
             .collect();
         found.sort_by(|a, b| b.score.total_cmp(&a.score));

@@ -198,24 +198,27 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
     };
     let mut centre = e.uv;
     let mut radius = e.radius_px;
-    let mut mask = Mask::new(centre, radius, in_loop);
+    let plain = Mask::new(centre, radius, in_loop);
+    // (with a rim, for the other views; without, for the registered view)
+    let mut masks: Option<(Mask, Mask)> = None;
     if let Some(r) = &registered {
         let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
         if e.outline.is_some() {
-            let moved = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_near_instruction(x, y, rim));
-            if moved.count >= 40 {
-                mask = moved;
+            let with_rim = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_near_instruction(x, y, rim));
+            let own = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_at_instruction(x, y));
+            if own.count >= 40 {
+                masks = Some((with_rim, own));
             }
         } else if let Some(thing) = r.moved_near(e.uv, e.radius_px) {
             let pixels: std::collections::HashSet<(i64, i64)> = thing.pixels.iter().copied().collect();
             let near = |x: i64, y: i64| (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))));
             let c = thing.centroid;
             let rad = (thing.extent + rim as f64).max(4.0);
-            let moved = Mask::new(c, rad, near);
-            if moved.count >= 40 {
+            let own = Mask::new(c, rad, |x, y| pixels.contains(&(x, y)));
+            if own.count >= 40 {
                 centre = c;
                 radius = rad;
-                mask = moved;
+                masks = Some((Mask::new(c, rad, near), own));
             }
         }
     }
@@ -230,7 +233,25 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
         levels.get(ctx, false, e.instruction, 1),
         levels.get(ctx, false, e.instruction, factor),
     );
-    let exemplar = Exemplar::new(&full, &coarse, e.uv, e.radius_px, mask);
+    // In the view the instruction is registered to, the thing is compared on what moved only,
+    // and only on the view pixels that changed: what did not change there is something static
+    // in front of or behind it (the gripper's fingers before a handle).
+    let (exemplar, own_exemplar) = match (masks, &registered) {
+        (Some((with_rim, own)), Some(r)) => {
+            let r = Arc::clone(r);
+            let keep: Arc<exemplar::ViewFilter> = Arc::new(move |x, y| r.changed_at_view(x, y));
+            (
+                Exemplar::new(&full, &coarse, e.uv, e.radius_px, with_rim),
+                Some(Exemplar::new(&full, &coarse, e.uv, e.radius_px, own).with_view_filter(keep)),
+            )
+        }
+        _ => (Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()), None),
+    };
+    // A thing that hardly moved changed little: in the registered view it is also looked for,
+    // whole, where it was.
+    let unmoved = own_exemplar
+        .as_ref()
+        .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain));
     let colour = spec.hints.colour.as_deref().and_then(|c| colour_range(c).map(|r| (c, r)));
     let view_full: Vec<Arc<Prepared>> = (0..ctx.views.len()).map(|v| levels.get(ctx, true, v, 1)).collect();
     let bonus = |v: usize, uv: [f64; 2], radius: f64| match &colour {
@@ -241,7 +262,11 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
     let candidates: Vec<Vec<Candidate>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..ctx.views.len())
             .map(|v| {
-                let (exemplar, registered, colour, view_full, bonus) = (&exemplar, &registered, &colour, &view_full, &bonus);
+                let (registered, colour, view_full, bonus, unmoved) = (&registered, &colour, &view_full, &bonus, &unmoved);
+                let exemplar = match (&own_exemplar, registered) {
+                    (Some(own), Some(r)) if r.view == v => own,
+                    _ => &exemplar,
+                };
                 scope.spawn(move || {
                     let coarse = levels.get(ctx, true, v, factor);
                     let regions = colour.as_ref().and_then(|(c, _)| levels.regions(ctx, v, c));
@@ -259,6 +284,12 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
                         moved_here && coloured
                     };
                     let mut found = exemplar.search(&view_full[v], &coarse, &allowed);
+                    if let (Some(unmoved), Some(own)) = (&unmoved, own) {
+                        let reach = (0.5 * e.radius_px).ceil() as i64;
+                        if let Some((uv, score, scale)) = unmoved.refine(&view_full[v], own, 1.0, reach) {
+                            found.push(Candidate { uv, score, scale, unmoved: true });
+                        }
+                    }
                     for c in &mut found {
                         c.score += bonus(v, c.uv, exemplar.radius * c.scale);
                     }
@@ -277,6 +308,7 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
         let refs: Vec<&Prepared> = view_full.iter().map(|p| &**p).collect();
         choice::choose(
             &exemplar,
+            unmoved.as_ref(),
             &ctx.cameras,
             &refs,
             &candidates,
