@@ -15,7 +15,7 @@ use super::exemplar::{Candidate, Exemplar, PATTERN_WEIGHT, Prepared};
 /// How much room (metres) the search leaves around the workspace box for calibration error.
 const WORKSPACE_MARGIN: f64 = 0.1;
 /// Pixels between samples along an epipolar segment.
-const LINE_STEP: f64 = 2.0;
+const LINE_STEP: f64 = 3.0;
 /// Pixels either side of the epipolar line searched (calibration error, a primary pixel off
 /// by a little).
 const LINE_BAND: f64 = 2.0;
@@ -158,6 +158,37 @@ pub fn along_line(
     Some(if score > value { Candidate { uv, score, scale, unmoved: c.unmoved } } else { Candidate { score: value, ..found } })
 }
 
+/// Pixels (beyond the pixel noise) a view's candidate may lie off the primary candidate's
+/// epipolar line and still be the same thing.
+const EPIPOLAR_SLACK: f64 = 3.0;
+
+/// Whether candidate `o` of view `v` and candidate `c` of the primary triangulate: `o` within
+/// [`EPIPOLAR_SLACK`] of `c`'s epipolar line, at a point inside the workspace box.
+fn consistent(cameras: &[Camera], p: usize, c: &Candidate, v: usize, o: &Candidate, workspace: Option<&Workspace>) -> bool {
+    let (Some(rp), Some(rv)) = (
+        cameras[p].unproject(Point2::new(c.uv[0], c.uv[1])),
+        cameras[v].unproject(Point2::new(o.uv[0], o.uv[1])),
+    ) else {
+        return false;
+    };
+    // Closest points of the two rays.
+    let (d1, d2) = (rp.direction.into_inner(), rv.direction.into_inner());
+    let w0 = rp.origin - rv.origin;
+    let (b, d, e) = (d1.dot(&d2), d1.dot(&w0), d2.dot(&w0));
+    let den = 1.0 - b * b;
+    if den < 1e-9 {
+        return false;
+    }
+    let (s, t) = ((b * e - d) / den, (e - b * d) / den);
+    if s <= 0.0 || t <= 0.0 {
+        return false;
+    }
+    let x = Point3::from((rp.at(s).coords + rv.at(t).coords) / 2.0);
+    let inside = workspace.is_none_or(|ws| ws.contains([x.x, x.y, x.z], WORKSPACE_MARGIN));
+    let off = |cam: &Camera, uv: [f64; 2]| cam.project(&x).map_or(f64::INFINITY, |q| ((q.x - uv[0]).powi(2) + (q.y - uv[1]).powi(2)).sqrt());
+    inside && off(&cameras[p], c.uv) <= EPIPOLAR_SLACK && off(&cameras[v], o.uv) <= EPIPOLAR_SLACK
+}
+
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates, the best match along the epipolar segment in every other view; the
 /// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
@@ -185,7 +216,20 @@ pub fn choose(
             for v in (0..m).filter(|&v| v != p) {
                 // What did not move is looked for whole in the other views too.
                 let ex = if c.unmoved { whole.unwrap_or(exemplar) } else { exemplar };
-                if let Some(found) = along_line(ex, cameras, views, p, c, v, workspace, bonus)
+                let on_line = along_line(ex, cameras, views, p, c, v, workspace, bonus);
+                // The view's own candidates that lie on the line count too: the line search
+                // sizes the thing by the primary's measure of it, which a small thing can get
+                // wrong, while the view's own search tries every size.
+                let own = candidates[v]
+                    .iter()
+                    .filter(|o| consistent(cameras, p, c, v, o, workspace))
+                    .max_by(|a, b| a.score.total_cmp(&b.score))
+                    .copied();
+                let best = match (on_line, own) {
+                    (Some(a), Some(b)) => Some(if b.score > a.score { b } else { a }),
+                    (a, b) => a.or(b),
+                };
+                if let Some(found) = best
                     && found.score >= SEEN
                 {
                     total += found.score;

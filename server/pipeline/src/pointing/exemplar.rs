@@ -21,6 +21,9 @@ use crate::imaging::Rgb;
 pub const SCALES: [f64; 8] = [0.5, 0.6, 0.75, 0.9, 1.05, 1.25, 1.5, 1.8];
 /// Candidates a scan keeps per view.
 pub const CANDIDATES: usize = 8;
+/// The fewest pixels a template may have: a thing as small as a marker dot. Fewer match
+/// anything somewhere; the chance level of a match over few pixels is taken off its score.
+pub const MIN_PIXELS: usize = 12;
 /// Coarse scores at or below this are not refined.
 const GRID_FLOOR: f64 = 0.1;
 
@@ -104,21 +107,30 @@ impl Prepared {
 
     /// The normalised colour histogram of the disc of `radius` around `c` (level pixels).
     fn histogram(&self, c: [f64; 2], radius: f64) -> Option<[f32; BINS]> {
+        let (h, n) = self.histogram_counts(c, radius);
+        (n > 0.0).then(|| h.map(|v| v / n as f32))
+    }
+
+    /// How many pixels of each colour bin the disc of `radius` around `c` holds, and in all.
+    fn histogram_counts(&self, c: [f64; 2], radius: f64) -> ([f32; BINS], f64) {
         let bins = self.bins();
         let r = radius.max(1.0);
         let mut h = [0f32; BINS];
         let mut n = 0usize;
         let (x0, x1) = ((c[0] - r).floor().max(0.0) as usize, ((c[0] + r).ceil().max(0.0) as usize).min(self.w.saturating_sub(1)));
         let (y0, y1) = ((c[1] - r).floor().max(0.0) as usize, ((c[1] + r).ceil().max(0.0) as usize).min(self.h.saturating_sub(1)));
-        for y in y0..=y1 {
-            for x in x0..=x1 {
+        // Every other pixel each way for a larger disc: a quarter of the work, the same shares.
+        let step = if r >= 6.0 { 2 } else { 1 };
+        for y in (y0..=y1).step_by(step) {
+            for x in (x0..=x1).step_by(step) {
                 if (x as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) <= r * r {
                     h[bins[y * self.w + x] as usize] += 1.0;
                     n += 1;
                 }
             }
         }
-        (n > 0).then(|| h.map(|v| v / n as f32))
+        let per = (step * step) as f32;
+        (h.map(|v| v * per), n as f64 * f64::from(per))
     }
 
     /// Hue (degrees), saturation and value of every pixel, row by row.
@@ -224,6 +236,13 @@ impl Mask {
     }
 
     /// Whether the instruction pixel nearest to `(x, y)` is in the mask.
+    /// The instruction pixels in the mask.
+    pub fn pixels(&self) -> impl Iterator<Item = (i64, i64)> + '_ {
+        (0..self.side * self.side)
+            .filter(|&i| self.bits[i])
+            .map(|i| (self.x0 + (i % self.side) as i64, self.y0 + (i / self.side) as i64))
+    }
+
     pub fn contains(&self, x: f64, y: f64) -> bool {
         let (i, j) = (x.round() as i64 - self.x0, y.round() as i64 - self.y0);
         i >= 0
@@ -263,9 +282,8 @@ fn template(src: &Prepared, centre: [f64; 2], half: usize, scale: f64, mask: &Ma
             );
         }
     }
-    // Fewer pixels than this match anything somewhere.
     let n = raw.iter().flatten().count();
-    if n < 40 {
+    if n < MIN_PIXELS {
         return None;
     }
     let mean = raw.iter().flatten().flatten().map(|&v| f64::from(v)).sum::<f64>() / (3 * n) as f64;
@@ -431,6 +449,10 @@ pub struct Exemplar<'a> {
     colours: Option<[f32; BINS]>,
     /// Which view pixels the exact score looks at (all when `None`).
     view_filter: Option<Arc<ViewFilter>>,
+    /// The thing's own colours (share per bin) and its size in instruction pixels, when its own
+    /// pixels are known (what moved): then a view is asked whether it holds those colours in
+    /// that amount near a candidate, whatever is around.
+    own_colours: Option<([f32; BINS], f64)>,
 }
 
 impl<'a> Exemplar<'a> {
@@ -444,7 +466,26 @@ impl<'a> Exemplar<'a> {
             templates: Mutex::new(HashMap::new()),
             colours: full.histogram(uv, radius),
             view_filter: None,
+            own_colours: None,
         }
+    }
+
+    /// The same exemplar, whose own pixels (in the instruction image) are `own`.
+    pub fn with_own_pixels(mut self, own: &Mask) -> Self {
+        let bins = self.full.bins();
+        let (w, h) = (self.full.w as i64, self.full.h as i64);
+        let mut hist = [0f32; BINS];
+        let mut n = 0f64;
+        for (x, y) in own.pixels() {
+            if x >= 0 && y >= 0 && x < w && y < h {
+                hist[bins[(y * w + x) as usize] as usize] += 1.0;
+                n += 1.0;
+            }
+        }
+        if n > 0.0 {
+            self.own_colours = Some((hist.map(|v| v / n as f32), n));
+        }
+        self
     }
 
     /// The same exemplar, scored only on the view pixels `keep` accepts.
@@ -489,14 +530,28 @@ impl<'a> Exemplar<'a> {
         // deviation of the NCC of unrelated patches, 1/√n) is taken off, with n the pixels that
         // carry information — the view's, or the instruction's where the view's are upsampled.
         let (ncc, kept) = masked_ncc_at(view, &t, x as usize, y as usize, self.view_filter.as_deref());
-        if kept < 20 {
+        if kept < MIN_PIXELS {
             return Some(0.0);
         }
         let n = kept.min(self.mask.count).max(1) as f64;
         let pattern = ncc - 1.0 / n.sqrt();
-        let colours = match (&self.colours, view.histogram([uv[0].round(), uv[1].round()], self.radius * scale)) {
-            (Some(a), Some(b)) => overlap(a, &b),
-            _ => 0.0,
+        let at = [uv[0].round(), uv[1].round()];
+        let around = self.colours.as_ref().map(|a| view.histogram(at, self.radius * scale).map_or(0.0, |b| overlap(a, &b)));
+        // With the thing's own colours known: also how much of them, in the amount its size at
+        // this scale needs, the disc around the candidate holds; the two count alike.
+        let own = self.own_colours.as_ref().map(|(share, count)| {
+            let (seen, _) = view.histogram_counts(at, self.radius * scale);
+            let expected = count * scale * scale;
+            share
+                .iter()
+                .zip(&seen)
+                .map(|(s, w)| (f64::from(*s) * expected).min(f64::from(*w)))
+                .sum::<f64>()
+                / expected.max(1.0)
+        });
+        let colours = match (around, own) {
+            (Some(a), Some(o)) => 0.5 * (a + o),
+            (a, o) => a.or(o).unwrap_or(0.0),
         };
         if std::env::var_os("CI_DEBUG_SCORE").is_some() {
             eprintln!("      score_at {uv:?} s{scale:.2}: pattern {pattern:.3} colours {colours:.3} masked {}", t.masked.len());
@@ -623,14 +678,15 @@ impl<'a> Exemplar<'a> {
         }
         let mut found: Vec<Candidate> = kept
             .into_iter()
-            .filter_map(|(_, x, y, _)| {
-                // The coarse scan places a thing well but sizes it poorly: every scale is tried
-                // again exactly, then the best one a step either side.
+            .filter_map(|(_, x, y, scale)| {
+                // The coarse scan places a thing well but sizes it poorly: placed at the coarse
+                // size first, then every size tried there, then place and size fine-tuned.
                 let at = view_coarse.to_original([x as f64, y as f64]);
                 let reach = view_coarse.factor as i64 + 1;
+                let (uv, _, _) = self.refine_at(view_full, at, scale, reach, PATTERN_WEIGHT)?;
                 let (uv, _, scale) = SCALES
                     .iter()
-                    .filter_map(|&s| self.refine_at(view_full, at, s, reach, PATTERN_WEIGHT))
+                    .filter_map(|&s| self.refine_at(view_full, uv, s, 0, PATTERN_WEIGHT))
                     .max_by(|a, b| a.1.total_cmp(&b.1))?;
                 let (uv, score, scale) = self.refine(view_full, uv, scale, 1)?;
                 Some(Candidate { uv, score, scale, unmoved: false })

@@ -38,7 +38,7 @@ pub const POINTER_NAME: &str = "builtin-pointer";
 /// Below this score a view's own best candidate is "not visible" (no cross-view choice).
 pub const VISIBLE_THRESHOLD: f64 = 0.35;
 /// Candidates of a primary view followed into the other views.
-const PER_PRIMARY: usize = 6;
+const PER_PRIMARY: usize = 4;
 /// Share of changed pixels under a candidate in a registered view for it to be something that
 /// moved there.
 const MOVED: f64 = 0.15;
@@ -206,7 +206,7 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
         if e.outline.is_some() {
             let with_rim = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_near_instruction(x, y, rim));
             let own = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_at_instruction(x, y));
-            if own.count >= 40 {
+            if own.count >= exemplar::MIN_PIXELS {
                 masks = Some((with_rim, own));
             }
         } else if let Some(thing) = r.moved_near(e.uv, e.radius_px) {
@@ -215,7 +215,7 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             let c = thing.centroid;
             let rad = (thing.extent + rim as f64).max(4.0);
             let own = Mask::new(c, rad, |x, y| pixels.contains(&(x, y)));
-            if own.count >= 40 {
+            if own.count >= exemplar::MIN_PIXELS {
                 centre = c;
                 radius = rad;
                 masks = Some((Mask::new(c, rad, near), own));
@@ -241,8 +241,8 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             let r = Arc::clone(r);
             let keep: Arc<exemplar::ViewFilter> = Arc::new(move |x, y| r.changed_at_view(x, y));
             (
-                Exemplar::new(&full, &coarse, e.uv, e.radius_px, with_rim),
-                Some(Exemplar::new(&full, &coarse, e.uv, e.radius_px, own).with_view_filter(keep)),
+                Exemplar::new(&full, &coarse, e.uv, e.radius_px, with_rim).with_own_pixels(&own),
+                Some(Exemplar::new(&full, &coarse, e.uv, e.radius_px, own.clone()).with_view_filter(keep)),
             )
         }
         _ => (Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()), None),
@@ -300,6 +300,19 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             .collect();
         handles.into_iter().map(|h| h.join().unwrap_or_default()).collect()
     });
+    if std::env::var_os("CI_DEBUG_POINT").is_some() {
+        eprintln!(
+            "point {:?}: exemplar at {:?} r {:.1}, mask {} px, own {:?} px",
+            spec.label,
+            e.uv,
+            e.radius_px,
+            exemplar.mask.count,
+            own_exemplar.as_ref().map(|o| o.mask.count)
+        );
+        for (v, c) in candidates.iter().enumerate() {
+            eprintln!("   view {v}: {:?}", c.iter().map(|c| (c.uv, (c.score * 100.0).round() / 100.0, (c.scale * 100.0).round() / 100.0, c.unmoved)).collect::<Vec<_>>());
+        }
+    }
     let choice = if consistent && ctx.views.len() >= 2 {
         let primaries: Vec<usize> = match &registered {
             Some(r) if !candidates[r.view].is_empty() => vec![r.view],
