@@ -144,17 +144,25 @@ pub struct Moved {
     pub extent: f64,
 }
 
-/// For each instruction of a job, the view it is registered to, if any.
+/// For each instruction of a job, the view it is registered to, if any, and the view whose
+/// picture looks most like it (the one that stands in for its camera when none took it).
 #[derive(Debug, Clone, Default)]
 pub struct Registration {
     pub instructions: Vec<Option<std::sync::Arc<Registered>>>,
+    pub most_alike: Vec<Option<usize>>,
 }
 
 impl Registration {
     pub fn of(instructions: &[Rgb], views: &[Rgb]) -> Registration {
         Registration {
             instructions: instructions.iter().map(|i| register(i, views).map(std::sync::Arc::new)).collect(),
+            most_alike: instructions.iter().map(|i| most_alike(i, views)).collect(),
         }
+    }
+
+    /// The view whose picture looks most like instruction `instruction`'s.
+    pub fn most_alike(&self, instruction: usize) -> Option<usize> {
+        self.most_alike.get(instruction).copied().flatten()
     }
 
     pub fn get(&self, instruction: usize) -> Option<&std::sync::Arc<Registered>> {
@@ -172,6 +180,63 @@ fn max_difference(a: [u8; 3], b: [u8; 3]) -> f64 {
         .map(|k| (f64::from(a[k]) - f64::from(b[k])).abs())
         .fold(0.0, f64::max)
         / 255.0
+}
+
+/// A small grey picture of an image, `w`×`h` cells of box-filtered luminance.
+fn thumbnail(img: &Rgb, w: usize, h: usize) -> Vec<f64> {
+    let mut out = vec![0.0; w * h];
+    let mut n = vec![0usize; w * h];
+    for y in 0..img.height {
+        for x in 0..img.width {
+            let c = (y * h / img.height) * w + x * w / img.width;
+            out[c] += luminance(img, x, y);
+            n[c] += 1;
+        }
+    }
+    out.iter().zip(&n).map(|(v, n)| v / (*n).max(1) as f64).collect()
+}
+
+/// The view whose picture looks most like the instruction image: the largest normalised
+/// correlation of their 40×30 thumbnails, over shifts of up to a fifth of the picture (the same
+/// scene from about the same place looks alike at that size whatever moved; from the other
+/// side it does not).
+fn most_alike(instruction: &Rgb, views: &[Rgb]) -> Option<usize> {
+    const W: usize = 40;
+    const H: usize = 30;
+    let a = thumbnail(instruction, W, H);
+    let ncc = |b: &[f64], dx: i64, dy: i64| {
+        let mut pairs = Vec::new();
+        for y in 0..H as i64 {
+            for x in 0..W as i64 {
+                let (u, v) = (x + dx, y + dy);
+                if u >= 0 && v >= 0 && u < W as i64 && v < H as i64 {
+                    pairs.push((a[(y * W as i64 + x) as usize], b[(v * W as i64 + u) as usize]));
+                }
+            }
+        }
+        let n = pairs.len() as f64;
+        let (ma, mb) = (pairs.iter().map(|p| p.0).sum::<f64>() / n, pairs.iter().map(|p| p.1).sum::<f64>() / n);
+        let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+        for (p, q) in &pairs {
+            sab += (p - ma) * (q - mb);
+            saa += (p - ma).powi(2);
+            sbb += (q - mb).powi(2);
+        }
+        if saa * sbb > 0.0 { sab / (saa * sbb).sqrt() } else { 0.0 }
+    };
+    views
+        .iter()
+        .enumerate()
+        .map(|(v, view)| {
+            let b = thumbnail(view, W, H);
+            let best = (-8..=8)
+                .flat_map(|dx| (-6..=6).map(move |dy| (dx, dy)))
+                .map(|(dx, dy)| ncc(&b, dx, dy))
+                .fold(f64::NEG_INFINITY, f64::max);
+            (v, best)
+        })
+        .max_by(|x, y| x.1.total_cmp(&y.1))
+        .map(|(v, _)| v)
 }
 
 /// The best-agreeing view of the same size and shift, when it agrees well enough.

@@ -1,7 +1,7 @@
 //! The camera an instruction image is read through. When the instruction is registered to a
 //! view ([`crate::registration`]) it is that view's calibrated camera, exactly. Otherwise the
-//! view in which the sketch's anchors were matched best stands in for it: an instruction
-//! pixel is carried to that view around the best-matched anchor, scaled by the size ratio the
+//! view whose picture looks most like the instruction image stands in for it: an instruction
+//! pixel is carried to that view around the anchor matched best there, scaled by the size ratio the
 //! match measured (upright cameras keep the image's up as the world's up, so no rotation), and
 //! read through that view's calibration. The stand-in is only as good as the two viewpoints
 //! are alike; the 3D transfer ([`super::transfer`]) needs no more than directions and scale
@@ -42,9 +42,13 @@ impl<'c> InstructionCamera<'c> {
             c.to = [r.shift[0] as f64, r.shift[1] as f64];
             return Some(c);
         }
+        // The view most like the instruction image stands in for its camera, placed by the
+        // anchor matched best in it.
+        let view = ctx.registration().most_alike(instruction);
         let (a, v, (uv, _, scale)) = anchors
             .iter()
             .flat_map(|a| a.per_view.iter().enumerate().filter_map(move |(v, m)| Some((a, v, (*m)?))))
+            .filter(|(_, v, _)| view.is_none_or(|w| w == *v))
             .max_by(|x, y| x.2.1.total_cmp(&y.2.1))?;
         Some(InstructionCamera {
             camera: &ctx.cameras[v],

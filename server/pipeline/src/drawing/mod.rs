@@ -200,7 +200,7 @@ pub fn draw_builtin(
     let notes = json!({
         "instruction_camera": {
             "view": camera.view,
-            "how": if camera.registered { "registered: the instruction image was taken by this view's camera" } else { "stand-in: the view where the anchors matched best" },
+            "how": if camera.registered { "registered: the instruction image was taken by this view's camera" } else { "stand-in: the view that looks most like the instruction image" },
         },
         "paths": notes,
         "strategies": motion.strategies,

@@ -278,18 +278,14 @@ impl Motion {
                 for &i in &keep {
                     self.go(c.points[i]);
                 }
-                // The arrow: from the last joint (or the tail) to the head.
-                let back = plan
-                    .stops
-                    .iter()
-                    .rev()
-                    .find(|s| s.at < head && matches!(s.kind, crate::reasoning::StopKind::Joint | crate::reasoning::StopKind::Tail))
-                    .map_or(0, |s| s.at);
+                // The arrow's last straight stretch (the last corner of the simplified path, a
+                // joint of chained strokes or the tail), from there to the head.
+                let back = keep.iter().rev().nth(1).copied().unwrap_or(0);
                 let arrow = sub(c.points[head], c.points[back]);
                 let length = norm(arrow);
                 let mut end = c.points[head];
                 if length > 1e-3 {
-                    end = add(end, scale(arrow, 1.0));
+                    end = add(end, arrow);
                 }
                 end[2] = end[2].max(self.floor);
                 for _ in 0..plan.repeat.max(1) {

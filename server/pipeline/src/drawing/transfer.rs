@@ -15,10 +15,10 @@
 //!    a ray meets that surface at a grazing angle the depth is instead interpolated between the
 //!    anchors' along the path.
 //! 3. **Carried.** Each point moves with its anchors: by the displacement of each anchor from
-//!    the sketch's scene to the new one, interpolated along the path between them (all the way
-//!    with the nearest anchor beyond the last). So the path's ends land on their anchors, and
-//!    its shape between — the approach drawn before a contact, the arc over a wall, the swing
-//!    of a door — comes along.
+//!    the sketch's scene to the new one, weighted by how near the point is to each (inverse
+//!    square distance in the sketch's scene). So the path's ends land on their anchors, a point
+//!    drawn just above a button goes with the button, and the shape between — the approach
+//!    drawn before a contact, the arc over a wall, the swing of a door — comes along.
 //!
 //! The result is one 3D path, which projects into every view the same way, so the views agree
 //! by construction.
@@ -99,6 +99,25 @@ fn interpolate(s: f64, at: &[(f64, [f64; 3])]) -> [f64; 3] {
     }
 }
 
+/// Distance (metres) under which a point counts as at an anchor when weighing their moves.
+const AT_ANCHOR: f64 = 0.02;
+
+/// How far the point `q` of the sketch's scene moves: the anchors' moves weighted by the
+/// inverse square of their distance from it, so a point just above a button goes with the
+/// button and the top of an arc between two things with both.
+fn carried_move(q: Point3<f64>, sketched: &[[f64; 3]], moves: &[(f64, [f64; 3])]) -> [f64; 3] {
+    let mut total = 0.0;
+    let mut m = [0.0; 3];
+    for (p, (_, d)) in sketched.iter().zip(moves) {
+        let w = 1.0 / ((q - p3(*p)).norm_squared() + AT_ANCHOR * AT_ANCHOR);
+        total += w;
+        for k in 0..3 {
+            m[k] += w * d[k];
+        }
+    }
+    m.map(|v| v / total.max(f64::MIN_POSITIVE))
+}
+
 /// The path's points in the new scene (world frame), one per instruction point; `None` when
 /// it has no anchor or a point's ray cannot be formed.
 pub fn carry(
@@ -170,7 +189,7 @@ pub fn carry(
         let w = ((cos.abs() - GRAZING) / GRAZING).clamp(0.0, 1.0);
         let t = if on_surface > 0.0 { w * on_surface + (1.0 - w) * interpolated } else { interpolated };
         let q = ray.at(t.max(0.05));
-        let m = interpolate(s[i], &moves);
+        let m = carried_move(q, &sketched, &moves);
         out.push([q.x + m[0], q.y + m[1], level.unwrap_or(q.z + m[2])]);
     }
     Some(out)

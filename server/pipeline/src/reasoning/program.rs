@@ -221,7 +221,16 @@ pub fn build(
             .map(|(i, _)| i);
         if let Some(i) = path {
             labelled[i] = true;
-            apply_words(&mut paths[i], &geometry.paths[i], &words, text.at);
+            let circled: Vec<usize> = paths[i]
+                .stops
+                .iter()
+                .filter(|s| {
+                    s.anchor
+                        .is_some_and(|k| keypoints[k].hints.exemplar.as_ref().is_some_and(|e| e.outline.is_some()))
+                })
+                .map(|s| s.at)
+                .collect();
+            apply_words(&mut paths[i], &geometry.paths[i], &words, text.at, &circled);
             // Colour words name the keypoint nearest the label.
             for w in &words {
                 if let Meaning::Colour(c) = &w.meaning
@@ -294,11 +303,12 @@ pub fn build(
     ))
 }
 
-fn apply_words(plan: &mut PathPlan, path: &Path, words: &[ReadWord], at: [f64; 2]) {
-    let nearest_stop = || {
+fn apply_words(plan: &mut PathPlan, path: &Path, words: &[ReadWord], at: [f64; 2], circled: &[usize]) {
+    let nearest_stop = |among: &dyn Fn(&Stop) -> bool| {
         plan.stops
             .iter()
             .enumerate()
+            .filter(|(_, s)| among(s))
             .min_by(|a, b| dist(path.points[a.1.at], at).total_cmp(&dist(path.points[b.1.at], at)))
             .map(|(i, _)| i)
     };
@@ -308,9 +318,12 @@ fn apply_words(plan: &mut PathPlan, path: &Path, words: &[ReadWord], at: [f64; 2
         plan.grasp_at = Some(0);
         plan.release_at = Some(plan.stops.len() - 1);
     } else if grasp {
-        plan.grasp_at = nearest_stop();
+        // What is grasped is a thing: a circled one when the path has one ("lift" written
+        // halfway up the arrow still lifts what the arrow starts on).
+        let on_circle = |s: &Stop| circled.contains(&s.at);
+        plan.grasp_at = nearest_stop(&on_circle).or_else(|| nearest_stop(&|_| true));
     } else if release {
-        plan.release_at = nearest_stop();
+        plan.release_at = nearest_stop(&|_| true);
     }
     if has(&Meaning::Press) {
         plan.action = Action::Press;
