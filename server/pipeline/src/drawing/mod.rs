@@ -149,10 +149,17 @@ pub fn draw_builtin(
             }
         }
         carried_ends.push(points.last().copied());
+        let on_things: Vec<usize> = path
+            .stops
+            .iter()
+            .filter(|s| anchor_notes.iter().any(|a| a.used && Some(a.keypoint) == s.anchor && a.stop == s.kind))
+            .map(|s| s.at)
+            .collect();
         motion.add_path(&Carried {
             plan: path,
             points,
             object_radius,
+            on_things,
         });
         notes.push(json!({
             "path": path.name(),

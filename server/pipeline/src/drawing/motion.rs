@@ -2,10 +2,13 @@
 //! the words of each path ask for along its drawn geometry, then spread over the plan's steps.
 //!
 //! - **follow**: the path as carried, gripper as it is; "N×" runs it back and forth N times.
-//! - **grasp / release** at a stop: the gripper closes or opens there. A grasp at a place the
+//! - **grasp / release** at a stop: the gripper closes or opens there. A release on a thing the
+//!   pointer found there (a plate, a peg's top) lets go of what is held just above it: the
+//!   hand stays as high above the thing as it held what it holds above the floor. A grasp at a place the
 //!   hand did not arrive at along a drawn path comes down onto it from [`HOVER`] above (the
 //!   hand points down); after a release at a path's end the hand rises by [`HOVER`].
-//! - **move**: what the path starts on goes along it. A thing standing at least
+//! - **move**: what the path starts on goes along it ("close": on past the path's end, by its
+//!   last stretch again, until what is closed stops it). A thing standing at least
 //!   [`FINGER_CLEARANCE`] above the workspace floor can be held (the fingertips close that far
 //!   above what supports it), and is: grasped, carried along, released at the end. A flatter
 //!   one is pushed from behind with the closed hand, starting clear of its circle against the
@@ -27,6 +30,8 @@ pub const HOVER: f64 = 0.10;
 /// How far above its support the centre of a thing must stand for the fingertips (which stop
 /// at the support) to close around it.
 pub const FINGER_CLEARANCE: f64 = 0.015;
+/// How far above a surface a held thing is let go of.
+const PLACE_CLEARANCE: f64 = 0.01;
 /// Extra room behind a pushed thing's circle where the closed hand starts.
 const PUSH_CLEARANCE: f64 = 0.015;
 /// Points of a carried path closer than this (metres) to the line through their neighbours
@@ -47,6 +52,8 @@ pub struct Carried<'a> {
     pub points: Vec<[f64; 3]>,
     /// Radius of the thing it acts on, metres.
     pub object_radius: f64,
+    /// The points (indices) that lie on a thing the pointer found there (an anchored stop).
+    pub on_things: Vec<usize>,
 }
 
 /// The motion being built: sparse waypoints, the gripper's state, the direction of a push.
@@ -56,6 +63,8 @@ pub struct Motion {
     pub push_direction: Option<[f64; 3]>,
     pub workspace: Option<Workspace>,
     pub floor: f64,
+    /// How far above the floor the hand held what it holds, when it holds something.
+    held_height: Option<f64>,
     /// What was done on each path, in words (for the transcript).
     pub strategies: Vec<String>,
 }
@@ -134,6 +143,7 @@ impl Motion {
             push_direction: None,
             floor: workspace.as_ref().map_or(f64::NEG_INFINITY, |w| w.min[2]),
             workspace,
+            held_height: None,
             strategies: Vec::new(),
         }
     }
@@ -157,6 +167,10 @@ impl Motion {
             return;
         }
         self.gripper = g;
+        self.held_height = match (g >= 0.5, self.sparse.last()) {
+            (true, Some(s)) => Some(s.p[2] - self.floor),
+            _ => None,
+        };
         if let Some(last) = self.sparse.last().copied() {
             self.sparse.push(Sparse { p: last.p, gripper: g });
         }
@@ -176,6 +190,20 @@ impl Motion {
     /// Appends the motion of one carried path.
     pub fn add_path(&mut self, c: &Carried<'_>) {
         let plan = c.plan;
+        let extended;
+        let c = if plan.until_stopped && c.points.len() >= 2 {
+            // On past the head, along the path's last stretch, as far again as that stretch is
+            // long (horizontally: what is closed is moved on its support).
+            let keep = simplify(&c.points, &[]);
+            let head = c.points[c.points.len() - 1];
+            let back = c.points[keep[keep.len().saturating_sub(2)]];
+            let mut points = c.points.clone();
+            points.push([2.0 * head[0] - back[0], 2.0 * head[1] - back[1], head[2]]);
+            extended = Carried { plan, points, object_radius: c.object_radius, on_things: c.on_things.clone() };
+            &extended
+        } else {
+            c
+        };
         let stop_at: Vec<usize> = plan.stops.iter().map(|s| s.at).collect();
         let keep = simplify(&c.points, &stop_at);
         let grasp_at = plan.grasp_at.map(|s| plan.stops[s].at);
@@ -190,7 +218,16 @@ impl Motion {
                         if r > 0 && j == 0 {
                             continue;
                         }
-                        let p = c.points[i];
+                        let mut p = c.points[i];
+                        // Released onto a thing found there: what is held comes down onto it, so
+                        // the hand stays above it by how high it held that.
+                        if r == 0
+                            && Some(i) == release_at
+                            && c.on_things.contains(&i)
+                            && let Some(h) = self.held_height
+                        {
+                            p[2] += h + PLACE_CLEARANCE;
+                        }
                         if r == 0 && Some(i) == grasp_at {
                             self.set_gripper(0.0);
                             if i == 0 {

@@ -10,7 +10,8 @@
 //! - **Words.** Each label belongs to the path nearest to it. A grasp or release word happens
 //!   at the stop of that path nearest the label (its tail, a joint, a circle it passes, its
 //!   head); one label with both ("pick and place") grasps at the tail and releases at the head.
-//!   Move and press words say what the path does; none says follow it. A path with no label
+//!   Move and press words say what the path does ("close" moves on until stopped); none says
+//!   follow it. A path with no label
 //!   of its own does what the nearest labelled path does (the operator wrote it once).
 //! - **Implied.** What is released must have been held: a release at the end of a path that
 //!   starts on a circled thing, with nothing held, grasps that thing first.
@@ -66,6 +67,9 @@ pub struct PathPlan {
     /// Ordered along the path; the first is the tail, the last the head.
     pub stops: Vec<Stop>,
     pub action: Action,
+    /// Whether the motion goes on past the head until what it moves stops it ("close").
+    #[serde(default)]
+    pub until_stopped: bool,
     /// Index into `stops` where the gripper closes.
     pub grasp_at: Option<usize>,
     /// Index into `stops` where the gripper opens.
@@ -199,6 +203,7 @@ pub fn build(
             points: path.points.clone(),
             stops,
             action: Action::Follow,
+            until_stopped: false,
             grasp_at: None,
             release_at: None,
             repeat: 1,
@@ -264,12 +269,13 @@ pub fn build(
             d(a).total_cmp(&d(b))
         });
         if let Some(j) = donor {
-            let (action, repeat) = (paths[j].action, paths[j].repeat);
+            let (action, repeat, until_stopped) = (paths[j].action, paths[j].repeat, paths[j].until_stopped);
             let by_kind = |s: Option<usize>| s.map(|s| paths[j].stops[s].kind);
             let (grasp, release) = (by_kind(paths[j].grasp_at), by_kind(paths[j].release_at));
             let p = &mut paths[i];
             p.action = action;
             p.repeat = repeat;
+            p.until_stopped = until_stopped;
             let find = |kind: Option<StopKind>, p: &PathPlan| kind.and_then(|k| p.stops.iter().position(|s| s.kind == k));
             p.grasp_at = find(grasp, p);
             p.release_at = find(release, p);
@@ -327,8 +333,9 @@ fn apply_words(plan: &mut PathPlan, path: &Path, words: &[ReadWord], at: [f64; 2
     }
     if has(&Meaning::Press) {
         plan.action = Action::Press;
-    } else if has(&Meaning::Move) && plan.action != Action::Press {
+    } else if (has(&Meaning::Move) || has(&Meaning::Shut)) && plan.action != Action::Press {
         plan.action = Action::Move;
+        plan.until_stopped |= has(&Meaning::Shut);
     }
     for w in words {
         if let Meaning::Repeat(n) = w.meaning {

@@ -8,7 +8,8 @@
 //! |---|---|
 //! | pick, grasp, grab, take, hold, lift, raise, carry | close the gripper on what is at the nearest end |
 //! | place, put, drop, release, insert, stack, hang, set, let go, on, onto, into, in | open the gripper at the nearest end |
-//! | push, slide, shove, sweep, move, drag, pull, open, close, shut, turn, rotate, swing, wipe, roll | move what the stroke starts on along it |
+//! | push, slide, shove, sweep, move, drag, pull, open, turn, rotate, swing, wipe, roll | move what the stroke starts on along it |
+//! | close, shut | the same, on past the arrow's end until what is closed stops it |
 //! | press, click, tap, poke, button, "push button" | press along the arrow, past where it meets the surface |
 //! | reach, go, goto, approach, touch, follow, pour | follow the stroke |
 //! | "N×", "Nx", "repeat N", "N times", once, twice, thrice | do it N times |
@@ -27,6 +28,9 @@ pub enum Meaning {
     Release,
     /// Move what the stroke starts on along the stroke (hold it, or push it from behind).
     Move,
+    /// Move what the stroke starts on along it until it stops (a drawer or a window shut): on
+    /// past the arrow's end.
+    Shut,
     /// Press along the arrow, past where it meets the surface.
     Press,
     /// Follow the stroke (said explicitly: "reach", "go").
@@ -48,6 +52,7 @@ impl Meaning {
             Meaning::Grasp => "close the gripper on what is at the nearest end".into(),
             Meaning::Release => "open the gripper at the nearest end".into(),
             Meaning::Move => "move what the stroke starts on along it".into(),
+            Meaning::Shut => "move what the stroke starts on along it until it stops".into(),
             Meaning::Press => "press along the arrow, past the surface it meets".into(),
             Meaning::Follow => "follow the arrow".into(),
             Meaning::Repeat(n) => format!("do it {n} times"),
@@ -128,8 +133,9 @@ fn meaning_of(w: &str) -> Meaning {
         "pick" | "grasp" | "grab" | "take" | "hold" | "lift" | "raise" | "carry" => Meaning::Grasp,
         "place" | "put" | "drop" | "release" | "insert" | "stack" | "hang" | "set" | "on"
         | "onto" | "into" | "in" => Meaning::Release,
-        "push" | "slide" | "shove" | "sweep" | "move" | "drag" | "pull" | "open" | "close"
-        | "shut" | "turn" | "rotate" | "swing" | "wipe" | "roll" => Meaning::Move,
+        "push" | "slide" | "shove" | "sweep" | "move" | "drag" | "pull" | "open" | "turn"
+        | "rotate" | "swing" | "wipe" | "roll" => Meaning::Move,
+        "close" | "shut" => Meaning::Shut,
         "press" | "click" | "tap" | "poke" | "button" => Meaning::Press,
         "reach" | "go" | "goto" | "approach" | "touch" | "follow" | "pour" => Meaning::Follow,
         "once" | "twice" | "thrice" => Meaning::Repeat(count(w).unwrap_or(1)),
