@@ -489,6 +489,7 @@ pub fn instruction_on(task: Task, seed: u64) -> Instruction {
         Task::BasketballInHoop => {
             let (ball, hoop) = (obj("ball"), obj("hoop"));
             pen.circle(ball.centre(), 0.05);
+            pen.circle(hoop.centre(), 0.09);
             pen.arrow(&[
                 ball.centre(),
                 up(ball.centre(), 0.25),
@@ -524,7 +525,7 @@ pub fn instruction_on(task: Task, seed: u64) -> Instruction {
                     cup.centre(),
                     up(cup.centre(), 0.12),
                     up(plate.top(), 0.1),
-                    up(plate.top(), 0.04),
+                    plate.top(),
                 ]);
             }
             let first = obj("cup-red");

@@ -18,6 +18,7 @@
 pub mod choice;
 pub mod colour;
 pub mod exemplar;
+pub mod region;
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -228,11 +229,24 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
         radius_px: radius,
     };
     let factor = coarse_factor(e.radius_px);
-    let exemplar_uv = e.uv;
     let (full, coarse) = (
         levels.get(ctx, false, e.instruction, 1),
         levels.get(ctx, false, e.instruction, factor),
     );
+    // The thing's own region in the instruction image: a thing is placed by it, not by the
+    // patch around it (see `region`).
+    let in_loop_or_disc = |x: i64, y: i64| {
+        spec.hints.exemplar.as_ref().and_then(|x| x.outline.as_ref()).is_none_or(|o| inside(o, [x as f64, y as f64]))
+    };
+    let circled = spec.hints.exemplar.as_ref().is_some_and(|x| x.outline.is_some());
+    let thing = region::colour_at(&full, e.uv, 0.35 * e.radius_px).and_then(|colour| {
+        // A circled thing is bounded by its loop; what an arrow's end lies on may be larger
+        // than the patch (a mat), but not much (the table).
+        let limit = if circled { 1.2 } else { 3.0 } * e.radius_px;
+        let r = region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop_or_disc)?;
+        (r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
+    });
+    let exemplar_uv = thing.map_or(e.uv, |(_, r)| r.centroid);
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
     // in front of or behind it (the gripper's fingers before a handle).
@@ -335,6 +349,31 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             .iter()
             .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
             .collect()
+    };
+    // Each view's place: the centroid of the thing's own region there, where one of about its
+    // colour and size is at the match.
+    let choice = match thing {
+        Some((colour, r)) => choice
+            .into_iter()
+            .enumerate()
+            .map(|(v, c)| {
+                c.map(|mut c| {
+                    let s = c.scale;
+                    let expected = [c.uv[0] + s * (r.centroid[0] - e.uv[0]), c.uv[1] + s * (r.centroid[1] - e.uv[1])];
+                    let size = r.area as f64 * s * s;
+                    let limit = (r.area as f64).sqrt() * s * 2.0;
+                    if let Some(found) = region::grow(&view_full[v], expected, colour, 0.35 * e.radius_px * s, limit.max(1.5 * e.radius_px * s), &|_, _| true)
+                        && (0.2 * size..=5.0 * size).contains(&(found.area as f64))
+                    {
+                        c.uv = found.centroid;
+                    } else {
+                        c.uv = expected;
+                    }
+                    c
+                })
+            })
+            .collect(),
+        None => choice,
     };
     Some(Found { exemplar_uv, candidates, choice })
 }
