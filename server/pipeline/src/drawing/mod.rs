@@ -35,9 +35,12 @@ use transfer::{Anchored, Surface, carry, in_sketch_scene};
 /// How far (metres) an end that no circle holds may lie above or below the thing moved along
 /// its support (at least; the thing's own radius when larger).
 const SUPPORT_HEIGHT_SLACK: f64 = 0.05;
+/// Pixels within which a keypoint found in the registered view is where it was in the
+/// instruction image.
+const UNMOVED_PX: f64 = 5.0;
 /// How much nearer or further (metres) from the instruction's camera than the path's other
 /// anchors an end that no circle holds may lie on a free motion.
-const FREE_DEPTH_SLACK: f64 = 0.25;
+const FREE_DEPTH_SLACK: f64 = 0.35;
 
 /// What became of one anchor of a path, for the transcript.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -109,7 +112,7 @@ pub fn draw_builtin(
     let mut placed: Vec<Option<[f64; 3]>> = vec![None; keypoints.len()];
     for (n, path) in program.paths.iter().enumerate() {
         let surface = surface_of(path);
-        let (anchors, anchor_notes) = accept_anchors(&camera, path, specs, &keypoints, &instruction_uv, surface, n == 0);
+        let (anchors, fixed, anchor_notes) = accept_anchors(&camera, path, specs, &keypoints, &instruction_uv, surface, n == 0);
         let mut anchors = anchors;
         // A path starting where the previous one ended starts from where that one got to.
         if anchors.iter().all(|a| a.at != 0)
@@ -123,6 +126,7 @@ pub fn draw_builtin(
             });
         }
         if anchors.is_empty() {
+            let _ = &fixed;
             let what: Vec<String> = path
                 .stops
                 .iter()
@@ -135,7 +139,7 @@ pub fn draw_builtin(
                 if what.is_empty() { "anything under it".to_string() } else { what.join(" or ") }
             )));
         }
-        let points = carry(&camera, &path.points, &anchors, surface).ok_or_else(|| {
+        let points = carry(&camera, &path.points, &anchors, &fixed, surface).ok_or_else(|| {
             PipelineError::Permanent(format!("{} could not be carried into the scene (a point's ray misses it)", path.name()))
         })?;
         let object_radius = path
@@ -251,13 +255,28 @@ fn accept_anchors(
     instruction_uv: &dyn Fn(usize) -> Option<[f64; 2]>,
     surface: Surface,
     first_path: bool,
-) -> (Vec<Anchored>, Vec<AnchorNote>) {
+) -> (Vec<Anchored>, Vec<usize>, Vec<AnchorNote>) {
     let circled = |k: usize| specs[k].hints.exemplar.as_ref().is_some_and(|e| e.outline.is_some());
     let mut trusted: Vec<Anchored> = Vec::new();
+    let mut fixed = Vec::new();
     let mut notes = Vec::new();
     let mut pending = Vec::new();
     for s in &path.stops {
         let Some(k) = s.anchor else { continue };
+        // Where the motion starts, in a picture registered to a view where the hand is seen
+        // where it was: it did not move. Its lift is not used — the point between the fingers
+        // is air, found in the other view only by chance.
+        if first_path && s.kind == StopKind::Tail && camera.registered && !circled(k) {
+            let unmoved = instruction_uv(k).zip(keypoints[k].pixels.get(camera.view).copied().flatten()).is_some_and(|(uv, p)| {
+                let q = camera.to_view(uv);
+                (q[0] - p.uv[0]).hypot(q[1] - p.uv[1]) <= UNMOVED_PX
+            });
+            if unmoved {
+                fixed.push(s.at);
+                notes.push(AnchorNote { keypoint: k, stop: s.kind, used: true, why: "where the motion starts; seen where it was, so it did not move".into() });
+                continue;
+            }
+        }
         let (Some(uv), Some(scene)) = (instruction_uv(k), keypoints[k].position) else {
             notes.push(AnchorNote { keypoint: k, stop: s.kind, used: false, why: "not found in two views".into() });
             continue;
@@ -305,7 +324,7 @@ fn accept_anchors(
         }
         notes.push(AnchorNote { keypoint: k, stop: kind, used, why });
     }
-    (trusted, notes)
+    (trusted, fixed, notes)
 }
 
 /// Metres per instruction pixel at the first anchor, through the instruction's camera.

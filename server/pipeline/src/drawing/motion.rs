@@ -100,6 +100,11 @@ fn off_segment(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
 
 /// Indices of the points kept by Douglas–Peucker at [`SIMPLIFY`], always keeping `fixed`.
 fn simplify(points: &[[f64; 3]], fixed: &[usize]) -> Vec<usize> {
+    simplify_at(points, fixed, SIMPLIFY)
+}
+
+/// Douglas–Peucker at `tolerance` (metres), always keeping `fixed`.
+fn simplify_at(points: &[[f64; 3]], fixed: &[usize], tolerance: f64) -> Vec<usize> {
     let n = points.len();
     if n <= 2 {
         return (0..n).collect();
@@ -126,7 +131,7 @@ fn simplify(points: &[[f64; 3]], fixed: &[usize]) -> Vec<usize> {
             .map(|i| (i, off_segment(points[i], points[a], points[b])))
             .max_by(|x, y| x.1.total_cmp(&y.1))
             .unwrap_or((a, 0.0));
-        if d > SIMPLIFY {
+        if d > tolerance {
             keep[i] = true;
             stack.push((a, i));
             stack.push((i, b));
@@ -315,9 +320,19 @@ impl Motion {
                 for &i in &keep {
                     self.go(c.points[i]);
                 }
-                // The arrow's last straight stretch (the last corner of the simplified path, a
-                // joint of chained strokes or the tail), from there to the head.
-                let back = keep.iter().rev().nth(1).copied().unwrap_or(0);
+                // The arrow: the last stroke of a chain (from the last joint), else the last
+                // straight stretch of the path (its last corner, at four times the tolerance the
+                // motion keeps, so a hand's wobble is not a corner).
+                let back = plan
+                    .stops
+                    .iter()
+                    .rev()
+                    .find(|s| s.kind == crate::reasoning::StopKind::Joint && s.at < head)
+                    .map(|s| s.at)
+                    .unwrap_or_else(|| {
+                        let coarse = simplify_at(&c.points, &[], 4.0 * SIMPLIFY);
+                        coarse.iter().rev().nth(1).copied().unwrap_or(0)
+                    });
                 let arrow = sub(c.points[head], c.points[back]);
                 let length = norm(arrow);
                 let mut end = c.points[head];

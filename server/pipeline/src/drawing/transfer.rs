@@ -124,6 +124,7 @@ pub fn carry(
     camera: &InstructionCamera,
     points: &[[f64; 2]],
     anchors: &[Anchored],
+    fixed: &[usize],
     surface: Surface,
 ) -> Option<Vec<[f64; 3]>> {
     if anchors.is_empty() || points.is_empty() {
@@ -179,7 +180,9 @@ pub fn carry(
         .zip(&sketched)
         .map(|(a, p)| (s[a.at], [0, 1, 2].map(|k| a.scene[k] - p[k])))
         .collect();
-    let mut out = Vec::with_capacity(points.len());
+    // Every point in the sketch's scene first, then moved: a point that did not move (the hand
+    // where the motion starts, seen where it was) is an anchor too, one that moved by nothing.
+    let mut in_sketch = Vec::with_capacity(points.len());
     for (i, &p) in points.iter().enumerate() {
         let ray = camera.ray(p)?;
         let d = ray.direction.into_inner();
@@ -188,7 +191,17 @@ pub fn carry(
         let on_surface = if cos.abs() > 1e-9 { normal.dot(&(first - ray.origin)) / cos } else { -1.0 };
         let w = ((cos.abs() - GRAZING) / GRAZING).clamp(0.0, 1.0);
         let t = if on_surface > 0.0 { w * on_surface + (1.0 - w) * interpolated } else { interpolated };
-        let q = ray.at(t.max(0.05));
+        in_sketch.push(ray.at(t.max(0.05)));
+    }
+    let mut sketched = sketched;
+    let mut moves = moves;
+    for &f in fixed.iter().filter(|&&f| f < points.len()) {
+        let q = in_sketch[f];
+        sketched.push([q.x, q.y, q.z]);
+        moves.push((s[f], [0.0; 3]));
+    }
+    let mut out = Vec::with_capacity(points.len());
+    for q in in_sketch {
         let m = carried_move(q, &sketched, &moves);
         out.push([q.x + m[0], q.y + m[1], level.unwrap_or(q.z + m[2])]);
     }
@@ -244,7 +257,7 @@ mod tests {
             Anchored { at: 0, instruction_uv: pixels[0], scene: hand },
             Anchored { at: 20, instruction_uv: pixels[20], scene: moved },
         ];
-        let out = carry(&view(&c), &pixels, &anchors, Surface::Free).unwrap();
+        let out = carry(&view(&c), &pixels, &anchors, &[], Surface::Free).unwrap();
         assert!(close(out[0], hand, 1e-6), "{:?}", out[0]);
         assert!(close(out[20], moved, 1e-6), "{:?}", out[20]);
         // Every point: where it was drawn, plus the sphere's move in the share of the drawn
@@ -272,7 +285,7 @@ mod tests {
         let shift = [-0.05, 0.03, 0.0];
         let handle = [path[0][0] + shift[0], path[0][1] + shift[1], path[0][2]];
         let anchors = [Anchored { at: 0, instruction_uv: pixels[0], scene: handle }];
-        let out = carry(&view(&c), &pixels, &anchors, Surface::Support).unwrap();
+        let out = carry(&view(&c), &pixels, &anchors, &[], Surface::Support).unwrap();
         for (p, q) in path.iter().zip(&out) {
             let expected = [p[0] + shift[0], p[1] + shift[1], p[2]];
             assert!(close(*q, expected, 1e-6), "{q:?} vs {expected:?}");
