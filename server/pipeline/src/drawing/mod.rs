@@ -153,11 +153,11 @@ pub fn draw_builtin(
             }
         }
         carried_ends.push(points.last().copied());
-        let on_things: Vec<usize> = path
+        let on_things: Vec<(usize, [f64; 3])> = path
             .stops
             .iter()
             .filter(|s| anchor_notes.iter().any(|a| a.used && Some(a.keypoint) == s.anchor && a.stop == s.kind))
-            .map(|s| s.at)
+            .filter_map(|s| Some((s.at, keypoints[s.anchor?].position?)))
             .collect();
         motion.add_path(&Carried {
             plan: path,

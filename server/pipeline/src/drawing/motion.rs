@@ -52,8 +52,9 @@ pub struct Carried<'a> {
     pub points: Vec<[f64; 3]>,
     /// Radius of the thing it acts on, metres.
     pub object_radius: f64,
-    /// The points (indices) that lie on a thing the pointer found there (an anchored stop).
-    pub on_things: Vec<usize>,
+    /// The points (indices) that lie on a thing the pointer found there (an anchored stop), with
+    /// where the thing was found.
+    pub on_things: Vec<(usize, [f64; 3])>,
 }
 
 /// The motion being built: sparse waypoints, the gripper's state, the direction of a push.
@@ -226,14 +227,20 @@ impl Motion {
                         let mut p = c.points[i];
                         // Released onto a thing found there: what is held comes down onto it, so
                         // the hand stays above it by how high it held that.
+                        let thing = c.on_things.iter().find(|t| t.0 == i).map(|t| t.1);
                         if r == 0
                             && Some(i) == release_at
-                            && c.on_things.contains(&i)
+                            && thing.is_some()
                             && let Some(h) = self.held_height
                         {
                             p[2] += h + PLACE_CLEARANCE;
                         }
                         if r == 0 && Some(i) == grasp_at {
+                            // A grasp closes on the thing itself, where it was found, not where
+                            // the pen stopped near it.
+                            if let Some(t) = thing {
+                                p = t;
+                            }
                             self.set_gripper(0.0);
                             if i == 0 {
                                 self.approach(p);

@@ -5,8 +5,9 @@
 //! - **Anchors.** A path is anchored at its tail and its head — to the circle that holds the
 //!   end, else to whatever lies under the end — and at every circle it passes through. Each
 //!   distinct anchor is one keypoint, with the instruction-image patch under it as the
-//!   exemplar the pointer looks for. A joint of chained strokes (a corner in the air) is not
-//!   anchored: it is carried with its neighbours.
+//!   exemplar the pointer looks for. A joint of chained strokes is anchored to what lies under
+//!   it too; whether that is a thing there (a block picked up on the way) or the background
+//!   behind a corner in the air is for the drawing stage to judge from where it was found.
 //! - **Words.** Each label belongs to the path nearest to it. A grasp or release word happens
 //!   at the stop of that path nearest the label (its tail, a joint, a circle it passes, its
 //!   head); one label with both ("pick and place") grasps at the tail and releases at the head.
@@ -188,12 +189,21 @@ pub fn build(
                 anchor: Some(anchor),
             });
         }
+        // A joint is where one stroke ends and the next begins: on a thing (the block a pick
+        // comes down onto before carrying it off) or in the air (the corner above a button);
+        // what the pointer finds there decides, in drawing.
         for &at in &path.joints {
             if at > 0 && at < last && !stops.iter().any(|s| s.at == at) {
+                let p = path.points[at];
+                let held_by = geometry.regions.iter().enumerate().find(|(_, r)| r.holds(p));
+                let anchor = match held_by {
+                    Some((r, region)) => region_anchor(&mut keypoints, &mut region_keypoint, r, region, instruction, n, default_radius),
+                    None => end_anchor(&mut keypoints, instruction, n, StopKind::Joint, p, default_radius, false),
+                };
                 stops.push(Stop {
                     at,
                     kind: StopKind::Joint,
-                    anchor: None,
+                    anchor: Some(anchor),
                 });
             }
         }
@@ -407,7 +417,8 @@ fn end_anchor(
     let (label, role) = match kind {
         StopKind::Tail if first_path => (format!("what path {} starts at (the hand, if it is there)", path + 1), Role::Start),
         StopKind::Tail => (format!("what path {} starts at", path + 1), Role::Object),
-        _ => (format!("what path {} ends at", path + 1), Role::Target),
+        StopKind::Joint | StopKind::Through => (format!("what path {} turns at", path + 1), Role::Via),
+        StopKind::Head => (format!("what path {} ends at", path + 1), Role::Target),
     };
     keypoints.push(KeypointSpec {
         label,
