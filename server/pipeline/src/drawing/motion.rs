@@ -267,7 +267,9 @@ impl Motion {
                 ));
             }
             Action::Move => {
-                let start = c.points[0];
+                // What is moved is taken where it was found, not where the pen started near it;
+                // then it goes along the path as carried.
+                let start = c.on_things.iter().find(|t| t.0 == 0).map_or(c.points[0], |t| t.1);
                 let height = start[2] - self.floor;
                 let towards = keep.iter().skip(1).find_map(|&i| horizontal_dir(start, c.points[i]).filter(|_| norm(sub(c.points[i], start)) > 0.015));
                 let d0 = towards.unwrap_or([1.0, 0.0, 0.0]);
