@@ -199,7 +199,9 @@ impl Pipeline {
             fraction: 1.0,
             message: "plan ready".into(),
         });
-        let oriented = produced.oriented.ok_or_else(|| PipelineError::Permanent("the plan was not oriented".into()))?;
+        let oriented = produced
+            .oriented
+            .ok_or_else(|| PipelineError::Permanent("the plan was not oriented".into()))?;
         let waypoints = produced
             .lifted
             .iter()
@@ -241,16 +243,29 @@ impl Pipeline {
                 produced.keypoints.len(),
                 ctx.views.len()
             ),
-            Stage::Drawing => format!("{} draws the trajectory in every view", self.reasoner.name()),
-            Stage::Lifting => format!("lifting {} steps from {} views", ctx.input.options.horizon, ctx.views.len()),
+            Stage::Drawing => format!(
+                "{} draws the trajectory in every view",
+                self.reasoner.name()
+            ),
+            Stage::Lifting => format!(
+                "lifting {} steps from {} views",
+                ctx.input.options.horizon,
+                ctx.views.len()
+            ),
             Stage::Orienting => format!("{} chooses orientation and gripper", self.reasoner.name()),
         }
     }
 
-    async fn reasoning(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+    async fn reasoning(
+        &self,
+        ctx: &Context<'_>,
+        produced: &mut Produced,
+    ) -> Result<(), PipelineError> {
         let reasoning = self.reasoner.reason(ctx).await?;
         if reasoning.keypoints.is_empty() {
-            return Err(PipelineError::Permanent("the reasoner named no keypoints".into()));
+            return Err(PipelineError::Permanent(
+                "the reasoner named no keypoints".into(),
+            ));
         }
         produced.keypoints = reasoning
             .keypoints
@@ -266,10 +281,19 @@ impl Pipeline {
         Ok(())
     }
 
-    async fn pointing(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
-        let reasoning = produced.reasoning.as_ref().ok_or_else(|| PipelineError::Permanent("pointing needs reasoning first".into()))?;
+    async fn pointing(
+        &self,
+        ctx: &Context<'_>,
+        produced: &mut Produced,
+    ) -> Result<(), PipelineError> {
+        let reasoning = produced
+            .reasoning
+            .as_ref()
+            .ok_or_else(|| PipelineError::Permanent("pointing needs reasoning first".into()))?;
         let out = self.pointer.point(ctx, &reasoning.keypoints).await?;
-        if out.pixels.len() != produced.keypoints.len() || out.pixels.iter().any(|p| p.len() != ctx.views.len()) {
+        if out.pixels.len() != produced.keypoints.len()
+            || out.pixels.iter().any(|p| p.len() != ctx.views.len())
+        {
             return Err(PipelineError::Permanent(
                 "the pointer answered for the wrong number of keypoints or views".into(),
             ));
@@ -282,9 +306,16 @@ impl Pipeline {
         Ok(())
     }
 
-    async fn drawing(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+    async fn drawing(
+        &self,
+        ctx: &Context<'_>,
+        produced: &mut Produced,
+    ) -> Result<(), PipelineError> {
         let h = ctx.input.options.horizon;
-        let reasoning = produced.reasoning.as_ref().ok_or_else(|| PipelineError::Permanent("drawing needs reasoning first".into()))?;
+        let reasoning = produced
+            .reasoning
+            .as_ref()
+            .ok_or_else(|| PipelineError::Permanent("drawing needs reasoning first".into()))?;
         let drawing = self
             .reasoner
             .draw(
@@ -315,7 +346,13 @@ impl Pipeline {
         produced.trajectories = drawing
             .trajectories_2d
             .iter()
-            .map(|t| if t.len() == h { t.clone() } else { resample(t, h) })
+            .map(|t| {
+                if t.len() == h {
+                    t.clone()
+                } else {
+                    resample(t, h)
+                }
+            })
             .collect();
         produced.drawing = Some(drawing);
         Ok(())
@@ -335,10 +372,18 @@ impl Pipeline {
         Ok(())
     }
 
-    async fn orienting(&self, ctx: &Context<'_>, produced: &mut Produced) -> Result<(), PipelineError> {
+    async fn orienting(
+        &self,
+        ctx: &Context<'_>,
+        produced: &mut Produced,
+    ) -> Result<(), PipelineError> {
         let h = ctx.input.options.horizon;
-        let (Some(reasoning), Some(drawing)) = (produced.reasoning.as_ref(), produced.drawing.as_ref()) else {
-            return Err(PipelineError::Permanent("orienting needs reasoning and drawing first".into()));
+        let (Some(reasoning), Some(drawing)) =
+            (produced.reasoning.as_ref(), produced.drawing.as_ref())
+        else {
+            return Err(PipelineError::Permanent(
+                "orienting needs reasoning and drawing first".into(),
+            ));
         };
         let means: Vec<[f64; 3]> = produced.lifted.iter().map(|m| m.0).collect();
         let oriented = self

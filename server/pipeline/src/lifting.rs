@@ -39,7 +39,9 @@ pub fn lift_trajectories(
     let mut out = Vec::with_capacity(h);
     for (t, r) in lifted.into_iter().enumerate() {
         let p = r.map_err(|e| {
-            PipelineError::Permanent(format!("step {t} of the drawn trajectories cannot be lifted: {e}"))
+            PipelineError::Permanent(format!(
+                "step {t} of the drawn trajectories cannot be lifted: {e}"
+            ))
         })?;
         let mean = [p.mean.x, p.mean.y, p.mean.z];
         if let Some(ws) = &ctx.input.scene.workspace

@@ -15,8 +15,8 @@ use serde_json::{Value, json};
 
 use crate::PipelineError;
 use crate::backend::{
-    Context, DrawInput, DrawingOut, Exemplar, KeypointHints, KeypointSpec, OrientInput, OrientingOut,
-    Reasoner, ReasoningOut, Role,
+    Context, DrawInput, DrawingOut, Exemplar, KeypointHints, KeypointSpec, OrientInput,
+    OrientingOut, Reasoner, ReasoningOut, Role,
 };
 use crate::config::PipelineConfig;
 use crate::http::{Cache, ChatClient, SentImage, message_content, sanitize};

@@ -59,7 +59,8 @@ impl Registered {
     /// Whether the scene changed within `reach` pixels (a square) of instruction pixel `(x, y)`:
     /// a moved thing with a rim of what was around it.
     pub fn changed_near_instruction(&self, x: i64, y: i64, reach: i64) -> bool {
-        (-reach..=reach).any(|dy| (-reach..=reach).any(|dx| self.changed_at_instruction(x + dx, y + dy)))
+        (-reach..=reach)
+            .any(|dy| (-reach..=reach).any(|dx| self.changed_at_instruction(x + dx, y + dy)))
     }
 
     /// The thing that moved nearest to instruction pixel `centre`, within `radius`: the
@@ -68,7 +69,8 @@ impl Registered {
     pub fn moved_near(&self, centre: [f64; 2], radius: f64) -> Option<Moved> {
         let r = radius.ceil() as i64;
         let (cx, cy) = (centre[0].round() as i64, centre[1].round() as i64);
-        let within = |x: i64, y: i64| ((x - cx) * (x - cx) + (y - cy) * (y - cy)) as f64 <= radius * radius;
+        let within =
+            |x: i64, y: i64| ((x - cx) * (x - cx) + (y - cy) * (y - cy)) as f64 <= radius * radius;
         let mut seen = std::collections::HashSet::new();
         let mut best: Option<(f64, Vec<(i64, i64)>)> = None;
         for y in cy - r..=cy + r {
@@ -82,7 +84,10 @@ impl Registered {
                     for dy in -1..=1 {
                         for dx in -1..=1 {
                             let (qx, qy) = (px + dx, py + dy);
-                            if within(qx, qy) && self.changed_at_instruction(qx, qy) && seen.insert((qx, qy)) {
+                            if within(qx, qy)
+                                && self.changed_at_instruction(qx, qy)
+                                && seen.insert((qx, qy))
+                            {
                                 region.push((qx, qy));
                                 stack.push((qx, qy));
                             }
@@ -106,9 +111,15 @@ impl Registered {
         ];
         let extent = pixels
             .iter()
-            .map(|&(x, y)| ((x as f64 - centroid[0]).powi(2) + (y as f64 - centroid[1]).powi(2)).sqrt())
+            .map(|&(x, y)| {
+                ((x as f64 - centroid[0]).powi(2) + (y as f64 - centroid[1]).powi(2)).sqrt()
+            })
             .fold(0.0, f64::max);
-        Some(Moved { pixels, centroid, extent })
+        Some(Moved {
+            pixels,
+            centroid,
+            extent,
+        })
     }
 
     /// Whether the scene changed at view pixel `(x, y)`.
@@ -155,7 +166,10 @@ pub struct Registration {
 impl Registration {
     pub fn of(instructions: &[Rgb], views: &[Rgb]) -> Registration {
         Registration {
-            instructions: instructions.iter().map(|i| register(i, views).map(std::sync::Arc::new)).collect(),
+            instructions: instructions
+                .iter()
+                .map(|i| register(i, views).map(std::sync::Arc::new))
+                .collect(),
             most_alike: instructions.iter().map(|i| most_alike(i, views)).collect(),
         }
     }
@@ -193,7 +207,10 @@ fn thumbnail(img: &Rgb, w: usize, h: usize) -> Vec<f64> {
             n[c] += 1;
         }
     }
-    out.iter().zip(&n).map(|(v, n)| v / (*n).max(1) as f64).collect()
+    out.iter()
+        .zip(&n)
+        .map(|(v, n)| v / (*n).max(1) as f64)
+        .collect()
 }
 
 /// The view whose picture looks most like the instruction image: the largest normalised
@@ -210,19 +227,29 @@ fn most_alike(instruction: &Rgb, views: &[Rgb]) -> Option<usize> {
             for x in 0..W as i64 {
                 let (u, v) = (x + dx, y + dy);
                 if u >= 0 && v >= 0 && u < W as i64 && v < H as i64 {
-                    pairs.push((a[(y * W as i64 + x) as usize], b[(v * W as i64 + u) as usize]));
+                    pairs.push((
+                        a[(y * W as i64 + x) as usize],
+                        b[(v * W as i64 + u) as usize],
+                    ));
                 }
             }
         }
         let n = pairs.len() as f64;
-        let (ma, mb) = (pairs.iter().map(|p| p.0).sum::<f64>() / n, pairs.iter().map(|p| p.1).sum::<f64>() / n);
+        let (ma, mb) = (
+            pairs.iter().map(|p| p.0).sum::<f64>() / n,
+            pairs.iter().map(|p| p.1).sum::<f64>() / n,
+        );
         let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
         for (p, q) in &pairs {
             sab += (p - ma) * (q - mb);
             saa += (p - ma).powi(2);
             sbb += (q - mb).powi(2);
         }
-        if saa * sbb > 0.0 { sab / (saa * sbb).sqrt() } else { 0.0 }
+        if saa * sbb > 0.0 {
+            sab / (saa * sbb).sqrt()
+        } else {
+            0.0
+        }
     };
     views
         .iter()
@@ -261,23 +288,26 @@ fn register(instruction: &Rgb, views: &[Rgb]) -> Option<Registered> {
         return None;
     }
     let mut best: Option<(usize, [i64; 2], f64)> = None;
+    // Smaller shifts first, so that of equally good ones the smallest is kept.
+    let mut shifts: Vec<[i64; 2]> = (-MAX_SHIFT..=MAX_SHIFT)
+        .flat_map(|sy| (-MAX_SHIFT..=MAX_SHIFT).map(move |sx| [sx, sy]))
+        .collect();
+    shifts.sort_by_key(|s| s[0].abs() + s[1].abs());
     for (v, view) in views.iter().enumerate() {
         if view.width != w || view.height != h {
             continue;
         }
-        for sy in -MAX_SHIFT..=MAX_SHIFT {
-            for sx in -MAX_SHIFT..=MAX_SHIFT {
-                let agree = edges
-                    .iter()
-                    .filter(|&&(x, y)| {
-                        let q = view.get((x as i64 + sx) as usize, (y as i64 + sy) as usize);
-                        max_difference(instruction.get(x, y), q) <= SAME
-                    })
-                    .count();
-                let fraction = agree as f64 / edges.len() as f64;
-                if best.is_none_or(|b| fraction > b.2) {
-                    best = Some((v, [sx, sy], fraction));
-                }
+        for &[sx, sy] in &shifts {
+            let agree = edges
+                .iter()
+                .filter(|&&(x, y)| {
+                    let q = view.get((x as i64 + sx) as usize, (y as i64 + sy) as usize);
+                    max_difference(instruction.get(x, y), q) <= SAME
+                })
+                .count();
+            let fraction = agree as f64 / edges.len() as f64;
+            if best.is_none_or(|b| fraction > b.2) {
+                best = Some((v, [sx, sy], fraction));
             }
         }
     }
@@ -290,7 +320,9 @@ fn register(instruction: &Rgb, views: &[Rgb]) -> Option<Registered> {
             if vx < 0 || vy < 0 || vx as usize >= w || vy as usize >= h {
                 continue;
             }
-            raw[y * w + x] = max_difference(instruction.get(x, y), other.get(vx as usize, vy as usize)) > CHANGED;
+            raw[y * w + x] =
+                max_difference(instruction.get(x, y), other.get(vx as usize, vy as usize))
+                    > CHANGED;
         }
     }
     // A pixel changed when most of its 3×3 neighbourhood did: single pixels that differ are
@@ -321,13 +353,15 @@ fn register(instruction: &Rgb, views: &[Rgb]) -> Option<Registered> {
 mod tests {
     use super::*;
 
-    /// A checkerboard of 8-px squares with a bright square at `at`.
+    /// A speckled grey picture (3-px cells of pseudo-random brightness, so that a shift of a
+    /// pixel shows), shifted right by `offset` pixels, with a bright square at `at`.
     fn picture(w: usize, h: usize, offset: usize, at: (usize, usize)) -> Rgb {
         let mut img = Rgb::new(w, h);
         for y in 0..h {
             for x in 0..w {
-                let on = ((x + offset) / 8 + y / 8) % 2 == 0;
-                let v = if on { 200 } else { 60 };
+                let (cx, cy) = ((x + 64 - offset) / 3, y / 3);
+                let hash = (cx.wrapping_mul(73_856_093) ^ cy.wrapping_mul(19_349_663)) % 180;
+                let v = 40 + hash as u8;
                 let i = (y * w + x) * 3;
                 img.data[i..i + 3].copy_from_slice(&[v, v, v]);
             }
@@ -344,7 +378,7 @@ mod tests {
     #[test]
     fn the_same_camera_registers_and_only_the_moved_thing_changed() {
         let instruction = picture(120, 90, 0, (20, 20));
-        let other_camera = picture(120, 90, 4, (20, 20));
+        let other_camera = picture(120, 90, 7, (20, 20));
         let same_camera = picture(120, 90, 0, (70, 50));
         let r = Registration::of(&[instruction], &[other_camera, same_camera]);
         let reg = r.get(0).expect("registered");
@@ -362,22 +396,25 @@ mod tests {
     fn a_nudged_camera_registers_with_its_shift() {
         let instruction = picture(120, 90, 0, (20, 20));
         let mut nudged = Rgb::new(120, 90);
-        for y in 0..90 {
-            for x in 0..120 {
+        for y in 0..90usize {
+            for x in 0..120usize {
                 let (sx, sy) = (x.saturating_sub(2).min(119), y.saturating_sub(1).min(89));
                 let p = instruction.get(sx, sy);
                 let i = (y * 120 + x) * 3;
                 nudged.data[i..i + 3].copy_from_slice(&p);
             }
         }
-        let reg = Registration::of(&[instruction], &[nudged]).get(0).cloned().expect("registered");
+        let reg = Registration::of(&[instruction], &[nudged])
+            .get(0)
+            .cloned()
+            .expect("registered");
         assert_eq!(reg.shift, [2, 1]);
     }
 
     #[test]
     fn a_different_camera_does_not_register() {
         let instruction = picture(120, 90, 0, (20, 20));
-        let other = picture(120, 90, 4, (20, 20));
+        let other = picture(120, 90, 7, (20, 20));
         assert!(Registration::of(&[instruction], &[other]).get(0).is_none());
     }
 }

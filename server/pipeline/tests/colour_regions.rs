@@ -1,10 +1,9 @@
-//! Colour regions, the pointer's way of telling apart things of one colour: on drawn shapes
-//! whose counts, centroids and spreads are known exactly.
+//! Colour regions, the pointer's way of narrowing a search to a colour a label names and of
+//! telling apart two things of it: on drawn shapes whose counts and centroids are known exactly.
 
 use crossinstruct_pipeline::imaging::Rgb;
-use crossinstruct_pipeline::matching::{
-    ColourRegions, Prepared, RegionShape, SHAPE_MISFIT_CAP, colour_range, shape_misfit,
-};
+use crossinstruct_pipeline::pointing::colour::{ColourRegions, colour_range};
+use crossinstruct_pipeline::pointing::exemplar::Prepared;
 
 const YELLOW: [u8; 3] = [230, 200, 20];
 const WOOD: [u8; 3] = [170, 110, 60];
@@ -55,66 +54,19 @@ fn each_thing_of_the_colour_is_one_region_with_its_exact_size_and_centroid() {
 }
 
 #[test]
-fn a_region_s_elongation_is_the_log_of_its_width_over_its_height() {
-    // n pixel centres spaced 1 apart have variance (n² − 1)/12; with each pixel's own 1/12 the
-    // spread is n²/12, so a w × h rectangle's elongation is ln(w/h) exactly.
-    let regions = cup_and_plate();
-    let cup = regions.region_at([25.0, 50.0]).expect("on the cup");
-    let plate = regions.region_at([120.0, 70.0]).expect("on the plate");
-    let cup_e = regions.elongation(cup).expect("elongation");
-    let plate_e = regions.elongation(plate).expect("elongation");
-    assert!((cup_e - (12.0f64 / 30.0).ln()).abs() < 1e-9, "{cup_e}");
-    assert!((plate_e - (50.0f64 / 20.0).ln()).abs() < 1e-9, "{plate_e}");
-    assert!(cup_e < 0.0 && plate_e > 0.0, "a cup stands, a plate lies");
-}
-
-#[test]
 fn a_point_just_off_a_region_is_on_it_within_reach_and_not_beyond() {
     let regions = cup_and_plate();
-    let plate = regions.region_at([120.0, 70.0]);
+    let plate = regions.region_near([120.0, 70.0], 0.0);
     assert!(plate.is_some());
     // 4 px above the plate's top row (y = 60).
-    assert_eq!(regions.region_at([120.0, 56.0]), None);
+    assert_eq!(regions.region_near([120.0, 56.0], 0.0), None);
     assert_eq!(regions.region_near([120.0, 56.0], 5.0), plate);
     assert_eq!(regions.region_near([120.0, 56.0], 3.0), None);
     assert!(regions.any_within([120.0, 56.0], 4.0));
     assert!(!regions.any_within([120.0, 56.0], 3.0));
     // The nearer of two regions wins; off the image is nowhere.
-    let cup = regions.region_at([25.0, 50.0]);
+    let cup = regions.region_near([25.0, 50.0], 0.0);
     assert_eq!(regions.region_near([36.0, 50.0], 100.0), cup);
     assert_eq!(regions.region_near([-50.0, -50.0], 10.0), None);
-    assert_eq!(regions.region_at([500.0, 10.0]), None);
-}
-
-#[test]
-fn a_shape_misfit_counts_elongation_and_size_beyond_a_factor_of_two() {
-    let handle = RegionShape {
-        elongation: 0.0,
-        pixels: 500.0,
-    };
-    // The same thing seen twice as large (scale 2 gives 4× the pixels): no misfit.
-    let near = RegionShape {
-        elongation: 0.0,
-        pixels: 2000.0,
-    };
-    assert!(shape_misfit(near, handle, 2.0).abs() < 1e-12);
-    // Within a factor of two of the expected size: still none (a scale step, a part hidden).
-    let half_hidden = RegionShape {
-        elongation: 0.0,
-        pixels: 260.0,
-    };
-    assert!(shape_misfit(half_hidden, handle, 1.0).abs() < 1e-12);
-    // Five times the size at the same scale: ln 5 − ln 2 beyond the slack.
-    let fingers = RegionShape {
-        elongation: -0.3,
-        pixels: 2500.0,
-    };
-    let expected = 0.3 + (5.0f64.ln() - 2.0f64.ln());
-    assert!((shape_misfit(fingers, handle, 1.0) - expected).abs() < 1e-12);
-    // However unlike, at most the cap.
-    let wall = RegionShape {
-        elongation: 3.0,
-        pixels: 50_000.0,
-    };
-    assert_eq!(shape_misfit(wall, handle, 1.0), SHAPE_MISFIT_CAP);
+    assert_eq!(regions.region_near([500.0, 10.0], 0.0), None);
 }

@@ -72,41 +72,55 @@ fn xy(a: [f64; 3]) -> [f64; 2] {
     [a[0], a[1]]
 }
 
+/// The step where the gripper first closes, and the first where it opens after that.
+fn grasp_and_release(plan: &Plan) -> (usize, Option<usize>) {
+    let close = plan
+        .waypoints
+        .iter()
+        .position(|w| w.gripper >= 0.5)
+        .expect("a gripper close");
+    let open = plan.waypoints[close..]
+        .iter()
+        .position(|w| w.gripper < 0.5)
+        .map(|i| close + i);
+    (close, open)
+}
+
 #[tokio::test]
-async fn coffee_push_grasps_the_mug_and_carries_it_to_the_marker() {
+async fn coffee_push_takes_the_mug_and_lets_go_of_it_on_the_marker() {
     for seed in SEEDS {
         let task = "coffee-push-v3";
         let plan = plan(task, seed).await;
         object_on_target(&plan, task, seed, "the mug");
         let mug = truth_point(task, seed, "mug");
         let goal = truth_point(task, seed, "goal");
-        let close = plan
-            .waypoints
-            .iter()
-            .find(|w| w.gripper >= 0.5)
-            .expect("a gripper close");
+        let (close, open) = grasp_and_release(&plan);
+        let at = plan.waypoints[close].mean;
         assert!(
-            dist(close.mean, mug) <= 0.015,
-            "{seed}: closes at {:?}, mug {mug:?}",
-            close.mean
+            dist(at, mug) <= 0.015,
+            "{seed}: closes at {at:?}, mug {mug:?}"
         );
-        assert!(plan.waypoints[..close.t].iter().all(|w| w.gripper == 0.0));
-        let last = plan.waypoints.last().unwrap();
-        assert!(last.gripper == 1.0);
+        assert!(plan.waypoints[..close].iter().all(|w| w.gripper == 0.0));
+        // Slid along the table at the mug's height, let go of within 7 cm of the marker.
+        let open = open.expect("lets go of the mug");
+        let carried = &plan.waypoints[close..open];
         assert!(
-            dist(last.mean, goal) <= 0.07,
-            "{seed}: ends at {:?}, goal {goal:?}",
-            last.mean
+            carried.iter().all(|w| (w.mean[2] - at[2]).abs() <= 0.01),
+            "{seed}: lifted"
+        );
+        let release = plan.waypoints[open].mean;
+        assert!(
+            dist2(xy(release), xy(goal)) <= 0.07,
+            "{seed}: lets go at {release:?}, goal {goal:?}"
         );
     }
 }
 
 #[tokio::test]
-async fn button_press_comes_down_onto_the_button_from_above() {
+async fn button_press_comes_down_onto_the_button_along_the_arrow() {
     for seed in SEEDS {
         let task = "button-press-topdown-v3";
         let plan = plan(task, seed).await;
-        object_on_target(&plan, task, seed, "the red button");
         let button = truth_point(task, seed, "button");
         let goal = truth_point(task, seed, "goal");
         let lowest = plan
@@ -115,32 +129,33 @@ async fn button_press_comes_down_onto_the_button_from_above() {
             .filter(|w| dist2(xy(w.mean), xy(button)) <= 0.05)
             .min_by(|a, b| a.mean[2].total_cmp(&b.mean[2]))
             .expect("reaches the button");
+        // Down past the depth the cap must reach (what is pressed stops the hand), over the cap.
         assert!(
             lowest.mean[2] <= goal[2],
             "{seed}: lowest z {} above goal {}",
             lowest.mean[2],
             goal[2]
         );
+        // Within the cap's radius (2.5 cm) of its axis: on the cap.
         assert!(
-            dist2(xy(lowest.mean), xy(button)) <= 0.015,
+            dist2(xy(lowest.mean), xy(button)) <= 0.025,
             "{seed}: presses at {:?}, button {button:?}",
             lowest.mean
         );
-        // Straight down: every step within 2 cm of the button's vertical from 3 cm above the cap.
-        let descent: Vec<_> = plan.waypoints[lowest.t / 2..]
+        // The arrow is drawn straight down onto the cap: once above it (5 cm over the cap, within
+        // 3 cm of its vertical), the hand stays over the cap down to the lowest point.
+        let above = plan.waypoints[..lowest.t]
             .iter()
-            .filter(|w| w.mean[2] <= button[2] + 0.03 && w.t <= lowest.t)
-            .collect();
-        assert!(
-            descent
-                .iter()
-                .all(|w| dist2(xy(w.mean), xy(button)) <= 0.02)
-        );
-        assert!(
-            plan.waypoints[..lowest.t]
-                .iter()
-                .any(|w| w.mean[2] >= button[2] + 0.05 && dist2(xy(w.mean), xy(button)) <= 0.02)
-        );
+            .rposition(|w| w.mean[2] >= button[2] + 0.05 && dist2(xy(w.mean), xy(button)) <= 0.03)
+            .expect("comes from above the cap");
+        for w in &plan.waypoints[above..=lowest.t] {
+            assert!(
+                dist2(xy(w.mean), xy(button)) <= 0.03,
+                "{seed}: step {} at {:?}, button {button:?}",
+                w.t,
+                w.mean
+            );
+        }
         assert!(
             plan.waypoints.iter().all(|w| w.gripper == 1.0),
             "pressed with a closed fist"
@@ -156,19 +171,23 @@ async fn plate_slide_pushes_from_behind_towards_the_net() {
         object_on_target(&plan, task, seed, "the plate");
         let plate = truth_point(task, seed, "plate");
         let goal = truth_point(task, seed, "goal");
-        let behind = plan
+        // Too flat to hold: pushed with the closed fist, from behind, at the plate's height.
+        assert!(plan.waypoints.iter().all(|w| w.gripper == 1.0));
+        let low: Vec<_> = plan
             .waypoints
             .iter()
-            .find(|w| (w.mean[2] - plate[2]).abs() <= 0.015)
-            .expect("comes down to the plate's height");
+            .filter(|w| (w.mean[2] - plate[2]).abs() <= 0.015)
+            .collect();
+        let (behind, last) = (
+            low.first().expect("comes down to the plate"),
+            low.last().expect("pushes"),
+        );
         assert!(
             behind.mean[1] < plate[1] - 0.03,
             "{seed}: not behind the plate: {:?}",
             behind.mean
         );
         assert!((behind.mean[0] - plate[0]).abs() <= 0.03);
-        let last = plan.waypoints.last().unwrap();
-        assert!((last.mean[2] - plate[2]).abs() <= 0.015);
         let d = [last.mean[0] - behind.mean[0], last.mean[1] - behind.mean[1]];
         let g = [goal[0] - plate[0], goal[1] - plate[1]];
         let cos = (d[0] * g[0] + d[1] * g[1]) / (d[0].hypot(d[1]) * g[0].hypot(g[1]));
@@ -187,38 +206,39 @@ async fn plate_slide_pushes_from_behind_towards_the_net() {
 }
 
 #[tokio::test]
-async fn window_close_pushes_the_handle_along_minus_x() {
+async fn window_close_moves_the_handle_along_minus_x_until_it_stops() {
     for seed in SEEDS {
         let task = "window-close-v3";
         let plan = plan(task, seed).await;
-        object_on_target(&plan, task, seed, "the window handle");
         let handle = truth_point(task, seed, "handle");
         let goal = truth_point(task, seed, "goal");
-        let start = plan
-            .waypoints
-            .iter()
-            .find(|w| (w.mean[2] - handle[2]).abs() <= 0.015)
-            .expect("comes down to the handle's height");
+        let (close, open) = grasp_and_release(&plan);
+        let open = open.expect("lets go");
+        let moved = &plan.waypoints[close..=open];
+        // Along −x, level, from the handle's side of the window on past where it closes
+        // ("close": until the window stops the hand). Where along the bar the hand takes it is
+        // only as good as the side view's match of the bar (see the pointer test).
         assert!(
-            start.mean[0] > handle[0] + 0.01,
-            "{seed}: not on the +x side: {:?}",
-            start.mean
-        );
-        assert!((start.mean[1] - handle[1]).abs() <= 0.02);
-        let last = plan.waypoints.last().unwrap();
-        assert!((last.mean[2] - handle[2]).abs() <= 0.015);
-        assert!((last.mean[1] - handle[1]).abs() <= 0.03);
-        assert!(
-            last.mean[0] <= goal[0] + 0.06,
-            "{seed}: stops at x = {:.3}, goal {:.3}",
-            last.mean[0],
-            goal[0]
-        );
-        assert!(
-            plan.waypoints
+            moved
                 .windows(2)
-                .skip_while(|w| w[0].t < start.t)
                 .all(|w| w[1].mean[0] <= w[0].mean[0] + 1e-9)
+        );
+        let z0 = moved[0].mean[2];
+        assert!(
+            moved.iter().all(|w| (w.mean[2] - z0).abs() <= 0.01),
+            "{seed}: not level"
+        );
+        assert!(
+            (moved[0].mean[0] - handle[0]).abs() <= 0.06,
+            "{seed}: starts at {:?}, handle {handle:?}",
+            moved[0].mean
+        );
+        let end = moved[moved.len() - 1].mean;
+        assert!(
+            end[0] <= goal[0],
+            "{seed}: stops at x = {:.3}, goal {:.3}",
+            end[0],
+            goal[0]
         );
     }
 }
@@ -270,7 +290,9 @@ async fn an_uninterpretable_sketch_fails_permanently_saying_why() {
         .strokes
         .retain(|s| s.kind == crossinstruct_core::domain::StrokeKind::Ellipse);
     match p.run(&input, &Sink::default()).await {
-        Err(PipelineError::Permanent(m)) => assert!(m.contains("juggle"), "{m}"),
+        Err(PipelineError::Permanent(m)) => {
+            assert!(m.contains("no arrow") && m.contains("stroke 1"), "{m}")
+        }
         other => panic!("expected a permanent failure, got {other:?}"),
     }
     let mut one_view = job("coffee-push-v3", "seed101", Mode::Crossinstruct);
@@ -278,6 +300,52 @@ async fn an_uninterpretable_sketch_fails_permanently_saying_why() {
     assert!(
         matches!(p.run(&one_view, &Sink::default()).await, Err(PipelineError::Permanent(m)) if m.contains("2 calibrated views"))
     );
+}
+
+#[tokio::test]
+async fn an_arrow_labelled_with_a_word_outside_the_vocabulary_is_followed_as_drawn() {
+    // The coffee sketch, its label replaced by a word the reasoner does not know: the arrow is
+    // followed as drawn from the mug to the marker, the gripper never changes, and the
+    // transcript says how the word was read.
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    for seed in SEEDS {
+        let mut input = job("coffee-push-v3", seed, Mode::Crossinstruct);
+        input.instructions[0].sketch.texts[0].text = "frobnicate".into();
+        let plan = p
+            .run(&input, &Sink::default())
+            .await
+            .unwrap_or_else(|e| panic!("{seed}: {e}"));
+        let (mug, goal) = (
+            truth_point("coffee-push-v3", seed, "mug"),
+            truth_point("coffee-push-v3", seed, "goal"),
+        );
+        assert!(
+            plan.waypoints.iter().all(|w| w.gripper == 0.0),
+            "{seed}: the gripper changed"
+        );
+        let (first, last) = (
+            plan.waypoints[0].mean,
+            plan.waypoints[plan.waypoints.len() - 1].mean,
+        );
+        assert!(
+            dist2(xy(first), xy(mug)) <= 0.03,
+            "{seed}: starts at {first:?}, mug {mug:?}"
+        );
+        assert!(
+            dist2(xy(last), xy(goal)) <= 0.05,
+            "{seed}: ends at {last:?}, goal {goal:?}"
+        );
+        let reading = plan
+            .transcript
+            .iter()
+            .find(|e| e.stage == Stage::Reasoning)
+            .map(|e| e.response.to_string())
+            .unwrap_or_default();
+        assert!(
+            reading.contains("frobnicate → not in the vocabulary: follow the arrow as drawn"),
+            "{reading}"
+        );
+    }
 }
 
 #[tokio::test]

@@ -36,7 +36,11 @@ pub struct MatchedAnchor {
 impl<'c> InstructionCamera<'c> {
     /// The instruction's camera: registered, else the stand-in from the best-matched anchor.
     /// `None` when the instruction is not registered and no anchor was matched.
-    pub fn new(ctx: &'c Context<'_>, instruction: usize, anchors: &[MatchedAnchor]) -> Option<Self> {
+    pub fn new(
+        ctx: &'c Context<'_>,
+        instruction: usize,
+        anchors: &[MatchedAnchor],
+    ) -> Option<Self> {
         if let Some(r) = ctx.registration().get(instruction) {
             let mut c = InstructionCamera::registered(&ctx.cameras[r.view], r.view);
             c.to = [r.shift[0] as f64, r.shift[1] as f64];
@@ -47,7 +51,12 @@ impl<'c> InstructionCamera<'c> {
         let view = ctx.registration().most_alike(instruction);
         let (a, v, (uv, _, scale)) = anchors
             .iter()
-            .flat_map(|a| a.per_view.iter().enumerate().filter_map(move |(v, m)| Some((a, v, (*m)?))))
+            .flat_map(|a| {
+                a.per_view
+                    .iter()
+                    .enumerate()
+                    .filter_map(move |(v, m)| Some((a, v, (*m)?)))
+            })
             .filter(|(_, v, _)| view.is_none_or(|w| w == *v))
             .max_by(|x, y| x.2.1.total_cmp(&y.2.1))?;
         Some(InstructionCamera {

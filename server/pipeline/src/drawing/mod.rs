@@ -58,7 +58,9 @@ pub fn draw_builtin(
     vlm_only: bool,
 ) -> Result<DrawingOut, PipelineError> {
     let program: &Program = input.reasoning.program.as_ref().ok_or_else(|| {
-        PipelineError::Permanent("built-in drawing needs the built-in reasoner's reading of the sketch".into())
+        PipelineError::Permanent(
+            "built-in drawing needs the built-in reasoner's reading of the sketch".into(),
+        )
     })?;
     let h = input.horizon;
     // In vlm_only the reasoner locates the keypoints itself, view by view, without the
@@ -79,8 +81,15 @@ pub fn draw_builtin(
     let specs: &[KeypointSpec] = &input.reasoning.keypoints;
     // Where each keypoint is in the instruction image: where the pointer centred what it
     // found, else where the reasoner put it.
-    let found_at: Vec<Option<[f64; 2]>> = pointing.map(|p| p.exemplar_uv.clone()).unwrap_or_default();
-    let instruction_uv = |k: usize| found_at.get(k).copied().flatten().or(specs[k].hints.instruction_uv);
+    let found_at: Vec<Option<[f64; 2]>> =
+        pointing.map(|p| p.exemplar_uv.clone()).unwrap_or_default();
+    let instruction_uv = |k: usize| {
+        found_at
+            .get(k)
+            .copied()
+            .flatten()
+            .or(specs[k].hints.instruction_uv)
+    };
     let matched: Vec<MatchedAnchor> = specs
         .iter()
         .enumerate()
@@ -92,11 +101,17 @@ pub fn draw_builtin(
                 .iter()
                 .enumerate()
                 .map(|(v, p)| {
-                    let scale = scales.get(i).and_then(|s| s.get(v).copied().flatten()).unwrap_or(1.0);
+                    let scale = scales
+                        .get(i)
+                        .and_then(|s| s.get(v).copied().flatten())
+                        .unwrap_or(1.0);
                     p.map(|p| (p.uv, p.confidence, scale))
                 })
                 .collect();
-            keypoints[i].position.map(|_| MatchedAnchor { instruction_uv: uv, per_view })
+            keypoints[i].position.map(|_| MatchedAnchor {
+                instruction_uv: uv,
+                per_view,
+            })
         })
         .collect();
     let camera = InstructionCamera::new(ctx, program.instruction, &matched).ok_or_else(|| {
@@ -105,19 +120,30 @@ pub fn draw_builtin(
             specs.iter().map(|s| s.label.as_str()).collect::<Vec<_>>().join("; ")
         ))
     })?;
-    let workspace = ctx.input.scene.workspace.clone();
-    let mut motion = Motion::new(workspace.clone());
+    let mut motion = Motion::new(ctx.input.scene.workspace);
     let mut notes = Vec::new();
     let mut carried_ends: Vec<Option<[f64; 3]>> = Vec::new();
     let mut placed: Vec<Option<[f64; 3]>> = vec![None; keypoints.len()];
     for (n, path) in program.paths.iter().enumerate() {
         let surface = surface_of(path);
-        let (anchors, fixed, anchor_notes) = accept_anchors(&camera, path, specs, &keypoints, &instruction_uv, surface, n == 0);
+        let (anchors, fixed, anchor_notes) = accept_anchors(
+            &camera,
+            path,
+            specs,
+            &keypoints,
+            &instruction_uv,
+            surface,
+            n == 0,
+        );
         let mut anchors = anchors;
         // A path starting where the previous one ended starts from where that one got to.
         if anchors.iter().all(|a| a.at != 0)
-            && let (Some(Some(prev_end)), Some(prev)) = (carried_ends.last(), n.checked_sub(1).map(|p| &program.paths[p]))
-            && crate::reasoning::sketch::dist(prev.points[prev.points.len() - 1], path.points[0]) < 40.0
+            && let (Some(Some(prev_end)), Some(prev)) = (
+                carried_ends.last(),
+                n.checked_sub(1).map(|p| &program.paths[p]),
+            )
+            && crate::reasoning::sketch::dist(prev.points[prev.points.len() - 1], path.points[0])
+                < 40.0
         {
             anchors.push(Anchored {
                 at: 0,
@@ -136,11 +162,18 @@ pub fn draw_builtin(
             return Err(PipelineError::Permanent(format!(
                 "{} cannot be anchored: could not find {} in at least two views; take views where it is visible, or circle it",
                 path.name(),
-                if what.is_empty() { "anything under it".to_string() } else { what.join(" or ") }
+                if what.is_empty() {
+                    "anything under it".to_string()
+                } else {
+                    what.join(" or ")
+                }
             )));
         }
         let points = carry(&camera, &path.points, &anchors, &fixed, surface).ok_or_else(|| {
-            PipelineError::Permanent(format!("{} could not be carried into the scene (a point's ray misses it)", path.name()))
+            PipelineError::Permanent(format!(
+                "{} could not be carried into the scene (a point's ray misses it)",
+                path.name()
+            ))
         })?;
         let object_radius = path
             .region_radius_px
@@ -156,7 +189,11 @@ pub fn draw_builtin(
         let on_things: Vec<(usize, [f64; 3])> = path
             .stops
             .iter()
-            .filter(|s| anchor_notes.iter().any(|a| a.used && Some(a.keypoint) == s.anchor && a.stop == s.kind))
+            .filter(|s| {
+                anchor_notes
+                    .iter()
+                    .any(|a| a.used && Some(a.keypoint) == s.anchor && a.stop == s.kind)
+            })
             .filter_map(|s| Some((s.at, keypoints[s.anchor?].position?)))
             .collect();
         motion.add_path(&Carried {
@@ -178,7 +215,9 @@ pub fn draw_builtin(
     for (t, p) in positions.iter().enumerate() {
         for (v, cam) in ctx.cameras.iter().enumerate() {
             let px = cam.project(&Point3::from(*p)).ok_or_else(|| {
-                PipelineError::Permanent(format!("step {t} of the planned motion lies behind camera {v}"))
+                PipelineError::Permanent(format!(
+                    "step {t} of the planned motion lies behind camera {v}"
+                ))
             })?;
             trajectories[v].push([px.x, px.y]);
         }
@@ -191,7 +230,10 @@ pub fn draw_builtin(
             .map(|c| {
                 c.project(&Point3::from(p))
                     .filter(|q| c.contains(*q, 0.0))
-                    .map(|q| PointedPixel { uv: [q.x, q.y], confidence: 0.5 })
+                    .map(|q| PointedPixel {
+                        uv: [q.x, q.y],
+                        confidence: 0.5,
+                    })
             })
             .collect()
     };
@@ -231,7 +273,9 @@ pub fn draw_builtin(
 fn trusted_somewhere(notes: &[Value], keypoint: usize) -> bool {
     notes.iter().any(|n| {
         n["anchors"].as_array().is_some_and(|a| {
-            a.iter().any(|x| x["keypoint"].as_u64() == Some(keypoint as u64) && x["used"].as_bool() == Some(true))
+            a.iter().any(|x| {
+                x["keypoint"].as_u64() == Some(keypoint as u64) && x["used"].as_bool() == Some(true)
+            })
         })
     })
 }
@@ -256,7 +300,13 @@ fn accept_anchors(
     surface: Surface,
     first_path: bool,
 ) -> (Vec<Anchored>, Vec<usize>, Vec<AnchorNote>) {
-    let circled = |k: usize| specs[k].hints.exemplar.as_ref().is_some_and(|e| e.outline.is_some());
+    let circled = |k: usize| {
+        specs[k]
+            .hints
+            .exemplar
+            .as_ref()
+            .is_some_and(|e| e.outline.is_some())
+    };
     let mut trusted: Vec<Anchored> = Vec::new();
     let mut fixed = Vec::new();
     let mut notes = Vec::new();
@@ -267,24 +317,49 @@ fn accept_anchors(
         // where it was: it did not move. Its lift is not used — the point between the fingers
         // is air, found in the other view only by chance.
         if first_path && s.kind == StopKind::Tail && camera.registered && !circled(k) {
-            let unmoved = instruction_uv(k).zip(keypoints[k].pixels.get(camera.view).copied().flatten()).is_some_and(|(uv, p)| {
-                let q = camera.to_view(uv);
-                (q[0] - p.uv[0]).hypot(q[1] - p.uv[1]) <= UNMOVED_PX
-            });
+            let unmoved = instruction_uv(k)
+                .zip(keypoints[k].pixels.get(camera.view).copied().flatten())
+                .is_some_and(|(uv, p)| {
+                    let q = camera.to_view(uv);
+                    (q[0] - p.uv[0]).hypot(q[1] - p.uv[1]) <= UNMOVED_PX
+                });
             if unmoved {
                 fixed.push(s.at);
-                notes.push(AnchorNote { keypoint: k, stop: s.kind, used: true, why: "where the motion starts; seen where it was, so it did not move".into() });
+                notes.push(AnchorNote {
+                    keypoint: k,
+                    stop: s.kind,
+                    used: true,
+                    why: "where the motion starts; seen where it was, so it did not move".into(),
+                });
                 continue;
             }
         }
         let (Some(uv), Some(scene)) = (instruction_uv(k), keypoints[k].position) else {
-            notes.push(AnchorNote { keypoint: k, stop: s.kind, used: false, why: "not found in two views".into() });
+            notes.push(AnchorNote {
+                keypoint: k,
+                stop: s.kind,
+                used: false,
+                why: "not found in two views".into(),
+            });
             continue;
         };
-        let a = Anchored { at: s.at, instruction_uv: uv, scene };
+        let a = Anchored {
+            at: s.at,
+            instruction_uv: uv,
+            scene,
+        };
         if circled(k) || (first_path && s.kind == StopKind::Tail) {
             trusted.push(a);
-            notes.push(AnchorNote { keypoint: k, stop: s.kind, used: true, why: if circled(k) { "circled".into() } else { "where the motion starts".into() } });
+            notes.push(AnchorNote {
+                keypoint: k,
+                stop: s.kind,
+                used: true,
+                why: if circled(k) {
+                    "circled".into()
+                } else {
+                    "where the motion starts".into()
+                },
+            });
         } else {
             pending.push((k, s.kind, a));
         }
@@ -300,9 +375,18 @@ fn accept_anchors(
             (Surface::Support, Some(thing)) => {
                 let dz = (a.scene[2] - thing.scene[2]).abs();
                 if dz <= slack {
-                    (true, format!("{:.0} mm from the height of what is moved", dz * 1e3))
+                    (
+                        true,
+                        format!("{:.0} mm from the height of what is moved", dz * 1e3),
+                    )
                 } else {
-                    (false, format!("{:.0} mm above or below what is moved along its support: something seen past the arrow's end", dz * 1e3))
+                    (
+                        false,
+                        format!(
+                            "{:.0} mm above or below what is moved along its support: something seen past the arrow's end",
+                            dz * 1e3
+                        ),
+                    )
                 }
             }
             (Surface::Free, Some(_)) => {
@@ -311,10 +395,25 @@ fn accept_anchors(
                     let p = in_sketch_scene(camera, a.instruction_uv, a.scene)?;
                     Some((Point3::from(p) - origin).norm())
                 };
-                let range = trusted.iter().filter_map(depth).fold((f64::INFINITY, f64::NEG_INFINITY), |r, d| (r.0.min(d), r.1.max(d)));
+                let range = trusted
+                    .iter()
+                    .filter_map(depth)
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |r, d| {
+                        (r.0.min(d), r.1.max(d))
+                    });
                 match depth(&a) {
-                    Some(d) if d >= range.0 - FREE_DEPTH_SLACK && d <= range.1 + FREE_DEPTH_SLACK => (true, "near the path's other anchors".to_string()),
-                    Some(d) => (false, format!("{d:.2} m from the instruction's camera, the path's other anchors {:.2}–{:.2} m: the background past a point drawn in the air", range.0, range.1)),
+                    Some(d)
+                        if d >= range.0 - FREE_DEPTH_SLACK && d <= range.1 + FREE_DEPTH_SLACK =>
+                    {
+                        (true, "near the path's other anchors".to_string())
+                    }
+                    Some(d) => (
+                        false,
+                        format!(
+                            "{d:.2} m from the instruction's camera, the path's other anchors {:.2}–{:.2} m: the background past a point drawn in the air",
+                            range.0, range.1
+                        ),
+                    ),
                     None => (false, "its ray misses the scene".to_string()),
                 }
             }
@@ -322,7 +421,12 @@ fn accept_anchors(
         if used {
             trusted.push(a);
         }
-        notes.push(AnchorNote { keypoint: k, stop: kind, used, why });
+        notes.push(AnchorNote {
+            keypoint: k,
+            stop: kind,
+            used,
+            why,
+        });
     }
     (trusted, fixed, notes)
 }
@@ -341,7 +445,11 @@ fn metres_per_pixel(camera: &InstructionCamera, anchors: &[Anchored]) -> Option<
 }
 
 /// Built-in drawing as a stage call: runs [`draw_builtin`] and records it.
-pub fn run_builtin(ctx: &Context<'_>, input: &DrawInput<'_>, name: &str) -> Result<DrawingOut, PipelineError> {
+pub fn run_builtin(
+    ctx: &Context<'_>,
+    input: &DrawInput<'_>,
+    name: &str,
+) -> Result<DrawingOut, PipelineError> {
     let started = Instant::now();
     let vlm_only = input.pointing.is_none();
     let out = draw_builtin(ctx, input, vlm_only)?;

@@ -95,7 +95,11 @@ fn horizontal_dir(from: [f64; 3], to: [f64; 3]) -> Option<[f64; 3]> {
 fn off_segment(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
     let ab = sub(b, a);
     let l2 = ab.iter().map(|v| v * v).sum::<f64>();
-    let t = if l2 > 0.0 { (sub(p, a).iter().zip(&ab).map(|(x, y)| x * y).sum::<f64>() / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if l2 > 0.0 {
+        (sub(p, a).iter().zip(&ab).map(|(x, y)| x * y).sum::<f64>() / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     norm(sub(p, add(a, scale(ab, t))))
 }
 
@@ -163,7 +167,10 @@ impl Motion {
 
     fn go(&mut self, p: [f64; 3]) {
         let p = self.clamp(p);
-        self.sparse.push(Sparse { p, gripper: self.gripper });
+        self.sparse.push(Sparse {
+            p,
+            gripper: self.gripper,
+        });
     }
 
     /// Changes the gripper where the hand is (a waypoint of its own, so the change happens
@@ -178,12 +185,17 @@ impl Motion {
             _ => None,
         };
         if let Some(last) = self.sparse.last().copied() {
-            self.sparse.push(Sparse { p: last.p, gripper: g });
+            self.sparse.push(Sparse {
+                p: last.p,
+                gripper: g,
+            });
         }
     }
 
     fn at(&self, p: [f64; 3]) -> bool {
-        self.sparse.last().is_some_and(|s| norm(sub(s.p, self.clamp(p))) < 0.01)
+        self.sparse
+            .last()
+            .is_some_and(|s| norm(sub(s.p, self.clamp(p))) < 0.01)
     }
 
     /// Comes down onto `p` from above (open), unless the hand is already there.
@@ -205,7 +217,12 @@ impl Motion {
             let back = c.points[keep[keep.len().saturating_sub(2)]];
             let mut points = c.points.clone();
             points.push([2.0 * head[0] - back[0], 2.0 * head[1] - back[1], head[2]]);
-            extended = Carried { plan, points, object_radius: c.object_radius, on_things: c.on_things.clone() };
+            extended = Carried {
+                plan,
+                points,
+                object_radius: c.object_radius,
+                on_things: c.on_things.clone(),
+            };
             &extended
         } else {
             c
@@ -219,7 +236,11 @@ impl Motion {
             Action::Follow => {
                 let forward: Vec<usize> = keep.clone();
                 for r in 0..plan.repeat.max(1) {
-                    let leg: Vec<usize> = if r % 2 == 0 { forward.clone() } else { forward.iter().rev().copied().collect() };
+                    let leg: Vec<usize> = if r % 2 == 0 {
+                        forward.clone()
+                    } else {
+                        forward.iter().rev().copied().collect()
+                    };
                     for (j, &i) in leg.iter().enumerate() {
                         if r > 0 && j == 0 {
                             continue;
@@ -261,17 +282,36 @@ impl Motion {
                 self.strategies.push(format!(
                     "{}: follow the drawn path{}{}{}",
                     plan.name(),
-                    if grasp_at.is_some() { ", grasping on the way" } else { "" },
-                    if release_at.is_some() { ", releasing on the way" } else { "" },
-                    if plan.repeat > 1 { format!(", {} times back and forth", plan.repeat) } else { String::new() }
+                    if grasp_at.is_some() {
+                        ", grasping on the way"
+                    } else {
+                        ""
+                    },
+                    if release_at.is_some() {
+                        ", releasing on the way"
+                    } else {
+                        ""
+                    },
+                    if plan.repeat > 1 {
+                        format!(", {} times back and forth", plan.repeat)
+                    } else {
+                        String::new()
+                    }
                 ));
             }
             Action::Move => {
                 // What is moved is taken where it was found, not where the pen started near it;
                 // then it goes along the path as carried.
-                let start = c.on_things.iter().find(|t| t.0 == 0).map_or(c.points[0], |t| t.1);
+                let start = c
+                    .on_things
+                    .iter()
+                    .find(|t| t.0 == 0)
+                    .map_or(c.points[0], |t| t.1);
                 let height = start[2] - self.floor;
-                let towards = keep.iter().skip(1).find_map(|&i| horizontal_dir(start, c.points[i]).filter(|_| norm(sub(c.points[i], start)) > 0.015));
+                let towards = keep.iter().skip(1).find_map(|&i| {
+                    horizontal_dir(start, c.points[i])
+                        .filter(|_| norm(sub(c.points[i], start)) > 0.015)
+                });
                 let d0 = towards.unwrap_or([1.0, 0.0, 0.0]);
                 self.push_direction.get_or_insert(d0);
                 if height >= FINGER_CLEARANCE {
@@ -280,7 +320,11 @@ impl Motion {
                     self.go(start);
                     self.set_gripper(1.0);
                     for r in 0..plan.repeat.max(1) {
-                        let leg: Vec<usize> = if r % 2 == 0 { keep.clone() } else { keep.iter().rev().copied().collect() };
+                        let leg: Vec<usize> = if r % 2 == 0 {
+                            keep.clone()
+                        } else {
+                            keep.iter().rev().copied().collect()
+                        };
                         for &i in leg.iter().skip(1) {
                             self.go(c.points[i]);
                         }
@@ -288,7 +332,10 @@ impl Motion {
                     self.set_gripper(0.0);
                     let end = self.sparse.last().map_or(start, |s| s.p);
                     self.go(up(end, HOVER));
-                    self.strategies.push(format!("{}: grasp what it starts on and move it along the path, then let go", plan.name()));
+                    self.strategies.push(format!(
+                        "{}: grasp what it starts on and move it along the path, then let go",
+                        plan.name()
+                    ));
                 } else {
                     // Behind the thing, against the motion; along the path, the hand trails the
                     // thing by its size, so that the thing ends on the path's end.
@@ -296,7 +343,10 @@ impl Motion {
                         .iter()
                         .rev()
                         .skip(1)
-                        .find_map(|&i| horizontal_dir(c.points[i], c.points[head]).filter(|_| norm(sub(c.points[head], c.points[i])) > 0.015))
+                        .find_map(|&i| {
+                            horizontal_dir(c.points[i], c.points[head])
+                                .filter(|_| norm(sub(c.points[head], c.points[i])) > 0.015)
+                        })
                         .unwrap_or(d0);
                     let total = keep.len().max(2) - 1;
                     let offset = |j: usize| {
@@ -354,7 +404,10 @@ impl Motion {
                     self.go(c.points[head]);
                 }
                 self.go(up(c.points[head], HOVER.min(length.max(0.03))));
-                self.strategies.push(format!("{}: press along the arrow with the closed hand, as far again as it is long", plan.name()));
+                self.strategies.push(format!(
+                    "{}: press along the arrow with the closed hand, as far again as it is long",
+                    plan.name()
+                ));
             }
         }
     }
@@ -369,10 +422,15 @@ pub fn densify(sparse: &[Sparse], h: usize) -> (Vec<[f64; 3]>, Vec<f64>) {
     // More waypoints than steps: keep the gripper changes and spread the rest.
     let sparse: Vec<Sparse> = if sparse.len() > h {
         let changes: Vec<usize> = (0..sparse.len())
-            .filter(|&i| i == 0 || i + 1 == sparse.len() || sparse[i].gripper != sparse[i - 1].gripper)
+            .filter(|&i| {
+                i == 0 || i + 1 == sparse.len() || sparse[i].gripper != sparse[i - 1].gripper
+            })
             .collect();
         if changes.len() >= h {
-            return (vec![sparse[sparse.len() - 1].p; h], vec![sparse[sparse.len() - 1].gripper; h]);
+            return (
+                vec![sparse[sparse.len() - 1].p; h],
+                vec![sparse[sparse.len() - 1].gripper; h],
+            );
         }
         let others: Vec<usize> = (0..sparse.len()).filter(|i| !changes.contains(i)).collect();
         let room = h - changes.len();
@@ -389,12 +447,21 @@ pub fn densify(sparse: &[Sparse], h: usize) -> (Vec<[f64; 3]>, Vec<f64>) {
     if sparse.len() == 1 {
         return (vec![sparse[0].p; h], vec![sparse[0].gripper; h]);
     }
-    let seg: Vec<f64> = sparse.windows(2).map(|w| norm(sub(w[1].p, w[0].p))).collect();
+    let seg: Vec<f64> = sparse
+        .windows(2)
+        .map(|w| norm(sub(w[1].p, w[0].p)))
+        .collect();
     let total: f64 = seg.iter().sum();
     let free = h - sparse.len();
     let raw: Vec<f64> = seg
         .iter()
-        .map(|l| if total > 0.0 { l / total * free as f64 } else { free as f64 / seg.len() as f64 })
+        .map(|l| {
+            if total > 0.0 {
+                l / total * free as f64
+            } else {
+                free as f64 / seg.len() as f64
+            }
+        })
         .collect();
     let mut n: Vec<usize> = raw.iter().map(|r| r.floor() as usize).collect();
     let left = free - n.iter().sum::<usize>();
@@ -430,7 +497,12 @@ mod tests {
 
     #[test]
     fn densify_puts_every_waypoint_on_a_step_and_keeps_gripper_changes_in_place() {
-        let sparse = [s([0.0, 0.0, 0.0], 0.0), s([0.1, 0.0, 0.0], 0.0), s([0.1, 0.0, 0.0], 1.0), s([0.1, 0.3, 0.0], 1.0)];
+        let sparse = [
+            s([0.0, 0.0, 0.0], 0.0),
+            s([0.1, 0.0, 0.0], 0.0),
+            s([0.1, 0.0, 0.0], 1.0),
+            s([0.1, 0.3, 0.0], 1.0),
+        ];
         let (pos, grip) = densify(&sparse, 20);
         assert_eq!(pos.len(), 20);
         let close = grip.iter().position(|g| *g == 1.0).unwrap();
@@ -441,7 +513,9 @@ mod tests {
 
     #[test]
     fn densify_with_fewer_steps_than_waypoints_keeps_the_changes() {
-        let sparse: Vec<Sparse> = (0..30).map(|i| s([i as f64 * 0.01, 0.0, 0.0], if i >= 20 { 1.0 } else { 0.0 })).collect();
+        let sparse: Vec<Sparse> = (0..30)
+            .map(|i| s([i as f64 * 0.01, 0.0, 0.0], if i >= 20 { 1.0 } else { 0.0 }))
+            .collect();
         let (pos, grip) = densify(&sparse, 10);
         assert_eq!(pos.len(), 10);
         let close = grip.iter().position(|g| *g == 1.0).unwrap();

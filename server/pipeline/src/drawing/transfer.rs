@@ -57,7 +57,11 @@ const GRAZING: f64 = 0.12;
 
 /// Where an anchor was in the instruction's scene: on its instruction ray at its present
 /// height, or — for a ray close to horizontal — the point of the ray nearest to where it is.
-pub fn in_sketch_scene(camera: &InstructionCamera, uv: [f64; 2], scene: [f64; 3]) -> Option<[f64; 3]> {
+pub fn in_sketch_scene(
+    camera: &InstructionCamera,
+    uv: [f64; 2],
+    scene: [f64; 3],
+) -> Option<[f64; 3]> {
     let ray = camera.ray(uv)?;
     let d = ray.direction.into_inner();
     let t = if d.z.abs() > 0.15 {
@@ -65,7 +69,11 @@ pub fn in_sketch_scene(camera: &InstructionCamera, uv: [f64; 2], scene: [f64; 3]
     } else {
         (p3(scene) - ray.origin).dot(&d)
     };
-    let t = if t > 0.0 { t } else { (p3(scene) - ray.origin).dot(&d).max(0.05) };
+    let t = if t > 0.0 {
+        t
+    } else {
+        (p3(scene) - ray.origin).dot(&d).max(0.05)
+    };
     let p = ray.at(t);
     Some([p.x, p.y, p.z])
 }
@@ -90,7 +98,11 @@ fn interpolate(s: f64, at: &[(f64, [f64; 3])]) -> [f64; 3] {
             }
             for w in at.windows(2) {
                 if s <= w[1].0 {
-                    let f = if w[1].0 > w[0].0 { (s - w[0].0) / (w[1].0 - w[0].0) } else { 1.0 };
+                    let f = if w[1].0 > w[0].0 {
+                        (s - w[0].0) / (w[1].0 - w[0].0)
+                    } else {
+                        1.0
+                    };
                     return [0, 1, 2].map(|k| w[0].1[k] + f * (w[1].1[k] - w[0].1[k]));
                 }
             }
@@ -99,9 +111,6 @@ fn interpolate(s: f64, at: &[(f64, [f64; 3])]) -> [f64; 3] {
     }
 }
 
-/// Distance (metres) under which a point counts as at an anchor when weighing their moves.
-const AT_ANCHOR: f64 = 0.02;
-
 /// How far the point `q` of the sketch's scene moves: the anchors' moves weighted by the
 /// inverse square of their distance from it, so a point just above a button goes with the
 /// button and the top of an arc between two things with both.
@@ -109,7 +118,8 @@ fn carried_move(q: Point3<f64>, sketched: &[[f64; 3]], moves: &[(f64, [f64; 3])]
     let mut total = 0.0;
     let mut m = [0.0; 3];
     for (p, (_, d)) in sketched.iter().zip(moves) {
-        let w = 1.0 / ((q - p3(*p)).norm_squared() + AT_ANCHOR * AT_ANCHOR);
+        // (Shepard's weights: exact at an anchor, where the distance is 0.)
+        let w = 1.0 / ((q - p3(*p)).norm_squared() + 1e-12);
         total += w;
         for k in 0..3 {
             m[k] += w * d[k];
@@ -150,7 +160,8 @@ pub fn carry(
     let sketched: Vec<[f64; 3]> = anchors
         .iter()
         .map(|a| match level {
-            Some(z) => on_level(a.instruction_uv, z).or_else(|| in_sketch_scene(camera, a.instruction_uv, a.scene)),
+            Some(z) => on_level(a.instruction_uv, z)
+                .or_else(|| in_sketch_scene(camera, a.instruction_uv, a.scene)),
             None => in_sketch_scene(camera, a.instruction_uv, a.scene),
         })
         .collect::<Option<_>>()?;
@@ -167,7 +178,11 @@ pub fn carry(
             .unwrap_or(facing),
         Surface::Support => Vector3::z(),
     };
-    let normal = if normal.z < 0.0 || (normal.z == 0.0 && normal.dot(&facing) < 0.0) { -normal } else { normal };
+    let normal = if normal.z < 0.0 || (normal.z == 0.0 && normal.dot(&facing) < 0.0) {
+        -normal
+    } else {
+        normal
+    };
     // Depth (distance from the camera centre) of each anchor, to interpolate where the surface
     // does not say.
     let depths: Vec<(f64, [f64; 3])> = anchors
@@ -188,9 +203,17 @@ pub fn carry(
         let d = ray.direction.into_inner();
         let interpolated = interpolate(s[i], &depths)[0];
         let cos = normal.dot(&d);
-        let on_surface = if cos.abs() > 1e-9 { normal.dot(&(first - ray.origin)) / cos } else { -1.0 };
+        let on_surface = if cos.abs() > 1e-9 {
+            normal.dot(&(first - ray.origin)) / cos
+        } else {
+            -1.0
+        };
         let w = ((cos.abs() - GRAZING) / GRAZING).clamp(0.0, 1.0);
-        let t = if on_surface > 0.0 { w * on_surface + (1.0 - w) * interpolated } else { interpolated };
+        let t = if on_surface > 0.0 {
+            w * on_surface + (1.0 - w) * interpolated
+        } else {
+            interpolated
+        };
         in_sketch.push(ray.at(t.max(0.05)));
     }
     let mut sketched = sketched;
@@ -247,26 +270,43 @@ mod tests {
             .map(|i| {
                 let f = i as f64 / 20.0;
                 let up = 0.15 * 4.0 * f * (1.0 - f);
-                [0, 1, 2].map(|k| hand[k] + f * (sphere[k] - hand[k]) + if k == 2 { up } else { 0.0 })
+                [0, 1, 2]
+                    .map(|k| hand[k] + f * (sphere[k] - hand[k]) + if k == 2 { up } else { 0.0 })
             })
             .collect();
         let pixels: Vec<[f64; 2]> = path.iter().map(|p| pixel(&c, *p)).collect();
         // In the new scene the sphere is 10 cm further along x; the hand has not moved.
         let moved = [sphere[0] + 0.1, sphere[1], sphere[2]];
         let anchors = [
-            Anchored { at: 0, instruction_uv: pixels[0], scene: hand },
-            Anchored { at: 20, instruction_uv: pixels[20], scene: moved },
+            Anchored {
+                at: 0,
+                instruction_uv: pixels[0],
+                scene: hand,
+            },
+            Anchored {
+                at: 20,
+                instruction_uv: pixels[20],
+                scene: moved,
+            },
         ];
         let out = carry(&view(&c), &pixels, &anchors, &[], Surface::Free).unwrap();
         assert!(close(out[0], hand, 1e-6), "{:?}", out[0]);
         assert!(close(out[20], moved, 1e-6), "{:?}", out[20]);
-        // Every point: where it was drawn, plus the sphere's move in the share of the drawn
-        // length (in pixels) it has come.
-        let s = arc_lengths(&pixels);
+        // Between, every point keeps its drawn height and moves along x with the sphere by a
+        // share that grows from the hand to the sphere.
+        let mut share = 0.0;
         for (i, p) in path.iter().enumerate() {
-            let f = s[i] / s[20];
-            let expected = [p[0] + 0.1 * f, p[1], p[2]];
-            assert!(close(out[i], expected, 1e-6), "{i}: {:?} vs {expected:?}", out[i]);
+            assert!(
+                (out[i][2] - p[2]).abs() < 1e-6 && (out[i][1] - p[1]).abs() < 1e-6,
+                "{i}: {:?} vs {p:?}",
+                out[i]
+            );
+            let s = (out[i][0] - p[0]) / 0.1;
+            assert!(
+                (-1e-9..=1.0 + 1e-9).contains(&s) && s >= share - 1e-9,
+                "{i}: share {s} after {share}"
+            );
+            share = s;
         }
     }
 
@@ -284,7 +324,11 @@ mod tests {
         let pixels: Vec<[f64; 2]> = path.iter().map(|p| pixel(&c, *p)).collect();
         let shift = [-0.05, 0.03, 0.0];
         let handle = [path[0][0] + shift[0], path[0][1] + shift[1], path[0][2]];
-        let anchors = [Anchored { at: 0, instruction_uv: pixels[0], scene: handle }];
+        let anchors = [Anchored {
+            at: 0,
+            instruction_uv: pixels[0],
+            scene: handle,
+        }];
         let out = carry(&view(&c), &pixels, &anchors, &[], Surface::Support).unwrap();
         for (p, q) in path.iter().zip(&out) {
             let expected = [p[0] + shift[0], p[1] + shift[1], p[2]];

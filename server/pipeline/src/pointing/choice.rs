@@ -32,7 +32,12 @@ const PLATEAU_FACTOR: f64 = 3.0;
 const PLATEAU_PENALTY: f64 = 0.25;
 
 /// Where a ray is inside the box `[min − margin, max + margin]`: its parameter range.
-fn clip(origin: Point3<f64>, dir: nalgebra::Vector3<f64>, ws: &Workspace, margin: f64) -> Option<(f64, f64)> {
+fn clip(
+    origin: Point3<f64>,
+    dir: nalgebra::Vector3<f64>,
+    ws: &Workspace,
+    margin: f64,
+) -> Option<(f64, f64)> {
     let (mut t0, mut t1) = (0.05f64, 20.0f64);
     for a in 0..3 {
         let (lo, hi) = (ws.min[a] - margin, ws.max[a] + margin);
@@ -84,7 +89,11 @@ pub fn along_line(
     for i in 0..n {
         let t = t0 + (t1 - t0) * i as f64 / (n - 1) as f64;
         let x = ray.at(t);
-        let (Some(q), dp, dv) = (cv.project(&x), cp.point_in_camera(&x).z, cv.point_in_camera(&x).z) else {
+        let (Some(q), dp, dv) = (
+            cv.project(&x),
+            cp.point_in_camera(&x).z,
+            cv.point_in_camera(&x).z,
+        ) else {
             samples.push(None);
             continue;
         };
@@ -96,7 +105,9 @@ pub fn along_line(
         // views' pixels per metre at its depth.
         let scale = c.scale * (cv.fx / dv) / (cp.fx / dp);
         // The pattern counts less the more the two views see the point from different sides.
-        let cos = (cp.centre() - x).normalize().dot(&(cv.centre() - x).normalize());
+        let cos = (cp.centre() - x)
+            .normalize()
+            .dot(&(cv.centre() - x).normalize());
         let pattern_weight = if cos < SIDEWAYS { -1.0 } else { PATTERN_WEIGHT };
         // Across the line: its direction from the neighbouring sample.
         let next = cv.project(&ray.at(t + (t1 - t0) / n as f64)).unwrap_or(q);
@@ -116,7 +127,12 @@ pub fn along_line(
             if let Some(s) = exemplar.score_with(views[v], uv, scale, pattern_weight) {
                 let s = s + bonus(v, uv, exemplar.radius * scale);
                 if best.is_none_or(|b| s > b.score) {
-                    best = Some(Candidate { uv, score: s, scale, unmoved: c.unmoved });
+                    best = Some(Candidate {
+                        uv,
+                        score: s,
+                        scale,
+                        unmoved: c.unmoved,
+                    });
                 }
             }
         }
@@ -128,8 +144,11 @@ pub fn along_line(
     let score = |i: usize| samples[i].map_or(f64::NEG_INFINITY, |c| c.0.score);
     let mut found: Option<(f64, Candidate, f64)> = None;
     for i in 0..samples.len() {
-        let Some((peak, weight)) = samples[i] else { continue };
-        let is_max = (i == 0 || score(i - 1) <= peak.score) && (i + 1 == samples.len() || score(i + 1) <= peak.score);
+        let Some((peak, weight)) = samples[i] else {
+            continue;
+        };
+        let is_max = (i == 0 || score(i - 1) <= peak.score)
+            && (i + 1 == samples.len() || score(i + 1) <= peak.score);
         if !is_max {
             continue;
         }
@@ -142,20 +161,33 @@ pub fn along_line(
         }
         let stretch = (hi - lo) as f64 * length / n as f64;
         let size = 2.0 * exemplar.radius * peak.scale;
-        let value = if stretch > PLATEAU_FACTOR * size + 4.0 { peak.score - PLATEAU_PENALTY } else { peak.score };
+        let value = if stretch > PLATEAU_FACTOR * size + 4.0 {
+            peak.score - PLATEAU_PENALTY
+        } else {
+            peak.score
+        };
         if found.as_ref().is_none_or(|f| value > f.0) {
             found = Some((value, peak, weight));
         }
     }
     let (value, found, weight) = found?;
     let penalty = found.score - value;
-    if std::env::var_os("CI_DEBUG_POINT").is_some() {
-        eprintln!("line p{primary} {:?} s{:.2} -> v{v}: best {:?} penalty {penalty}", c.uv, c.scale, found);
-    }
     // Exact place and size: the best within two pixels.
     let (uv, score, scale) = exemplar.refine_with(views[v], found.uv, found.scale, 2, weight)?;
     let score = score + bonus(v, uv, exemplar.radius * scale) - penalty;
-    Some(if score > value { Candidate { uv, score, scale, unmoved: c.unmoved } } else { Candidate { score: value, ..found } })
+    Some(if score > value {
+        Candidate {
+            uv,
+            score,
+            scale,
+            unmoved: c.unmoved,
+        }
+    } else {
+        Candidate {
+            score: value,
+            ..found
+        }
+    })
 }
 
 /// Pixels (beyond the pixel noise) a view's candidate may lie off the primary candidate's
@@ -164,7 +196,14 @@ const EPIPOLAR_SLACK: f64 = 3.0;
 
 /// Whether candidate `o` of view `v` and candidate `c` of the primary triangulate: `o` within
 /// [`EPIPOLAR_SLACK`] of `c`'s epipolar line, at a point inside the workspace box.
-fn consistent(cameras: &[Camera], p: usize, c: &Candidate, v: usize, o: &Candidate, workspace: Option<&Workspace>) -> bool {
+fn consistent(
+    cameras: &[Camera],
+    p: usize,
+    c: &Candidate,
+    v: usize,
+    o: &Candidate,
+    workspace: Option<&Workspace>,
+) -> bool {
     let (Some(rp), Some(rv)) = (
         cameras[p].unproject(Point2::new(c.uv[0], c.uv[1])),
         cameras[v].unproject(Point2::new(o.uv[0], o.uv[1])),
@@ -185,7 +224,11 @@ fn consistent(cameras: &[Camera], p: usize, c: &Candidate, v: usize, o: &Candida
     }
     let x = Point3::from((rp.at(s).coords + rv.at(t).coords) / 2.0);
     let inside = workspace.is_none_or(|ws| ws.contains([x.x, x.y, x.z], WORKSPACE_MARGIN));
-    let off = |cam: &Camera, uv: [f64; 2]| cam.project(&x).map_or(f64::INFINITY, |q| ((q.x - uv[0]).powi(2) + (q.y - uv[1]).powi(2)).sqrt());
+    let off = |cam: &Camera, uv: [f64; 2]| {
+        cam.project(&x).map_or(f64::INFINITY, |q| {
+            ((q.x - uv[0]).powi(2) + (q.y - uv[1]).powi(2)).sqrt()
+        })
+    };
     inside && off(&cameras[p], c.uv) <= EPIPOLAR_SLACK && off(&cameras[v], o.uv) <= EPIPOLAR_SLACK
 }
 
@@ -215,7 +258,11 @@ pub fn choose(
             let mut seen = 1;
             for v in (0..m).filter(|&v| v != p) {
                 // What did not move is looked for whole in the other views too.
-                let ex = if c.unmoved { whole.unwrap_or(exemplar) } else { exemplar };
+                let ex = if c.unmoved {
+                    whole.unwrap_or(exemplar)
+                } else {
+                    exemplar
+                };
                 let on_line = along_line(ex, cameras, views, p, c, v, workspace, bonus);
                 // The view's own candidates that lie on the line count too: the line search
                 // sizes the thing by the primary's measure of it, which a small thing can get
@@ -257,8 +304,22 @@ mod tests {
             min: [0.0, 0.0, 0.0],
             max: [1.0, 1.0, 1.0],
         };
-        let (t0, t1) = clip(Point3::new(-1.0, 0.5, 0.5), nalgebra::Vector3::x(), &ws, 0.0).unwrap();
+        let (t0, t1) = clip(
+            Point3::new(-1.0, 0.5, 0.5),
+            nalgebra::Vector3::x(),
+            &ws,
+            0.0,
+        )
+        .unwrap();
         assert!((t0 - 1.0).abs() < 1e-12 && (t1 - 2.0).abs() < 1e-12);
-        assert!(clip(Point3::new(-1.0, 2.0, 0.5), nalgebra::Vector3::x(), &ws, 0.0).is_none());
+        assert!(
+            clip(
+                Point3::new(-1.0, 2.0, 0.5),
+                nalgebra::Vector3::x(),
+                &ws,
+                0.0
+            )
+            .is_none()
+        );
     }
 }

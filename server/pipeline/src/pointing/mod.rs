@@ -67,7 +67,9 @@ impl Pointer for BuiltinPointer {
                 .instructions
                 .iter()
                 .map(|r| match r {
-                    Some(r) => json!({"view": r.view, "shift_px": r.shift, "agreement": r.agreement}),
+                    Some(r) => {
+                        json!({"view": r.view, "shift_px": r.shift, "agreement": r.agreement})
+                    }
                     None => Value::Null,
                 })
                 .collect();
@@ -83,18 +85,25 @@ impl Pointer for BuiltinPointer {
     }
 }
 
+/// A view's regions of one colour, or `None` for a colour name the table does not know.
+type RegionsOfColour = Option<Arc<ColourRegions>>;
+
 /// The images of one pointing round at the resolutions the search asks for, each prepared
 /// once however many keypoints use it.
 #[derive(Default)]
 struct Levels {
     prepared: std::sync::Mutex<HashMap<(bool, usize, usize), Arc<Prepared>>>,
-    regions: std::sync::Mutex<HashMap<(usize, String), Option<Arc<ColourRegions>>>>,
+    regions: std::sync::Mutex<HashMap<(usize, String), RegionsOfColour>>,
 }
 
 impl Levels {
     fn get(&self, ctx: &Context<'_>, view: bool, index: usize, factor: usize) -> Arc<Prepared> {
         cached(&self.prepared, (view, index, factor), || {
-            let image = if view { &ctx.views[index] } else { &ctx.instructions[index] };
+            let image = if view {
+                &ctx.views[index]
+            } else {
+                &ctx.instructions[index]
+            };
             Arc::new(Prepared::new(image, factor))
         })
     }
@@ -102,7 +111,10 @@ impl Levels {
     fn regions(&self, ctx: &Context<'_>, view: usize, colour: &str) -> Option<Arc<ColourRegions>> {
         cached(&self.regions, (view, colour.to_string()), || {
             let range = colour_range(colour)?;
-            Some(Arc::new(ColourRegions::new(&self.get(ctx, true, view, 1), &range)))
+            Some(Arc::new(ColourRegions::new(
+                &self.get(ctx, true, view, 1),
+                &range,
+            )))
         })
     }
 }
@@ -155,7 +167,11 @@ pub fn point_all(
     let mut found: Vec<Option<Found>> = Vec::with_capacity(keypoints.len());
     for spec in keypoints {
         ctx.check_cancelled()?;
-        found.push(if spec.hints.point { point_one(ctx, &levels, spec, consistent) } else { None });
+        found.push(if spec.hints.point {
+            point_one(ctx, &levels, spec, consistent)
+        } else {
+            None
+        });
     }
     if consistent {
         keep_apart(ctx, keypoints, &mut found);
@@ -167,7 +183,11 @@ pub fn point_all(
     };
     for (i, f) in found.iter().enumerate() {
         let Some(f) = f else { continue };
-        let best = if keypoints[i].hints.colour.is_some() { 1.0 + COLOUR_WEIGHT } else { 1.0 };
+        let best = if keypoints[i].hints.colour.is_some() {
+            1.0 + COLOUR_WEIGHT
+        } else {
+            1.0
+        };
         out.pixels[i] = f
             .choice
             .iter()
@@ -184,8 +204,17 @@ pub fn point_all(
     Ok(out)
 }
 
-fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent: bool) -> Option<Found> {
-    let e = spec.hints.exemplar.as_ref().filter(|e| e.instruction < ctx.instructions.len())?;
+fn point_one(
+    ctx: &Context<'_>,
+    levels: &Levels,
+    spec: &KeypointSpec,
+    consistent: bool,
+) -> Option<Found> {
+    let e = spec
+        .hints
+        .exemplar
+        .as_ref()
+        .filter(|e| e.instruction < ctx.instructions.len())?;
     let registered = ctx.registration().get(e.instruction).cloned();
     // The thing's pixels: inside its loop when it was circled; and, when the instruction is
     // registered, what moved, with a rim — a thing's outline against what is around it tells it
@@ -205,14 +234,21 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
     if let Some(r) = &registered {
         let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
         if e.outline.is_some() {
-            let with_rim = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_near_instruction(x, y, rim));
-            let own = Mask::new(centre, radius, |x, y| in_loop(x, y) && r.changed_at_instruction(x, y));
+            let with_rim = Mask::new(centre, radius, |x, y| {
+                in_loop(x, y) && r.changed_near_instruction(x, y, rim)
+            });
+            let own = Mask::new(centre, radius, |x, y| {
+                in_loop(x, y) && r.changed_at_instruction(x, y)
+            });
             if own.count >= exemplar::MIN_PIXELS {
                 masks = Some((with_rim, own));
             }
         } else if let Some(thing) = r.moved_near(e.uv, e.radius_px) {
-            let pixels: std::collections::HashSet<(i64, i64)> = thing.pixels.iter().copied().collect();
-            let near = |x: i64, y: i64| (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))));
+            let pixels: std::collections::HashSet<(i64, i64)> =
+                thing.pixels.iter().copied().collect();
+            let near = |x: i64, y: i64| {
+                (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))))
+            };
             let c = thing.centroid;
             let rad = (thing.extent + rim as f64).max(4.0);
             let own = Mask::new(c, rad, |x, y| pixels.contains(&(x, y)));
@@ -236,14 +272,29 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
     // The thing's own region in the instruction image: a thing is placed by it, not by the
     // patch around it (see `region`).
     let in_loop_or_disc = |x: i64, y: i64| {
-        spec.hints.exemplar.as_ref().and_then(|x| x.outline.as_ref()).is_none_or(|o| inside(o, [x as f64, y as f64]))
+        spec.hints
+            .exemplar
+            .as_ref()
+            .and_then(|x| x.outline.as_ref())
+            .is_none_or(|o| inside(o, [x as f64, y as f64]))
     };
-    let circled = spec.hints.exemplar.as_ref().is_some_and(|x| x.outline.is_some());
+    let circled = spec
+        .hints
+        .exemplar
+        .as_ref()
+        .is_some_and(|x| x.outline.is_some());
     let thing = region::colour_at(&full, e.uv, 0.35 * e.radius_px).and_then(|colour| {
         // A circled thing is bounded by its loop; what an arrow's end lies on may be larger
         // than the patch (a mat), but not much (the table).
         let limit = if circled { 1.2 } else { 3.0 } * e.radius_px;
-        let r = region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop_or_disc)?;
+        let r = region::grow(
+            &full,
+            e.uv,
+            colour,
+            0.35 * e.radius_px,
+            limit,
+            &in_loop_or_disc,
+        )?;
         (r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
     });
     let exemplar_uv = thing.map_or(e.uv, |(_, r)| r.centroid);
@@ -256,18 +307,30 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             let keep: Arc<exemplar::ViewFilter> = Arc::new(move |x, y| r.changed_at_view(x, y));
             (
                 Exemplar::new(&full, &coarse, e.uv, e.radius_px, with_rim).with_own_pixels(&own),
-                Some(Exemplar::new(&full, &coarse, e.uv, e.radius_px, own.clone()).with_view_filter(keep)),
+                Some(
+                    Exemplar::new(&full, &coarse, e.uv, e.radius_px, own.clone())
+                        .with_view_filter(keep),
+                ),
             )
         }
-        _ => (Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()), None),
+        _ => (
+            Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()),
+            None,
+        ),
     };
     // A thing that hardly moved changed little: in the registered view it is also looked for,
     // whole, where it was.
     let unmoved = own_exemplar
         .as_ref()
         .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain));
-    let colour = spec.hints.colour.as_deref().and_then(|c| colour_range(c).map(|r| (c, r)));
-    let view_full: Vec<Arc<Prepared>> = (0..ctx.views.len()).map(|v| levels.get(ctx, true, v, 1)).collect();
+    let colour = spec
+        .hints
+        .colour
+        .as_deref()
+        .and_then(|c| colour_range(c).map(|r| (c, r)));
+    let view_full: Vec<Arc<Prepared>> = (0..ctx.views.len())
+        .map(|v| levels.get(ctx, true, v, 1))
+        .collect();
     let bonus = |v: usize, uv: [f64; 2], radius: f64| match &colour {
         Some((_, range)) => COLOUR_WEIGHT * colour_fraction(&view_full[v], uv, 0.6 * radius, range),
         None => 0.0,
@@ -276,7 +339,8 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
     let candidates: Vec<Vec<Candidate>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..ctx.views.len())
             .map(|v| {
-                let (registered, colour, view_full, bonus, unmoved) = (&registered, &colour, &view_full, &bonus, &unmoved);
+                let (registered, colour, view_full, bonus, unmoved) =
+                    (&registered, &colour, &view_full, &bonus, &unmoved);
                 let exemplar = match (&own_exemplar, registered) {
                     (Some(own), Some(r)) if r.view == v => own,
                     _ => &exemplar,
@@ -284,7 +348,10 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
                 scope.spawn(move || {
                     let coarse = levels.get(ctx, true, v, factor);
                     let regions = colour.as_ref().and_then(|(c, _)| levels.regions(ctx, v, c));
-                    let own = registered.as_ref().filter(|r| r.view == v).map(|r| r.to_view(e.uv));
+                    let own = registered
+                        .as_ref()
+                        .filter(|r| r.view == v)
+                        .map(|r| r.to_view(e.uv));
                     let allowed = |uv: [f64; 2], radius: f64| {
                         let moved_here = match (registered, own) {
                             (Some(r), Some(own)) if r.view == v => {
@@ -294,14 +361,23 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
                             _ => true,
                         };
                         // A place showing none of a named colour is not the thing.
-                        let coloured = regions.as_ref().is_none_or(|r| r.any_within(uv, (0.6 * radius).max(2.0)));
+                        let coloured = regions
+                            .as_ref()
+                            .is_none_or(|r| r.any_within(uv, (0.6 * radius).max(2.0)));
                         moved_here && coloured
                     };
                     let mut found = exemplar.search(&view_full[v], &coarse, &allowed);
                     if let (Some(unmoved), Some(own)) = (&unmoved, own) {
                         let reach = (0.5 * e.radius_px).ceil() as i64;
-                        if let Some((uv, score, scale)) = unmoved.refine(&view_full[v], own, 1.0, reach) {
-                            found.push(Candidate { uv, score, scale, unmoved: true });
+                        if let Some((uv, score, scale)) =
+                            unmoved.refine(&view_full[v], own, 1.0, reach)
+                        {
+                            found.push(Candidate {
+                                uv,
+                                score,
+                                scale,
+                                unmoved: true,
+                            });
                         }
                     }
                     for c in &mut found {
@@ -312,21 +388,11 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
                 })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_default()).collect()
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_default())
+            .collect()
     });
-    if std::env::var_os("CI_DEBUG_POINT").is_some() {
-        eprintln!(
-            "point {:?}: exemplar at {:?} r {:.1}, mask {} px, own {:?} px",
-            spec.label,
-            e.uv,
-            e.radius_px,
-            exemplar.mask.count,
-            own_exemplar.as_ref().map(|o| o.mask.count)
-        );
-        for (v, c) in candidates.iter().enumerate() {
-            eprintln!("   view {v}: {:?}", c.iter().map(|c| (c.uv, (c.score * 100.0).round() / 100.0, (c.scale * 100.0).round() / 100.0, c.unmoved)).collect::<Vec<_>>());
-        }
-    }
     let choice = if consistent && ctx.views.len() >= 2 {
         let primaries: Vec<usize> = match &registered {
             Some(r) if !candidates[r.view].is_empty() => vec![r.view],
@@ -359,11 +425,20 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             .map(|(v, c)| {
                 c.map(|mut c| {
                     let s = c.scale;
-                    let expected = [c.uv[0] + s * (r.centroid[0] - e.uv[0]), c.uv[1] + s * (r.centroid[1] - e.uv[1])];
+                    let expected = [
+                        c.uv[0] + s * (r.centroid[0] - e.uv[0]),
+                        c.uv[1] + s * (r.centroid[1] - e.uv[1]),
+                    ];
                     let size = r.area as f64 * s * s;
                     let limit = (r.area as f64).sqrt() * s * 2.0;
-                    if let Some(found) = region::grow(&view_full[v], expected, colour, 0.35 * e.radius_px * s, limit.max(1.5 * e.radius_px * s), &|_, _| true)
-                        && (0.2 * size..=5.0 * size).contains(&(found.area as f64))
+                    if let Some(found) = region::grow(
+                        &view_full[v],
+                        expected,
+                        colour,
+                        0.35 * e.radius_px * s,
+                        limit.max(1.5 * e.radius_px * s),
+                        &|_, _| true,
+                    ) && (0.2 * size..=5.0 * size).contains(&(found.area as f64))
                     {
                         c.uv = found.centroid;
                     } else {
@@ -375,7 +450,11 @@ fn point_one(ctx: &Context<'_>, levels: &Levels, spec: &KeypointSpec, consistent
             .collect(),
         None => choice,
     };
-    Some(Found { exemplar_uv, candidates, choice })
+    Some(Found {
+        exemplar_uv,
+        candidates,
+        choice,
+    })
 }
 
 /// Two keypoints drawn at different places are different things: when two land on one spot,
@@ -386,14 +465,18 @@ fn keep_apart(ctx: &Context<'_>, keypoints: &[KeypointSpec], found: &mut [Option
         let mut clash = None;
         'outer: for i in 0..found.len() {
             for j in i + 1..found.len() {
-                let (Some(a), Some(b)) = (&found[i], &found[j]) else { continue };
-                let apart_in_sketch = match (&keypoints[i].hints.exemplar, &keypoints[j].hints.exemplar) {
-                    (Some(x), Some(y)) => {
-                        x.instruction != y.instruction
-                            || crate::reasoning::sketch::dist(x.uv, y.uv) > x.radius_px.max(y.radius_px)
-                    }
-                    _ => false,
+                let (Some(a), Some(b)) = (&found[i], &found[j]) else {
+                    continue;
                 };
+                let apart_in_sketch =
+                    match (&keypoints[i].hints.exemplar, &keypoints[j].hints.exemplar) {
+                        (Some(x), Some(y)) => {
+                            x.instruction != y.instruction
+                                || crate::reasoning::sketch::dist(x.uv, y.uv)
+                                    > x.radius_px.max(y.radius_px)
+                        }
+                        _ => false,
+                    };
                 if !apart_in_sketch {
                     continue;
                 }
@@ -416,7 +499,10 @@ fn keep_apart(ctx: &Context<'_>, keypoints: &[KeypointSpec], found: &mut [Option
                 list.retain(|x| crate::reasoning::sketch::dist(x.uv, c.uv) > 2.0);
                 changed = true;
             }
-            f.choice[v] = list.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD);
+            f.choice[v] = list
+                .first()
+                .copied()
+                .filter(|c| c.score >= VISIBLE_THRESHOLD);
         }
         if !changed {
             return;
@@ -427,6 +513,11 @@ fn keep_apart(ctx: &Context<'_>, keypoints: &[KeypointSpec], found: &mut [Option
 fn pixels(choice: &[Option<Candidate>]) -> Vec<Option<PointedPixel>> {
     choice
         .iter()
-        .map(|c| c.map(|c| PointedPixel { uv: c.uv, confidence: 1.0 }))
+        .map(|c| {
+            c.map(|c| PointedPixel {
+                uv: c.uv,
+                confidence: 1.0,
+            })
+        })
         .collect()
 }

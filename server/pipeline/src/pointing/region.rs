@@ -47,8 +47,14 @@ pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
     let hsv = img.hsv();
     let r = radius.max(1.0);
     let mut pixels = Vec::new();
-    let (x0, x1) = ((at[0] - r).floor().max(0.0) as usize, ((at[0] + r).ceil().max(0.0) as usize).min(img.w.saturating_sub(1)));
-    let (y0, y1) = ((at[1] - r).floor().max(0.0) as usize, ((at[1] + r).ceil().max(0.0) as usize).min(img.h.saturating_sub(1)));
+    let (x0, x1) = (
+        (at[0] - r).floor().max(0.0) as usize,
+        ((at[0] + r).ceil().max(0.0) as usize).min(img.w.saturating_sub(1)),
+    );
+    let (y0, y1) = (
+        (at[1] - r).floor().max(0.0) as usize,
+        ((at[1] + r).ceil().max(0.0) as usize).min(img.h.saturating_sub(1)),
+    );
     for y in y0..=y1 {
         for x in x0..=x1 {
             if (x as f64 - at[0]).powi(2) + (y as f64 - at[1]).powi(2) <= r * r {
@@ -89,13 +95,16 @@ pub fn grow(
 ) -> Option<Region> {
     let hsv = img.hsv();
     let (w, h) = (img.w as i64, img.h as i64);
-    let at = |x: i64, y: i64| (x >= 0 && y >= 0 && x < w && y < h).then(|| hsv[(y * w + x) as usize]);
+    let at =
+        |x: i64, y: i64| (x >= 0 && y >= 0 && x < w && y < h).then(|| hsv[(y * w + x) as usize]);
     let (sx, sy) = (seed[0].round() as i64, seed[1].round() as i64);
     let r = reach.ceil() as i64;
     let start = (-r..=r)
         .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
         .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= reach * reach)
-        .filter(|&(dx, dy)| allowed(sx + dx, sy + dy) && at(sx + dx, sy + dy).is_some_and(|c| alike(c, colour)))
+        .filter(|&(dx, dy)| {
+            allowed(sx + dx, sy + dy) && at(sx + dx, sy + dy).is_some_and(|c| alike(c, colour))
+        })
         .min_by_key(|(dx, dy)| dx * dx + dy * dy)?;
     let start = (sx + start.0, sy + start.1);
     let mut seen = std::collections::HashSet::new();
@@ -110,7 +119,10 @@ pub fn grow(
         cx += x as f64;
         cy += y as f64;
         for (qx, qy) in [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)] {
-            if !seen.contains(&(qx, qy)) && allowed(qx, qy) && at(qx, qy).is_some_and(|c| alike(c, colour)) {
+            if !seen.contains(&(qx, qy))
+                && allowed(qx, qy)
+                && at(qx, qy).is_some_and(|c| alike(c, colour))
+            {
                 seen.insert((qx, qy));
                 stack.push((qx, qy));
             }
@@ -136,7 +148,11 @@ mod tests {
                 let inside = (x as f64 - 40.0).powi(2) + (y as f64 - 30.0).powi(2) <= 64.0;
                 let c = if inside {
                     let shade = 0.6 + 0.4 * (x as f64 - 32.0) / 16.0;
-                    [(250.0 * shade) as u8, (130.0 * shade) as u8, (20.0 * shade) as u8]
+                    [
+                        (250.0 * shade) as u8,
+                        (130.0 * shade) as u8,
+                        (20.0 * shade) as u8,
+                    ]
                 } else {
                     let v = 120 + ((x * 7 + y * 13) % 11) as u8;
                     [v, v, v]
@@ -153,7 +169,10 @@ mod tests {
         let colour = colour_at(&img, [41.0, 31.0], 4.0).unwrap();
         // Grown from a point off its centre, the region is the whole disc.
         let r = grow(&img, [35.0, 28.0], colour, 3.0, 30.0, &|_, _| true).unwrap();
-        assert!((r.centroid[0] - 40.0).abs() < 0.3 && (r.centroid[1] - 30.0).abs() < 0.3, "{r:?}");
+        assert!(
+            (r.centroid[0] - 40.0).abs() < 0.3 && (r.centroid[1] - 30.0).abs() < 0.3,
+            "{r:?}"
+        );
         assert!((190..=215).contains(&r.area), "{r:?}");
     }
 

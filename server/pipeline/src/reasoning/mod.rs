@@ -16,7 +16,9 @@ use futures::future::BoxFuture;
 use serde_json::json;
 
 use crate::PipelineError;
-use crate::backend::{Context, DrawInput, DrawingOut, OrientInput, OrientingOut, Reasoner, ReasoningOut};
+use crate::backend::{
+    Context, DrawInput, DrawingOut, OrientInput, OrientingOut, Reasoner, ReasoningOut,
+};
 pub use program::{Action, PathPlan, Program, Stop, StopKind};
 
 pub const REASONER_NAME: &str = "builtin-reasoner";
@@ -31,8 +33,14 @@ fn default_radius(ctx: &Context<'_>, instruction: usize) -> f64 {
 pub fn reason_builtin(ctx: &Context<'_>) -> Result<ReasoningOut, PipelineError> {
     let mut errors = Vec::new();
     for (index, instruction) in ctx.input.instructions.iter().enumerate() {
-        let built = sketch::read(&instruction.sketch)
-            .and_then(|g| program::build(index, &g, &instruction.sketch.texts, default_radius(ctx, index)));
+        let built = sketch::read(&instruction.sketch).and_then(|g| {
+            program::build(
+                index,
+                &g,
+                &instruction.sketch.texts,
+                default_radius(ctx, index),
+            )
+        });
         match built {
             Ok((program, keypoints)) => {
                 return Ok(ReasoningOut {
@@ -41,7 +49,10 @@ pub fn reason_builtin(ctx: &Context<'_>) -> Result<ReasoningOut, PipelineError> 
                     program: Some(program),
                 });
             }
-            Err(e) => errors.push(format!("instruction {index} ({:?}): {e}", instruction.title)),
+            Err(e) => errors.push(format!(
+                "instruction {index} ({:?}): {e}",
+                instruction.title
+            )),
         }
     }
     Err(PipelineError::Permanent(format!(
@@ -59,7 +70,10 @@ impl Reasoner for BuiltinReasoner {
         REASONER_NAME.into()
     }
 
-    fn reason<'a>(&'a self, ctx: &'a Context<'_>) -> BoxFuture<'a, Result<ReasoningOut, PipelineError>> {
+    fn reason<'a>(
+        &'a self,
+        ctx: &'a Context<'_>,
+    ) -> BoxFuture<'a, Result<ReasoningOut, PipelineError>> {
         Box::pin(async move {
             let started = Instant::now();
             let out = reason_builtin(ctx)?;
@@ -74,11 +88,19 @@ impl Reasoner for BuiltinReasoner {
         })
     }
 
-    fn draw<'a>(&'a self, ctx: &'a Context<'_>, input: DrawInput<'a>) -> BoxFuture<'a, Result<DrawingOut, PipelineError>> {
+    fn draw<'a>(
+        &'a self,
+        ctx: &'a Context<'_>,
+        input: DrawInput<'a>,
+    ) -> BoxFuture<'a, Result<DrawingOut, PipelineError>> {
         Box::pin(async move { crate::drawing::run_builtin(ctx, &input, REASONER_NAME) })
     }
 
-    fn orient<'a>(&'a self, ctx: &'a Context<'_>, input: OrientInput<'a>) -> BoxFuture<'a, Result<OrientingOut, PipelineError>> {
+    fn orient<'a>(
+        &'a self,
+        ctx: &'a Context<'_>,
+        input: OrientInput<'a>,
+    ) -> BoxFuture<'a, Result<OrientingOut, PipelineError>> {
         Box::pin(async move {
             let started = Instant::now();
             let (out, q) = crate::orienting::builtin(&input);

@@ -163,9 +163,25 @@ pub fn build(
                     if kind == StopKind::Tail || acted_on.is_none() {
                         acted_on = Some(region.radius);
                     }
-                    region_anchor(&mut keypoints, &mut region_keypoint, r, region, instruction, n, default_radius)
+                    region_anchor(
+                        &mut keypoints,
+                        &mut region_keypoint,
+                        r,
+                        region,
+                        instruction,
+                        n,
+                        default_radius,
+                    )
                 }
-                None => end_anchor(&mut keypoints, instruction, n, kind, p, default_radius, paths.is_empty()),
+                None => end_anchor(
+                    &mut keypoints,
+                    instruction,
+                    n,
+                    kind,
+                    p,
+                    default_radius,
+                    paths.is_empty(),
+                ),
             };
             stops.push(Stop {
                 at,
@@ -177,12 +193,22 @@ pub fn build(
         // end), and the joints of its chained strokes.
         for (r, region) in geometry.regions.iter().enumerate() {
             let (at, d) = path.nearest(region.centre);
-            let is_end = stops.iter().any(|s| s.anchor == region_keypoint[r] && region_keypoint[r].is_some());
+            let is_end = stops
+                .iter()
+                .any(|s| s.anchor == region_keypoint[r] && region_keypoint[r].is_some());
             if is_end || d > region.radius || at == 0 || at == last {
                 continue;
             }
             acted_on.get_or_insert(region.radius);
-            let anchor = region_anchor(&mut keypoints, &mut region_keypoint, r, region, instruction, n, default_radius);
+            let anchor = region_anchor(
+                &mut keypoints,
+                &mut region_keypoint,
+                r,
+                region,
+                instruction,
+                n,
+                default_radius,
+            );
             stops.push(Stop {
                 at,
                 kind: StopKind::Through,
@@ -195,10 +221,30 @@ pub fn build(
         for &at in &path.joints {
             if at > 0 && at < last && !stops.iter().any(|s| s.at == at) {
                 let p = path.points[at];
-                let held_by = geometry.regions.iter().enumerate().find(|(_, r)| r.holds(p));
+                let held_by = geometry
+                    .regions
+                    .iter()
+                    .enumerate()
+                    .find(|(_, r)| r.holds(p));
                 let anchor = match held_by {
-                    Some((r, region)) => region_anchor(&mut keypoints, &mut region_keypoint, r, region, instruction, n, default_radius),
-                    None => end_anchor(&mut keypoints, instruction, n, StopKind::Joint, p, default_radius, false),
+                    Some((r, region)) => region_anchor(
+                        &mut keypoints,
+                        &mut region_keypoint,
+                        r,
+                        region,
+                        instruction,
+                        n,
+                        default_radius,
+                    ),
+                    None => end_anchor(
+                        &mut keypoints,
+                        instruction,
+                        n,
+                        StopKind::Joint,
+                        p,
+                        default_radius,
+                        false,
+                    ),
                 };
                 stops.push(Stop {
                     at,
@@ -240,8 +286,13 @@ pub fn build(
                 .stops
                 .iter()
                 .filter(|s| {
-                    s.anchor
-                        .is_some_and(|k| keypoints[k].hints.exemplar.as_ref().is_some_and(|e| e.outline.is_some()))
+                    s.anchor.is_some_and(|k| {
+                        keypoints[k]
+                            .hints
+                            .exemplar
+                            .as_ref()
+                            .is_some_and(|e| e.outline.is_some())
+                    })
                 })
                 .map(|s| s.at)
                 .collect();
@@ -279,14 +330,17 @@ pub fn build(
             d(a).total_cmp(&d(b))
         });
         if let Some(j) = donor {
-            let (action, repeat, until_stopped) = (paths[j].action, paths[j].repeat, paths[j].until_stopped);
+            let (action, repeat, until_stopped) =
+                (paths[j].action, paths[j].repeat, paths[j].until_stopped);
             let by_kind = |s: Option<usize>| s.map(|s| paths[j].stops[s].kind);
             let (grasp, release) = (by_kind(paths[j].grasp_at), by_kind(paths[j].release_at));
             let p = &mut paths[i];
             p.action = action;
             p.repeat = repeat;
             p.until_stopped = until_stopped;
-            let find = |kind: Option<StopKind>, p: &PathPlan| kind.and_then(|k| p.stops.iter().position(|s| s.kind == k));
+            let find = |kind: Option<StopKind>, p: &PathPlan| {
+                kind.and_then(|k| p.stops.iter().position(|s| s.kind == k))
+            };
             p.grasp_at = find(grasp, p);
             p.release_at = find(release, p);
         }
@@ -294,7 +348,8 @@ pub fn build(
     // What is released must have been held.
     let mut holding = false;
     for p in &mut paths {
-        let starts_on_circle = p.region_radius_px.is_some() && geometry.regions.iter().any(|r| r.holds(p.points[0]));
+        let starts_on_circle =
+            p.region_radius_px.is_some() && geometry.regions.iter().any(|r| r.holds(p.points[0]));
         if let Some(r) = p.release_at
             && !holding
             && p.grasp_at.is_none_or(|g| g > r)
@@ -305,7 +360,9 @@ pub fn build(
         if p.grasp_at.is_some() {
             holding = true;
         }
-        if p.release_at.is_some_and(|r| p.grasp_at.is_none_or(|g| g <= r)) {
+        if p.release_at
+            .is_some_and(|r| p.grasp_at.is_none_or(|g| g <= r))
+        {
             holding = false;
         }
     }
@@ -319,7 +376,13 @@ pub fn build(
     ))
 }
 
-fn apply_words(plan: &mut PathPlan, path: &Path, words: &[ReadWord], at: [f64; 2], circled: &[usize]) {
+fn apply_words(
+    plan: &mut PathPlan,
+    path: &Path,
+    words: &[ReadWord],
+    at: [f64; 2],
+    circled: &[usize],
+) {
     let nearest_stop = |among: &dyn Fn(&Stop) -> bool| {
         plan.stops
             .iter()
@@ -384,7 +447,9 @@ fn region_anchor(
             exemplar: Some(Exemplar {
                 instruction,
                 uv: region.centre,
-                radius_px: region.radius.clamp(0.6 * default_radius, 2.5 * default_radius),
+                radius_px: region
+                    .radius
+                    .clamp(0.6 * default_radius, 2.5 * default_radius),
                 outline: Some(region.outline.clone()),
             }),
             colour: None,
@@ -409,15 +474,28 @@ fn end_anchor(
     first_path: bool,
 ) -> usize {
     if let Some(k) = keypoints.iter().position(|k| {
-        k.hints.exemplar.as_ref().is_some_and(|e| e.outline.is_none())
-            && k.hints.instruction_uv.is_some_and(|uv| dist(uv, p) < 0.5 * default_radius)
+        k.hints
+            .exemplar
+            .as_ref()
+            .is_some_and(|e| e.outline.is_none())
+            && k.hints
+                .instruction_uv
+                .is_some_and(|uv| dist(uv, p) < 0.5 * default_radius)
     }) {
         return k;
     }
     let (label, role) = match kind {
-        StopKind::Tail if first_path => (format!("what path {} starts at (the hand, if it is there)", path + 1), Role::Start),
+        StopKind::Tail if first_path => (
+            format!(
+                "what path {} starts at (the hand, if it is there)",
+                path + 1
+            ),
+            Role::Start,
+        ),
         StopKind::Tail => (format!("what path {} starts at", path + 1), Role::Object),
-        StopKind::Joint | StopKind::Through => (format!("what path {} turns at", path + 1), Role::Via),
+        StopKind::Joint | StopKind::Through => {
+            (format!("what path {} turns at", path + 1), Role::Via)
+        }
         StopKind::Head => (format!("what path {} ends at", path + 1), Role::Target),
     };
     keypoints.push(KeypointSpec {
@@ -487,10 +565,17 @@ mod tests {
         assert_eq!(p.paths[0].action, Action::Follow);
         assert_eq!(p.paths[0].grasp_at, None);
         assert_eq!(k.len(), 2);
-        let notes: Vec<&str> = p.labels.iter().flat_map(|l| l.words.iter().map(|w| w.read_as.as_str())).collect();
+        let notes: Vec<&str> = p
+            .labels
+            .iter()
+            .flat_map(|l| l.words.iter().map(|w| w.read_as.as_str()))
+            .collect();
         assert_eq!(
             notes,
-            ["reach → follow the arrow", "wiggle → not in the vocabulary: follow the arrow as drawn"]
+            [
+                "reach → follow the arrow",
+                "wiggle → not in the vocabulary: follow the arrow as drawn"
+            ]
         );
     }
 
@@ -499,8 +584,14 @@ mod tests {
         // Gripper → onto the block; block → up → the shelf (one chained path).
         let (p, k) = program(
             vec![
-                stroke(StrokeKind::Arrow, vec![[10.0, 10.0], [60.0, 20.0], [100.0, 100.0]]),
-                stroke(StrokeKind::Arrow, vec![[102.0, 98.0], [150.0, 40.0], [200.0, 50.0]]),
+                stroke(
+                    StrokeKind::Arrow,
+                    vec![[10.0, 10.0], [60.0, 20.0], [100.0, 100.0]],
+                ),
+                stroke(
+                    StrokeKind::Arrow,
+                    vec![[102.0, 98.0], [150.0, 40.0], [200.0, 50.0]],
+                ),
             ],
             vec![label("pick", [80.0, 110.0]), label("place", [210.0, 45.0])],
         );
@@ -517,9 +608,15 @@ mod tests {
         let (p, k) = program(
             vec![
                 circle([50.0, 50.0], 12.0),
-                stroke(StrokeKind::Arrow, vec![[50.0, 50.0], [50.0, 0.0], [150.0, 10.0]]),
+                stroke(
+                    StrokeKind::Arrow,
+                    vec![[50.0, 50.0], [50.0, 0.0], [150.0, 10.0]],
+                ),
                 circle([250.0, 50.0], 12.0),
-                stroke(StrokeKind::Arrow, vec![[250.0, 50.0], [250.0, 0.0], [350.0, 10.0]]),
+                stroke(
+                    StrokeKind::Arrow,
+                    vec![[250.0, 50.0], [250.0, 0.0], [350.0, 10.0]],
+                ),
             ],
             vec![label("put it there", [160.0, 0.0])],
         );
@@ -527,7 +624,15 @@ mod tests {
             assert_eq!(path.grasp_at, Some(0));
             assert_eq!(path.stops[path.release_at.unwrap()].kind, StopKind::Head);
             assert_eq!(k[path.tail().anchor.unwrap()].hints.role, Role::Object);
-            assert!(k[path.tail().anchor.unwrap()].hints.exemplar.as_ref().unwrap().outline.is_some());
+            assert!(
+                k[path.tail().anchor.unwrap()]
+                    .hints
+                    .exemplar
+                    .as_ref()
+                    .unwrap()
+                    .outline
+                    .is_some()
+            );
         }
         assert_ne!(p.paths[0].tail().anchor, p.paths[1].tail().anchor);
     }
@@ -537,7 +642,10 @@ mod tests {
         let (p, _) = program(
             vec![
                 circle([100.0, 100.0], 15.0),
-                stroke(StrokeKind::Arrow, vec![[100.0, 40.0], [100.0, 100.0], [100.0, 160.0]]),
+                stroke(
+                    StrokeKind::Arrow,
+                    vec![[100.0, 40.0], [100.0, 100.0], [100.0, 160.0]],
+                ),
             ],
             vec![label("press", [120.0, 150.0])],
         );

@@ -166,7 +166,9 @@ pub fn read(sketch: &Sketch) -> Result<Geometry, String> {
             strokes: vec![open[i].0],
             has_head: open[i].2,
         };
-        while let Some(j) = (0..open.len()).find(|&j| !used[j] && continues(&path.points, &open[j].1)) {
+        while let Some(j) =
+            (0..open.len()).find(|&j| !used[j] && continues(&path.points, &open[j].1))
+        {
             used[j] = true;
             path.joints.push(path.points.len() - 1);
             path.points.extend(open[j].1.iter().copied());
@@ -223,7 +225,10 @@ mod tests {
     #[test]
     fn a_stroke_starting_where_another_ends_continues_it() {
         let g = read(&sketch(vec![
-            stroke(StrokeKind::Arrow, vec![[0.0, 100.0], [50.0, 50.0], [100.0, 0.0]]),
+            stroke(
+                StrokeKind::Arrow,
+                vec![[0.0, 100.0], [50.0, 50.0], [100.0, 0.0]],
+            ),
             stroke(StrokeKind::Arrow, vec![[98.0, 5.0], [98.0, 40.0]]),
         ]))
         .unwrap();
@@ -238,7 +243,10 @@ mod tests {
         let g = read(&sketch(vec![
             stroke(StrokeKind::Arrow, vec![[0.0, 0.0], [100.0, 0.0]]),
             stroke(StrokeKind::Arrow, vec![[300.0, 300.0], [400.0, 300.0]]),
-            stroke(StrokeKind::Ellipse, vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]),
+            stroke(
+                StrokeKind::Ellipse,
+                vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]],
+            ),
             stroke(StrokeKind::Arrow, vec![[0.0, 200.0], [0.0, 300.0]]),
         ]))
         .unwrap();

@@ -163,9 +163,15 @@ mod tests {
 
     #[test]
     fn phrases_and_counts_are_read_as_one_word() {
-        assert_eq!(meanings("push button 2x"), [Meaning::Press, Meaning::Repeat(2)]);
+        assert_eq!(
+            meanings("push button 2x"),
+            [Meaning::Press, Meaning::Repeat(2)]
+        );
         assert_eq!(meanings("repeat 3"), [Meaning::Repeat(3)]);
-        assert_eq!(meanings("saw 4 times"), [Meaning::Unknown, Meaning::Repeat(4)]);
+        assert_eq!(
+            meanings("saw 4 times"),
+            [Meaning::Unknown, Meaning::Repeat(4)]
+        );
         assert_eq!(meanings("3×"), [Meaning::Repeat(3)]);
         assert_eq!(meanings("let go"), [Meaning::Release]);
     }
@@ -173,7 +179,10 @@ mod tests {
     #[test]
     fn every_word_gets_a_reading_and_unknown_words_are_kept() {
         let words = read_label("Reach the GREY thing, then juggle");
-        let got: Vec<(&str, &Meaning)> = words.iter().map(|w| (w.word.as_str(), &w.meaning)).collect();
+        let got: Vec<(&str, &Meaning)> = words
+            .iter()
+            .map(|w| (w.word.as_str(), &w.meaning))
+            .collect();
         assert_eq!(
             got,
             [
