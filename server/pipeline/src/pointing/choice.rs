@@ -235,7 +235,8 @@ fn consistent(
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates, the best match along the epipolar segment in every other view; the
 /// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
-/// primary candidate found `unmoved` is followed with the `whole` exemplar.
+/// primary candidate found `unmoved` is followed with the `whole` exemplar. Combinations
+/// `allowed` refuses (a spot another keypoint holds) are passed over.
 #[allow(clippy::too_many_arguments)]
 pub fn choose(
     exemplar: &Exemplar,
@@ -247,6 +248,7 @@ pub fn choose(
     workspace: Option<&Workspace>,
     per_primary: usize,
     bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
+    allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
 ) -> Vec<Option<Candidate>> {
     let m = cameras.len();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
@@ -285,6 +287,9 @@ pub fn choose(
                 }
             }
             // A thing seen in one view only cannot be placed: it loses to any seen in two.
+            if !allowed(&choice) {
+                continue;
+            }
             let value = if seen >= 2 { total } else { total - 10.0 };
             if best.as_ref().is_none_or(|b| value > b.0) {
                 best = Some((value, choice));

@@ -44,7 +44,7 @@ const PER_PRIMARY: usize = 4;
 /// moved there.
 const MOVED: f64 = 0.15;
 /// How close (metres) two keypoints' positions may be before they count as one spot.
-const SAME_SPOT: f64 = 0.02;
+const SAME_SPOT: f64 = 0.05;
 
 #[derive(Default)]
 pub struct BuiltinPointer;
@@ -140,11 +140,10 @@ fn coarse_factor(radius: f64) -> usize {
     ((radius / 5.0).round() as usize).clamp(1, 4)
 }
 
-/// A keypoint's search result: where its exemplar is centred in the instruction image, its
-/// candidates per view and the chosen place per view.
+/// A keypoint's search result: where its exemplar is centred in the instruction image and the
+/// chosen place per view.
 struct Found {
     exemplar_uv: [f64; 2],
-    candidates: Vec<Vec<Candidate>>,
     choice: Vec<Option<Candidate>>,
 }
 
@@ -168,13 +167,13 @@ pub fn point_all(
     for spec in keypoints {
         ctx.check_cancelled()?;
         found.push(if spec.hints.point {
-            point_one(ctx, &levels, spec, consistent)
+            point_one(ctx, &levels, spec, consistent, &[])
         } else {
             None
         });
     }
     if consistent {
-        keep_apart(ctx, keypoints, &mut found);
+        keep_apart(ctx, &levels, keypoints, &mut found);
     }
     let mut out = PointingOut {
         pixels: vec![vec![None; views]; keypoints.len()],
@@ -209,6 +208,7 @@ fn point_one(
     levels: &Levels,
     spec: &KeypointSpec,
     consistent: bool,
+    avoid: &[[f64; 3]],
 ) -> Option<Found> {
     let e = spec
         .hints
@@ -409,6 +409,14 @@ fn point_one(
             ctx.input.scene.workspace.as_ref(),
             PER_PRIMARY,
             &bonus,
+            &|choice: &[Option<Candidate>]| {
+                avoid.is_empty()
+                    || crate::lifting::lift_pixels(ctx, &pixels(choice)).is_none_or(|p| {
+                        avoid.iter().all(|q| {
+                            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() >= SAME_SPOT
+                        })
+                    })
+            },
         )
     } else {
         candidates
@@ -452,15 +460,20 @@ fn point_one(
     };
     Some(Found {
         exemplar_uv,
-        candidates,
         choice,
     })
 }
 
 /// Two keypoints drawn at different places are different things: when two land on one spot,
-/// the one whose choice scored less takes the best of its other candidates that is elsewhere.
-fn keep_apart(ctx: &Context<'_>, keypoints: &[KeypointSpec], found: &mut [Option<Found>]) {
+/// the one whose choice scored less is looked for again, anywhere but there.
+fn keep_apart(
+    ctx: &Context<'_>,
+    levels: &Levels,
+    keypoints: &[KeypointSpec],
+    found: &mut [Option<Found>],
+) {
     let position = |f: &Found| crate::lifting::lift_pixels(ctx, &pixels(&f.choice));
+    let mut avoided: Vec<Vec<[f64; 3]>> = vec![Vec::new(); found.len()];
     for _ in 0..keypoints.len() {
         let mut clash = None;
         'outer: for i in 0..found.len() {
@@ -484,29 +497,14 @@ fn keep_apart(ctx: &Context<'_>, keypoints: &[KeypointSpec], found: &mut [Option
                     && (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() < SAME_SPOT
                 {
                     let total = |f: &Found| f.choice.iter().flatten().map(|c| c.score).sum::<f64>();
-                    clash = Some(if total(a) < total(b) { i } else { j });
+                    clash = Some(if total(a) < total(b) { (i, q) } else { (j, p) });
                     break 'outer;
                 }
             }
         }
-        let Some(k) = clash else { return };
-        let Some(f) = found[k].as_mut() else { return };
-        let taken = f.choice.clone();
-        // Drop the chosen candidates; the next best in each view, each on its own.
-        let mut changed = false;
-        for (v, list) in f.candidates.iter_mut().enumerate() {
-            if let Some(c) = taken[v] {
-                list.retain(|x| crate::reasoning::sketch::dist(x.uv, c.uv) > 2.0);
-                changed = true;
-            }
-            f.choice[v] = list
-                .first()
-                .copied()
-                .filter(|c| c.score >= VISIBLE_THRESHOLD);
-        }
-        if !changed {
-            return;
-        }
+        let Some((k, other)) = clash else { return };
+        avoided[k].push(other);
+        found[k] = point_one(ctx, levels, &keypoints[k], true, &avoided[k]);
     }
 }
 
