@@ -314,8 +314,8 @@ fn accept_anchors(
     for s in &path.stops {
         let Some(k) = s.anchor else { continue };
         // Where the motion starts, in a picture registered to a view where it is seen where it
-        // was, and not found in the other view (the point between the hand's fingers is air): it
-        // did not move, and moves the path by nothing there.
+        // was: it did not move, and moves the path by nothing there. Its lift is not used: the
+        // point between the hand's fingers is air, which the other view finds only by chance.
         if first_path && s.kind == StopKind::Tail && camera.registered && !circled(k) {
             let unmoved = instruction_uv(k)
                 .zip(keypoints[k].pixels.get(camera.view).copied().flatten())
@@ -323,7 +323,7 @@ fn accept_anchors(
                     let q = camera.to_view(uv);
                     (q[0] - p.uv[0]).hypot(q[1] - p.uv[1]) <= UNMOVED_PX
                 });
-            if unmoved && keypoints[k].position.is_none() {
+            if unmoved {
                 fixed.push(s.at);
                 notes.push(AnchorNote {
                     keypoint: k,

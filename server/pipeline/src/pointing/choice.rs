@@ -266,17 +266,20 @@ pub fn choose(
                     exemplar
                 };
                 let on_line = along_line(ex, cameras, views, p, c, v, workspace, bonus);
-                // The view's own candidates that lie on the line count too: the line search
-                // sizes the thing by the primary's measure of it, which a small thing can get
-                // wrong, while the view's own search tries every size.
+                // The view's own candidates that lie on the line: the line search sizes the thing
+                // by the primary's measure of it, which a small thing can get wrong, while the
+                // view's own search tries every size.
                 let own = candidates[v]
                     .iter()
                     .filter(|o| consistent(cameras, p, c, v, o, workspace))
                     .max_by(|a, b| a.score.total_cmp(&b.score))
                     .copied();
-                let best = match (on_line, own) {
-                    (Some(a), Some(b)) => Some(if b.score > a.score { b } else { a }),
-                    (a, b) => a.or(b),
+                // The view's own find, when one lies on the line, is trusted over what the line
+                // search turns up: it was the best of its view on its own, not merely the best
+                // along a line that may cross a larger thing of the same colours.
+                let best = match (own, on_line) {
+                    (Some(o), _) if o.score >= SEEN => Some(o),
+                    (o, l) => l.or(o),
                 };
                 if let Some(found) = best
                     && found.score >= SEEN
