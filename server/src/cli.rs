@@ -150,6 +150,23 @@ pub enum PlanMode {
     VlmOnly,
 }
 
+/// The eval's seed ranges: disjoint, so figures on `test` are measured on scenes no rule of the
+/// planner was tuned on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    Tune,
+    Test,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SettingArg {
+    Lab,
+    Varied,
+}
+
+/// The first seed of the test split.
+pub const TEST_SEEDS_FROM: u64 = 1001;
+
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// Comma-separated task names (default: all ten).
@@ -158,9 +175,18 @@ pub struct EvalArgs {
     /// The seed whose scene each instruction is drawn on.
     #[arg(long, default_value_t = DEMO_SEED)]
     pub demo_seed: u64,
-    /// Number of held-out seeds per task (seeds 1..=N, skipping the demo seed).
+    /// Which seeds: `test` (1001..=1000+N; no rule was tuned on them: report these) or
+    /// `tune` (1..=N, skipping the demo seed; for development).
+    #[arg(long, value_enum, default_value = "test")]
+    pub split: SplitArg,
+    /// Number of seeds per task.
     #[arg(long, default_value_t = 20)]
     pub seeds: u64,
+    /// `varied` (cameras turned up to 20° and moved up to 20 cm, other light, calibrations off
+    /// by 1–2 px, objects repainted and resized) or `lab` (the cameras and light the
+    /// instruction was drawn under).
+    #[arg(long, value_enum, default_value = "varied")]
+    pub setting: SettingArg,
     #[arg(long, value_enum, default_value = "both")]
     pub mode: ModeArg,
     /// `builtin` (default), or `configured` for the backends set in the environment.
@@ -327,7 +353,11 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         config.reasoner, config.pointer
     );
     let pipeline = Pipeline::new(config).map_err(anyhow::Error::msg)?;
-    let seeds: Vec<u64> = (1..=args.seeds + 1)
+    let first = match args.split {
+        SplitArg::Tune => 1,
+        SplitArg::Test => TEST_SEEDS_FROM,
+    };
+    let seeds: Vec<u64> = (first..)
         .filter(|s| *s != args.demo_seed)
         .take(args.seeds as usize)
         .collect();
@@ -335,6 +365,10 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         tasks,
         demo_seed: args.demo_seed,
         seeds,
+        setting: match args.setting {
+            SettingArg::Lab => crossinstruct_scenes::Setting::Lab,
+            SettingArg::Varied => crossinstruct_scenes::Setting::Varied,
+        },
         modes: args.mode.modes(),
         views: args.views,
         workers: args

@@ -4,7 +4,7 @@
 
 use anyhow::Context;
 use crossinstruct_scenes::fixtures::{DEMO_SCENE_SEED, scene_json};
-use crossinstruct_scenes::{Task, generate, instruction};
+use crossinstruct_scenes::{Setting, Task, generate_in, instruction};
 use sha2::{Digest, Sha256};
 
 use crate::model::{InstructionBody, SceneBody, ViewBody};
@@ -50,7 +50,7 @@ pub async fn load_if_empty(db: &Db) -> anyhow::Result<usize> {
     for task in DEMO_TASKS {
         // Rendering is CPU work: keep it off the async workers.
         let (ins, scene) = tokio::task::spawn_blocking(move || {
-            let scene = generate(task, DEMO_SCENE_SEED, 2);
+            let scene = generate_in(task, DEMO_SCENE_SEED, 2, Setting::Lab);
             let frames = scene.render_png();
             (instruction(task), (scene, frames))
         })

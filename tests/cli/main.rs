@@ -210,10 +210,20 @@ fn a_short_eval_prints_table_one_and_writes_json() {
         table.contains("| push-button |") && table.contains("| lift-block |"),
         "{table}"
     );
+    assert!(table.contains("| oracle (ceiling) |"), "{table}");
     let rows = report["rows"].as_array().expect("rows");
-    // 2 tasks × 2 held-out seeds × 2 modes, none on the demo seed.
+    // 2 tasks × 2 held-out seeds × 2 modes, on the test split by default: seeds no rule was
+    // tuned on, none of them the demo seed.
     assert_eq!(rows.len(), 8);
-    assert!(rows.iter().all(|r| r["seed"] != 0));
+    assert!(
+        rows.iter()
+            .all(|r| r["seed"].as_u64().is_some_and(|s| s >= 1001)),
+        "{rows:?}"
+    );
+    // The ceiling: each scene's reference plan, judged by the same check, passes.
+    let oracle = report["oracle"].as_array().expect("oracle rows");
+    assert_eq!(oracle.len(), 4);
+    assert!(oracle.iter().all(|r| r["success"] == true), "{oracle:?}");
     for r in rows {
         assert!(r["success"].is_boolean() && r["reason"].is_string());
         // Each lifted keypoint names the ground-truth point it is nearest to.
@@ -289,7 +299,7 @@ fn plan_runs_a_committed_task_fixture_from_files() {
 }
 
 /// "close" with a loop around a drawer's black handle and an arrow into the cabinet, planned on
-/// two held-out scenes: seed 8 and seed 10, whose drawer is open further than the sketched one.
+/// two held-out scenes of the lab the instruction was drawn in: seed 8 and seed 10, whose drawer is open further than the sketched one.
 /// The handle is found where it is (not on the gripper's black fingers beside it), taken, and
 /// moved into the cabinet far enough for the front to shut (the eval allows 1 cm still open).
 #[test]
@@ -297,8 +307,12 @@ fn closing_a_drawer_pushes_its_handle_until_the_front_is_shut() {
     let instruction = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../fixtures/tasks/close-drawer/instruction.json");
     for seed in [8, 10] {
-        let scene =
-            crossinstruct_scenes::generate(crossinstruct_scenes::Task::CloseDrawer, seed, 2);
+        let scene = crossinstruct_scenes::generate_in(
+            crossinstruct_scenes::Task::CloseDrawer,
+            seed,
+            2,
+            crossinstruct_scenes::Setting::Lab,
+        );
         let dir = std::env::temp_dir().join(format!(
             "crossinstruct-drawer-{seed}-{}",
             std::process::id()

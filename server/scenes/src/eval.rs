@@ -15,7 +15,8 @@ use crossinstruct_pipeline::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::tasks::{Scene, Task, generate, instruction_on};
+use crate::oracle::{self, Spoil};
+use crate::tasks::{Scene, Setting, Task, generate_in, instruction_on};
 use crate::{check, world};
 
 #[derive(Debug, Clone)]
@@ -23,6 +24,8 @@ pub struct EvalConfig {
     pub tasks: Vec<Task>,
     pub demo_seed: u64,
     pub seeds: Vec<u64>,
+    /// Where the scenes are shot.
+    pub setting: Setting,
     pub modes: Vec<Mode>,
     pub views: usize,
     /// Plans run at once, each on its own thread.
@@ -47,6 +50,15 @@ pub struct EvalRow {
     pub plan_ms: f64,
 }
 
+/// The reference plan of one scene, judged.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct OracleRow {
+    pub task: Task,
+    pub seed: u64,
+    pub success: bool,
+    pub reason: String,
+}
+
 /// A lifted keypoint of a plan, against the scene's ground truth.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct KeypointOutcome {
@@ -59,6 +71,10 @@ pub struct KeypointOutcome {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalReport {
     pub rows: Vec<EvalRow>,
+    /// The ceiling: the hand-made reference plan from each scene's ground truth, checked the
+    /// same way (`oracle.rs`). Below 1.0 on a task, the check or the scene is at fault.
+    #[serde(default)]
+    pub oracle: Vec<OracleRow>,
     pub backends: String,
     pub wall_seconds: f64,
 }
@@ -91,10 +107,10 @@ pub fn job_input(instruction: &crate::Instruction, scene: &Scene, mode: Mode) ->
     let views = scene
         .render_png()
         .into_iter()
-        .zip(&scene.cameras)
+        .zip(scene.calibrations())
         .map(|(png, camera)| ViewInput {
             image: image_input(png, camera.width, camera.height),
-            camera: camera.to_calibration(crossinstruct_core::camera::Convention::Opencv),
+            camera,
         })
         .collect();
     JobInput {
@@ -172,8 +188,9 @@ pub fn run(
     let next = AtomicUsize::new(0);
     let workers = config.workers.get().min(units.len().max(1));
     let mut by_unit: Vec<Vec<EvalRow>> = vec![Vec::new(); units.len()];
+    let mut oracle_by_unit: Vec<Option<OracleRow>> = vec![None; units.len()];
     std::thread::scope(|scope| -> Result<(), EvalError> {
-        let (sender, receiver) = std::sync::mpsc::channel::<(usize, EvalRow)>();
+        let (sender, receiver) = std::sync::mpsc::channel::<(usize, Result<EvalRow, OracleRow>)>();
         let mut handles = Vec::with_capacity(workers);
         for _ in 0..workers {
             let sender = sender.clone();
@@ -185,12 +202,22 @@ pub fn run(
                         return;
                     };
                     let task = config.tasks[t];
-                    let scene = generate(task, seed, config.views);
+                    let scene = generate_in(task, seed, config.views, config.setting);
+                    let reference = check(&scene, &oracle::plan(&scene, Spoil::NONE));
+                    let ceiling = OracleRow {
+                        task,
+                        seed,
+                        success: reference.success,
+                        reason: reference.reason,
+                    };
+                    if sender.send((i, Err(ceiling))).is_err() {
+                        return;
+                    }
                     for &mode in &config.modes {
                         let input = job_input(&instructions[t], &scene, mode);
                         let row = runtime
                             .block_on(plan_and_check(pipeline, task, seed, &scene, mode, &input));
-                        if sender.send((i, row)).is_err() {
+                        if sender.send((i, Ok(row))).is_err() {
                             return;
                         }
                     }
@@ -199,8 +226,13 @@ pub fn run(
         }
         drop(sender);
         for (i, row) in receiver {
-            on_row(&row);
-            by_unit[i].push(row);
+            match row {
+                Ok(row) => {
+                    on_row(&row);
+                    by_unit[i].push(row);
+                }
+                Err(ceiling) => oracle_by_unit[i] = Some(ceiling),
+            }
         }
         for handle in handles {
             handle.join().map_err(|_| EvalError::WorkerPanicked)?;
@@ -209,6 +241,7 @@ pub fn run(
     })?;
     Ok(EvalReport {
         rows: by_unit.into_iter().flatten().collect(),
+        oracle: oracle_by_unit.into_iter().flatten().collect(),
         backends,
         wall_seconds: start.elapsed().as_secs_f64(),
     })
@@ -292,11 +325,11 @@ pub fn table(report: &EvalReport, modes: &[Mode]) -> String {
         .map(|m| format!("{} keypoint err mm", mode_name(*m)))
         .collect();
     out.push_str(&format!(
-        "| task | {} | {} |\n",
+        "| task | {} | oracle (ceiling) | {} |\n",
         header.join(" | "),
         err_header.join(" | ")
     ));
-    out.push_str(&format!("|---|{}\n", "---|".repeat(2 * modes.len())));
+    out.push_str(&format!("|---|{}\n", "---|".repeat(2 * modes.len() + 1)));
     let mut tasks: Vec<Task> = Vec::new();
     for r in &report.rows {
         if !tasks.contains(&r.task) {
@@ -329,10 +362,17 @@ pub fn table(report: &EvalReport, modes: &[Mode]) -> String {
                 format!("{:.1}", e.iter().sum::<f64>() / e.len() as f64)
             });
         }
+        let ceiling: Vec<&OracleRow> = report.oracle.iter().filter(|r| r.task == *task).collect();
+        let ceiling_ok = ceiling.iter().filter(|r| r.success).count();
+        let total = totals.entry("oracle").or_default();
+        total.0 += ceiling_ok;
+        total.1 += ceiling.len();
         out.push_str(&format!(
-            "| {} | {} | {} |\n",
+            "| {} | {} | {:.2} ({ceiling_ok}/{}) | {} |\n",
             task.name(),
             cells.join(" | "),
+            ceiling_ok as f64 / ceiling.len().max(1) as f64,
+            ceiling.len(),
             errs.join(" | ")
         ));
     }
@@ -343,9 +383,11 @@ pub fn table(report: &EvalReport, modes: &[Mode]) -> String {
             format!("{:.2} ({ok}/{n})", ok as f64 / n.max(1) as f64)
         })
         .collect();
+    let (ceiling_ok, ceiling_n) = totals.get("oracle").copied().unwrap_or((0, 0));
     out.push_str(&format!(
-        "| **all** | {} |{}\n",
+        "| **all** | {} | {:.2} ({ceiling_ok}/{ceiling_n}) |{}\n",
         mean.join(" | "),
+        ceiling_ok as f64 / ceiling_n.max(1) as f64,
         " |".repeat(modes.len())
     ));
 
@@ -357,6 +399,11 @@ pub fn table(report: &EvalReport, modes: &[Mode]) -> String {
                 mode_name(r.mode),
                 r.reason.clone(),
             ))
+            .or_default() += 1;
+    }
+    for r in report.oracle.iter().filter(|r| !r.success) {
+        *reasons
+            .entry((r.task.name().to_string(), "oracle", r.reason.clone()))
             .or_default() += 1;
     }
     if !reasons.is_empty() {

@@ -3,10 +3,9 @@
 //! `POST /api/scenes` with `"image"` per view) with its ground truth. They are committed under
 //! `fixtures/tasks/`, loaded by the server as demo data, and read by `crossinstruct plan`.
 
-use crossinstruct_core::camera::Convention;
 use serde_json::json;
 
-use crate::tasks::{Scene, Task, generate, instruction};
+use crate::tasks::{Scene, Setting, Task, generate_in, instruction};
 use crate::world;
 
 /// The seed of each task's demo scene: a layout other than the one its instruction is drawn on.
@@ -27,10 +26,10 @@ fn pretty(value: &serde_json::Value) -> Vec<u8> {
 /// The scene body (with image file names) and its ground truth.
 pub fn scene_json(scene: &Scene, name: &str) -> (serde_json::Value, serde_json::Value) {
     let views: Vec<serde_json::Value> = scene
-        .cameras
+        .calibrations()
         .iter()
         .enumerate()
-        .map(|(i, c)| json!({"image": format!("view{i}.png"), "camera": c.to_calibration(Convention::Opencv)}))
+        .map(|(i, c)| json!({"image": format!("view{i}.png"), "camera": c}))
         .collect();
     let body = json!({"name": name, "views": views, "workspace": world::workspace()});
     let truth = json!({
@@ -53,7 +52,8 @@ pub fn task_files(task: Task) -> Vec<FixtureFile> {
         "strokes": ins.sketch.strokes,
         "texts": ins.sketch.texts,
     });
-    let scene = generate(task, DEMO_SCENE_SEED, 2);
+    // The demo scene is shot in the lab the instruction was drawn in: the same cameras.
+    let scene = generate_in(task, DEMO_SCENE_SEED, 2, Setting::Lab);
     let (scene_body, truth) = scene_json(
         &scene,
         &format!("{name} demo scene (seed {DEMO_SCENE_SEED})"),

@@ -11,4 +11,7 @@ pub mod tasks;
 pub mod world;
 
 pub use check::{Outcome, check};
-pub use tasks::{DEMO_SEED, Instruction, Scene, Task, generate, instruction, instruction_on};
+pub use tasks::{
+    DEMO_SEED, Instruction, Scene, Setting, Task, generate, generate_in, instruction,
+    instruction_on,
+};

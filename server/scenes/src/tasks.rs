@@ -83,7 +83,25 @@ pub struct Scene {
     pub task: Task,
     pub seed: u64,
     pub objects: Vec<Object>,
+    /// The cameras the views are rendered with.
     pub cameras: Vec<Camera>,
+    pub look: Look,
+}
+
+/// How a scene departs from the nominal rig. The demonstration seed is shot as nominal (its
+/// first view is the picture an instruction is drawn on); in the varied setting every other seed turns each camera up
+/// to 20° about the table and moves it up to 20 cm, lights the table from another direction and
+/// strength, misreports each calibration by 1–2 px, and repaints and resizes its objects, so a
+/// planner meets what a new real scene would change.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Look {
+    /// Unit vector towards the light.
+    pub towards_light: Vector3<f64>,
+    pub ambient: f32,
+    pub diffuse: f32,
+    /// What each view's reported calibration gets wrong: its principal point, px (a camera
+    /// turned by 0.1–0.2° from where its calibration says).
+    pub calibration_error_px: Vec<[f64; 2]>,
 }
 
 impl Scene {
@@ -136,7 +154,37 @@ impl Scene {
         self.cameras
             .iter()
             .enumerate()
-            .map(|(i, c)| render(c, &items, &world::lighting(self.seed * 31 + i as u64)))
+            .map(|(i, c)| {
+                let light = world::lighting(
+                    self.look.towards_light,
+                    self.look.ambient,
+                    self.look.diffuse,
+                    self.seed * 31 + i as u64,
+                );
+                render(c, &items, &light)
+            })
+            .collect()
+    }
+
+    /// The calibrations a user of this scene is given: each camera as it is, misreported by
+    /// the scene's calibration error.
+    pub fn calibrations(&self) -> Vec<crossinstruct_core::camera::CameraCalibration> {
+        self.cameras
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let mut calibration =
+                    c.to_calibration(crossinstruct_core::camera::Convention::Opencv);
+                let error = self
+                    .look
+                    .calibration_error_px
+                    .get(i)
+                    .copied()
+                    .unwrap_or_default();
+                calibration.cx += error[0];
+                calibration.cy += error[1];
+                calibration
+            })
             .collect()
     }
 
@@ -149,8 +197,24 @@ impl Scene {
 /// are drawn from 1.. and must differ from it.
 pub const DEMO_SEED: u64 = 0;
 
-/// Builds task `task`'s scene for `seed`, seen by `views` cameras (2 or 3).
+/// Where a scene is shot: in the lab where the demonstration was (the same cameras, nudged by
+/// up to 3 cm, the same light), or anywhere (see [`Look`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Setting {
+    Lab,
+    Varied,
+}
+
+/// Builds task `task`'s scene for `seed`, seen by `views` cameras (2 or 3), in the varied
+/// setting: what a new scene is.
 pub fn generate(task: Task, seed: u64, views: usize) -> Scene {
+    generate_in(task, seed, views, Setting::Varied)
+}
+
+/// Builds task `task`'s scene for `seed` in `setting`. The demonstration seed is always shot
+/// in the lab, as nominal.
+pub fn generate_in(task: Task, seed: u64, views: usize, setting: Setting) -> Scene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x5851_F42D_4C95_7F2D) ^ task as u64);
     let mut r = |lo: f64, hi: f64| rng.random_range(lo..hi);
     let block = |half: f64| Shape::Block {
@@ -318,18 +382,101 @@ pub fn generate(task: Task, seed: u64, views: usize) -> Scene {
     } else {
         objects
     };
-    let mut jitter_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA3E_7A5C);
-    let cameras = (0..views.clamp(2, 3))
-        .map(|i| {
-            let j = [0, 1, 2].map(|_| jitter_rng.random_range(-0.03..0.03));
-            world::camera(i, j)
-        })
-        .collect();
+    let views = views.clamp(2, 3);
+    // The look has its own random stream, so a seed's layout does not depend on it.
+    let mut look_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA3E_7A5C);
+    let mut l = |lo: f64, hi: f64| look_rng.random_range(lo..hi);
+    let (cameras, look, objects) = if seed == DEMO_SEED || setting == Setting::Lab {
+        let (towards_light, ambient, diffuse) = world::nominal_light();
+        let nudge = seed != DEMO_SEED;
+        let cameras = (0..views)
+            .map(|i| {
+                let offset = [0, 1, 2].map(|_| if nudge { l(-0.03, 0.03) } else { 0.0 });
+                world::camera(i, 0.0, offset)
+            })
+            .collect();
+        let look = Look {
+            towards_light,
+            ambient,
+            diffuse,
+            calibration_error_px: vec![[0.0; 2]; views],
+        };
+        (cameras, look, objects)
+    } else {
+        let cameras = (0..views)
+            .map(|i| {
+                let orbit = l(-20.0, 20.0).to_radians();
+                world::camera(
+                    i,
+                    orbit,
+                    [l(-0.115, 0.115), l(-0.115, 0.115), l(-0.115, 0.115)],
+                )
+            })
+            .collect();
+        let azimuth = l(0.0, std::f64::consts::TAU);
+        let elevation = l(35.0, 75.0).to_radians();
+        let look = Look {
+            towards_light: Vector3::new(
+                elevation.cos() * azimuth.cos(),
+                elevation.cos() * azimuth.sin(),
+                elevation.sin(),
+            ),
+            ambient: l(0.3, 0.5) as f32,
+            diffuse: l(0.45, 0.75) as f32,
+            calibration_error_px: (0..views)
+                .map(|_| {
+                    let (size, angle) = (l(1.0, 2.0), l(0.0, std::f64::consts::TAU));
+                    [size * angle.cos(), size * angle.sin()]
+                })
+                .collect(),
+        };
+        let scale = l(0.85, 1.15);
+        let objects = objects
+            .into_iter()
+            .map(|mut o| {
+                o.paint = [0, 1, 2].map(|_| l(0.85, 1.15) as f32);
+                if resizable(task, &o) {
+                    o.shape = scaled(o.shape, scale);
+                }
+                o
+            })
+            .collect();
+        (cameras, look, objects)
+    };
     Scene {
         task,
         seed,
         objects,
         cameras,
+        look,
+    }
+}
+
+/// The loose things a task moves come in sizes: what is grasped, pushed or dropped. Structures
+/// (a button, a drawer, a tower, a bin, a hoop, a peg) and marks keep theirs, since their sizes
+/// are what the task's check is made of.
+fn resizable(task: Task, o: &Object) -> bool {
+    match task {
+        Task::SlideBlock => o.name == "block",
+        Task::LiftBlock => o.name.starts_with("block"),
+        Task::RubbishInBin => o.name == "rubbish",
+        Task::BasketballInHoop => o.name == "ball",
+        Task::CupsOnPlates => o.name.starts_with("cup"),
+        _ => false,
+    }
+}
+
+fn scaled(shape: Shape, s: f64) -> Shape {
+    match shape {
+        Shape::Block { half } => Shape::Block {
+            half: half.map(|h| h * s),
+        },
+        Shape::Cylinder { radius, height } => Shape::Cylinder {
+            radius: radius * s,
+            height: height * s,
+        },
+        Shape::Sphere { radius } => Shape::Sphere { radius: radius * s },
+        other => other,
     }
 }
 
@@ -546,7 +693,8 @@ pub fn instruction_on(task: Task, seed: u64) -> Instruction {
     }
     let frame = &scene.render()[0];
     Instruction {
-        title: format!("{}: {}", task.name(), task.description()),
+        // Neutral, like a title a person would give a picture: the task is for the sketch to say.
+        title: format!("instruction (seed {seed})"),
         sketch: pen.sketch,
         image_png: encode_png(frame),
         width: frame.width,
@@ -577,8 +725,22 @@ impl<'a> Pen<'a> {
         self.camera.project(&p).unwrap_or(Point2::new(0.0, 0.0))
     }
 
-    fn wobble(&mut self) -> f64 {
-        self.rng.random_range(-0.8..0.8)
+    /// A hand's drift over one stroke, as a function of how far along it the pen is (0..1):
+    /// a slow sway of 3–5 px, and a little tremor.
+    fn sway(&mut self) -> impl FnMut(f64) -> [f64; 2] + use<> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.rng.random());
+        let amplitude = rng.random_range(3.0..5.0);
+        let cycles = [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
+        let phase = [
+            rng.random_range(0.0..std::f64::consts::TAU),
+            rng.random_range(0.0..std::f64::consts::TAU),
+        ];
+        move |t: f64| {
+            [0, 1].map(|i| {
+                amplitude * (std::f64::consts::TAU * cycles[i] * t + phase[i]).sin()
+                    + rng.random_range(-0.8..0.8)
+            })
+        }
     }
 
     /// A loop around a world point, of world radius `radius` (drawn as an image ellipse).
@@ -589,13 +751,12 @@ impl<'a> Pen<'a> {
         let up = self.pixel(centre + Vector3::new(0.0, 0.0, radius)) - c;
         let rx = right.norm().max(depth_axis.norm()).max(12.0);
         let ry = up.norm().max(depth_axis.norm() * 0.8).max(10.0);
+        let mut sway = self.sway();
         let points = (0..=36)
             .map(|k| {
                 let a = std::f64::consts::TAU * k as f64 / 36.0;
-                [
-                    c.x + rx * a.cos() + self.wobble(),
-                    c.y + ry * a.sin() + self.wobble(),
-                ]
+                let d = sway(k as f64 / 36.0);
+                [c.x + rx * a.cos() + d[0], c.y + ry * a.sin() + d[1]]
             })
             .collect();
         self.sketch.strokes.push(Stroke {
@@ -606,19 +767,29 @@ impl<'a> Pen<'a> {
         });
     }
 
-    /// An arrow through world points, densely sampled like a pen trace.
+    /// An arrow through world points, densely sampled like a pen trace, swaying and running a
+    /// few pixels past its end, as a quick hand does.
     fn arrow(&mut self, through: &[Point3<f64>]) {
+        let mut sway = self.sway();
+        let steps = 12 * through.len().saturating_sub(1);
         let mut points = Vec::new();
-        for w in through.windows(2) {
+        for (j, w) in through.windows(2).enumerate() {
             for k in 0..12 {
                 let p = w[0] + (w[1] - w[0]) * (k as f64 / 12.0);
                 let q = self.pixel(p);
-                points.push([q.x + self.wobble(), q.y + self.wobble()]);
+                let d = sway((12 * j + k) as f64 / steps.max(1) as f64);
+                points.push([q.x + d[0], q.y + d[1]]);
             }
         }
         if let Some(last) = through.last() {
             let q = self.pixel(*last);
+            // The overshoot: 3–5 px on along the last stretch's direction.
+            let from = points.last().copied().unwrap_or([q.x, q.y]);
+            let (dx, dy) = (q.x - from[0], q.y - from[1]);
+            let n = dx.hypot(dy).max(1e-9);
+            let past = self.rng.random_range(3.0..5.0);
             points.push([q.x, q.y]);
+            points.push([q.x + past * dx / n, q.y + past * dy / n]);
         }
         self.sketch.strokes.push(Stroke {
             kind: StrokeKind::Arrow,

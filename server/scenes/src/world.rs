@@ -77,6 +77,14 @@ pub struct Object {
     pub position: [f64; 3],
     /// Rotation about z, radians.
     pub yaw: f64,
+    /// Per-channel factor on the named colour's paint: the same "red" is not the same red in
+    /// every scene.
+    #[serde(default = "unit_paint")]
+    pub paint: [f32; 3],
+}
+
+fn unit_paint() -> [f32; 3] {
+    [1.0; 3]
 }
 
 impl Object {
@@ -87,7 +95,14 @@ impl Object {
             shape,
             position,
             yaw,
+            paint: unit_paint(),
         }
+    }
+
+    /// The object's paint: its named colour under this scene's variation of it.
+    fn paint_colour(&self) -> [f32; 3] {
+        let c = colour(&self.colour);
+        [0, 1, 2].map(|i| (c[i] * self.paint[i]).clamp(0.0, 1.0))
     }
 
     pub fn base(&self) -> Point3<f64> {
@@ -147,7 +162,7 @@ impl Object {
 
     /// Meshes and shadow casters that draw this object.
     pub fn items(&self) -> Vec<Item> {
-        let c = colour(&self.colour);
+        let c = self.paint_colour();
         let solid = Material::Solid(c);
         let base = self.base();
         let z = |dz: f64| base + Vector3::new(0.0, 0.0, dz);
@@ -236,7 +251,7 @@ impl Object {
                 wall_item(c - Vector3::new(0.0, half[1] - wall, 0.0), half[0], wall);
                 items.push(Item {
                     mesh: Mesh::cuboid(z(0.003), Vector3::new(half[0], half[1], 0.003), 0.0),
-                    material: Material::Solid(c_scale(colour(&self.colour), 0.6)),
+                    material: Material::Solid(c_scale(self.paint_colour(), 0.6)),
                     occluder: None,
                 });
                 items
@@ -360,25 +375,35 @@ pub fn workspace() -> Workspace {
     }
 }
 
-pub fn lighting(seed: u64) -> Lighting {
+/// The light of one view: the scene's light with that view's sensor noise.
+pub fn lighting(towards_light: Vector3<f64>, ambient: f32, diffuse: f32, seed: u64) -> Lighting {
     Lighting {
-        towards_light: Vector3::new(0.35, -0.25, 1.0).normalize(),
-        ambient: 0.42,
-        diffuse: 0.62,
+        towards_light,
+        ambient,
+        diffuse,
         noise: 0.012,
         noise_seed: seed,
     }
 }
 
-/// Camera `index` of a scene: front-right, front-left and (third) overhead, each jittered by the
-/// seed so no two scenes share a pose.
-pub fn camera(index: usize, jitter: [f64; 3]) -> Camera {
+/// The nominal light: high, from the front right.
+pub fn nominal_light() -> (Vector3<f64>, f32, f32) {
+    (Vector3::new(0.35, -0.25, 1.0).normalize(), 0.42, 0.62)
+}
+
+/// Camera `index` of a scene: front-right, front-left and (third) overhead, turned `orbit`
+/// radians about the vertical through the table's centre, then moved by `offset` metres.
+pub fn camera(index: usize, orbit: f64, offset: [f64; 3]) -> Camera {
     let target = Point3::new(0.0, 0.62, 0.05);
-    let centre = match index {
+    let nominal = match index {
         0 => Point3::new(0.72, 0.02, 0.72),
         1 => Point3::new(-0.70, 0.08, 0.70),
         _ => Point3::new(0.05, 0.12, 1.15),
-    } + Vector3::from(jitter);
+    };
+    let (s, c) = orbit.sin_cos();
+    let r = nominal - target;
+    let turned = Vector3::new(c * r.x - s * r.y, s * r.x + c * r.y, r.z);
+    let centre = target + turned + Vector3::from(offset);
     let focal = if index == 2 { 520.0 } else { 560.0 };
     // Only a degenerate pose (target straight below) could fail; these poses never are.
     Camera::look_at(640, 480, focal, centre, target, Vector3::z()).expect("camera pose")

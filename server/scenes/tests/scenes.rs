@@ -147,3 +147,47 @@ fn committed_task_fixtures_match_the_generator() {
         }
     }
 }
+
+/// The varied setting moves every camera off the demonstration's rig by at most what it says
+/// (20° about the table's vertical and 20 cm), misreports each calibration by 1–2 px, and keeps
+/// the demonstration seed nominal; the lab keeps the demonstration's cameras within 3 cm and
+/// reports them exactly.
+#[test]
+fn varied_scenes_move_cameras_and_misreport_calibrations_within_their_ranges() {
+    use crossinstruct_scenes::{Setting, generate_in};
+    let demo = generate_in(Task::SlideBlock, 0, 2, Setting::Varied);
+    let mut turned = 0;
+    for seed in 1001..1021 {
+        let varied = generate_in(Task::SlideBlock, seed, 2, Setting::Varied);
+        let lab = generate_in(Task::SlideBlock, seed, 2, Setting::Lab);
+        for i in 0..2 {
+            let (nominal, moved, nudged) = (
+                demo.cameras[i].centre(),
+                varied.cameras[i].centre(),
+                lab.cameras[i].centre(),
+            );
+            // An orbit of up to 20° at the rig's ~1 m from the table centre, then 20 cm.
+            let target = nalgebra::Point3::new(0.0, 0.62, 0.05);
+            let radius = (nominal - target).xy().norm();
+            let orbit = 2.0 * (20f64.to_radians() / 2.0).sin() * radius;
+            assert!(
+                (moved - nominal).norm() <= orbit + 0.2 + 1e-9,
+                "seed {seed}"
+            );
+            assert!((nudged - nominal).norm() <= 0.03 * 3f64.sqrt() + 1e-9);
+            let angle = (moved - target).xy().angle(&(nominal - target).xy());
+            if angle > 5f64.to_radians() {
+                turned += 1;
+            }
+            let reported = &varied.calibrations()[i];
+            let error =
+                (reported.cx - varied.cameras[i].cx).hypot(reported.cy - varied.cameras[i].cy);
+            assert!((1.0..=2.0).contains(&error), "seed {seed}: {error} px");
+            let exact = &lab.calibrations()[i];
+            assert_eq!((exact.cx, exact.cy), (lab.cameras[i].cx, lab.cameras[i].cy));
+        }
+    }
+    // Uniform in ±20°: about three quarters of 40 cameras turn by more than 5°.
+    assert!(turned >= 20, "only {turned} of 40 cameras turned");
+    assert_eq!(demo.calibrations()[0].cx, demo.cameras[0].cx);
+}

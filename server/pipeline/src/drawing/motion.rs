@@ -212,9 +212,18 @@ impl Motion {
         let c = if plan.until_stopped && c.points.len() >= 2 {
             // On past the head, along the path's last stretch, as far again as that stretch is
             // long (horizontally: what is closed is moved on its support).
+            // The last stretch is measured back to a kept corner at least a quarter of the
+            // path's length away: a quick hand's hook at the arrow's end is not its direction.
             let keep = simplify(&c.points, &[]);
             let head = c.points[c.points.len() - 1];
-            let back = c.points[keep[keep.len().saturating_sub(2)]];
+            let horizontal = |a: [f64; 3], b: [f64; 3]| (a[0] - b[0]).hypot(a[1] - b[1]);
+            let length: f64 = c.points.windows(2).map(|w| horizontal(w[0], w[1])).sum();
+            let back = keep
+                .iter()
+                .rev()
+                .map(|&i| c.points[i])
+                .find(|&p| horizontal(p, head) >= 0.25 * length)
+                .unwrap_or(c.points[0]);
             let mut points = c.points.clone();
             points.push([2.0 * head[0] - back[0], 2.0 * head[1] - back[1], head[2]]);
             extended = Carried {
