@@ -30,7 +30,7 @@ use serde_json::{Value, json};
 
 use crate::PipelineError;
 use crate::backend::{Context, KeypointSpec, Pointer, PointingOut};
-use crate::reasoning::sketch::inside;
+use crate::reasoning::sketch::{loop_slack, within_loop};
 use colour::{COLOUR_WEIGHT, ColourRegions, colour_fraction, colour_range};
 use exemplar::{Candidate, Exemplar, Mask, Prepared};
 
@@ -221,13 +221,14 @@ fn point_one(
     // from a larger thing of its colour (the arm), which its inside alone does not. An anchor
     // drawn beside a small thing that moved (an arrow ending just above a marker) is that thing:
     // the exemplar is centred on it.
+    let slack = loop_slack(e.radius_px);
     let in_loop = |x: i64, y: i64| {
         e.outline
             .as_ref()
-            .is_none_or(|o| inside(o, [x as f64, y as f64]))
+            .is_none_or(|o| within_loop(o, [x as f64, y as f64], slack))
     };
     let mut centre = e.uv;
-    let mut radius = e.radius_px;
+    let mut radius = e.radius_px + if e.outline.is_some() { slack } else { 0.0 };
     let plain = Mask::new(centre, radius, in_loop);
     // (with a rim, for the other views; without, for the registered view)
     let mut masks: Option<(Mask, Mask)> = None;
@@ -276,7 +277,7 @@ fn point_one(
             .exemplar
             .as_ref()
             .and_then(|x| x.outline.as_ref())
-            .is_none_or(|o| inside(o, [x as f64, y as f64]))
+            .is_none_or(|o| within_loop(o, [x as f64, y as f64], slack))
     };
     let circled = spec
         .hints
@@ -438,7 +439,10 @@ fn point_one(
                         c.uv[1] + s * (r.centroid[1] - e.uv[1]),
                     ];
                     let size = r.area as f64 * s * s;
-                    let limit = (r.area as f64).sqrt() * s * 2.0;
+                    // The matched scale can be short of the thing's (a patch that holds less of
+                    // the table around it can match better): the region may grow to twice the
+                    // thing's size at the instruction's scale, at least.
+                    let limit = (r.area as f64).sqrt() * s.max(1.0) * 2.0;
                     if let Some(found) = region::grow(
                         &view_full[v],
                         expected,

@@ -101,6 +101,20 @@ fn centroid(points: &[[f64; 2]]) -> [f64; 2] {
     [s[0] / n, s[1] / n]
 }
 
+/// Whether a point lies inside a hand-drawn loop, or within `slack` pixels of its line: a loop
+/// is no outline, and what it circles may cross it by as much as the hand swayed.
+pub fn within_loop(poly: &[[f64; 2]], p: [f64; 2], slack: f64) -> bool {
+    inside(poly, p)
+        || (0..poly.len())
+            .any(|i| segment_distance(poly[i], poly[(i + 1) % poly.len()], p) <= slack)
+}
+
+/// How far what a loop circles may stick out of it: by as much as a hand sways, a few pixels
+/// whatever the loop's size (a larger slack takes in the background round a thin thing).
+pub fn loop_slack(radius: f64) -> f64 {
+    (0.2 * radius).min(5.0)
+}
+
 /// Whether a point lies inside a closed polygon (even–odd rule).
 pub fn inside(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
     let mut inside = false;
@@ -205,6 +219,25 @@ pub fn read(sketch: &Sketch) -> Result<Geometry, String> {
 mod tests {
     use super::*;
     use crossinstruct_core::domain::{Color, Stroke};
+
+    #[test]
+    fn a_loop_holds_what_sticks_out_of_it_by_its_slack_and_no_more() {
+        // A loop of radius 20 px round (100, 100): its slack is 4 px.
+        let circle: Vec<[f64; 2]> = (0..36)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 36.0;
+                [100.0 + 20.0 * a.cos(), 100.0 + 20.0 * a.sin()]
+            })
+            .collect();
+        let slack = loop_slack(20.0);
+        assert_eq!(slack, 4.0);
+        assert!(within_loop(&circle, [100.0, 100.0], slack));
+        // 3 px outside the line (the chords sit at most 0.08 px inside the circle).
+        assert!(within_loop(&circle, [123.0, 100.0], slack));
+        assert!(!within_loop(&circle, [125.0, 100.0], slack));
+        // However large the loop, no more than a hand's sway.
+        assert_eq!(loop_slack(200.0), 5.0);
+    }
 
     fn stroke(kind: StrokeKind, points: Vec<[f64; 2]>) -> Stroke {
         Stroke {
