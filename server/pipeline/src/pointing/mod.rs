@@ -228,7 +228,7 @@ fn point_one(
             .is_none_or(|o| within_loop(o, [x as f64, y as f64], slack))
     };
     let mut centre = e.uv;
-    let mut radius = e.radius_px + if e.outline.is_some() { slack } else { 0.0 };
+    let mut radius = e.radius_px;
     let plain = Mask::new(centre, radius, in_loop);
     // (with a rim, for the other views; without, for the registered view)
     let mut masks: Option<(Mask, Mask)> = None;
