@@ -61,7 +61,9 @@ pub async fn load_if_empty(db: &Db) -> anyhow::Result<usize> {
             .await
             .map_err(|e| anyhow::anyhow!("storing a demo image: {e}"))?;
         db.create_instruction(InstructionBody {
-            title: ins.title,
+            // Which demo it is, for the person picking one; the generated title itself is
+            // neutral (the sketch is what says the task).
+            title: format!("{} (demo)", task.name()),
             image_id: image.id,
             strokes: ins.sketch.strokes,
             texts: ins.sketch.texts,
@@ -71,14 +73,14 @@ pub async fn load_if_empty(db: &Db) -> anyhow::Result<usize> {
         let (scene, frames) = scene;
         let (body, _) = scene_json(&scene, "");
         let mut views = Vec::new();
-        for (camera, frame) in scene.cameras.iter().zip(frames) {
+        for (camera, frame) in scene.calibrations().into_iter().zip(frames) {
             let (image, _) = db
                 .put_image(png(frame, camera.width, camera.height))
                 .await
                 .map_err(|e| anyhow::anyhow!("storing a demo view: {e}"))?;
             views.push(ViewBody {
                 image_id: image.id,
-                camera: camera.to_calibration(crossinstruct_core::camera::Convention::Opencv),
+                camera,
             });
         }
         db.create_scene(SceneBody {
