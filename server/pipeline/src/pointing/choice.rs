@@ -229,8 +229,19 @@ fn consistent(
             ((q.x - uv[0]).powi(2) + (q.y - uv[1]).powi(2)).sqrt()
         })
     };
-    inside && off(&cameras[p], c.uv) <= EPIPOLAR_SLACK && off(&cameras[v], o.uv) <= EPIPOLAR_SLACK
+    // One thing looks as large in two views as their focal lengths over its distances say: a
+    // find on the line at another size is something else there (what hides the thing, say).
+    let predicted = (cameras[v].fx / t) / (cameras[p].fx / s);
+    let sized = ((o.scale / c.scale) / predicted).ln().abs() <= SCALE_SLACK.ln();
+    inside
+        && sized
+        && off(&cameras[p], c.uv) <= EPIPOLAR_SLACK
+        && off(&cameras[v], o.uv) <= EPIPOLAR_SLACK
 }
+
+/// How far (as a factor) the sizes of one thing in two views may disagree with what their
+/// depths predict: the search's scales are 1.2 apart, and each view measures its own.
+const SCALE_SLACK: f64 = 1.45;
 
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates, the best match along the epipolar segment in every other view; the
@@ -305,6 +316,48 @@ pub fn choose(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two cameras 0.7 m and 1.4 m from one point: a thing there looks twice as large in the
+    /// nearer. Finds on each other's epipolar lines at that ratio of sizes are one thing; at the
+    /// inverse ratio (a factor of four off), they are not.
+    #[test]
+    fn finds_in_two_views_agree_only_at_the_sizes_their_depths_predict() {
+        let target = Point3::new(0.0, 0.6, 0.05);
+        let near = Camera::look_at(
+            640,
+            480,
+            560.0,
+            target + nalgebra::Vector3::new(0.7, 0.0, 0.0),
+            target,
+            nalgebra::Vector3::z(),
+        )
+        .unwrap();
+        let far = Camera::look_at(
+            640,
+            480,
+            560.0,
+            target + nalgebra::Vector3::new(0.0, -1.4, 0.0),
+            target,
+            nalgebra::Vector3::z(),
+        )
+        .unwrap();
+        let cameras = [near, far];
+        let at = |cam: &Camera, scale: f64| {
+            let q = cam.project(&target).unwrap();
+            Candidate {
+                uv: [q.x, q.y],
+                score: 1.0,
+                scale,
+                unmoved: false,
+            }
+        };
+        let (c, o) = (at(&cameras[0], 1.0), at(&cameras[1], 0.5));
+        assert!(consistent(&cameras, 0, &c, 1, &o, None));
+        // Within the slack of the search's scale steps, still one thing.
+        assert!(consistent(&cameras, 0, &c, 1, &at(&cameras[1], 0.65), None));
+        assert!(!consistent(&cameras, 0, &c, 1, &at(&cameras[1], 2.0), None));
+        assert!(!consistent(&cameras, 0, &c, 1, &at(&cameras[1], 0.3), None));
+    }
 
     #[test]
     fn a_ray_is_clipped_to_the_box() {
