@@ -190,7 +190,7 @@ pub fn run(
     let mut by_unit: Vec<Vec<EvalRow>> = vec![Vec::new(); units.len()];
     let mut oracle_by_unit: Vec<Option<OracleRow>> = vec![None; units.len()];
     std::thread::scope(|scope| -> Result<(), EvalError> {
-        let (sender, receiver) = std::sync::mpsc::channel::<(usize, Result<EvalRow, OracleRow>)>();
+        let (sender, receiver) = std::sync::mpsc::channel::<(usize, Judged)>();
         let mut handles = Vec::with_capacity(workers);
         for _ in 0..workers {
             let sender = sender.clone();
@@ -210,14 +210,16 @@ pub fn run(
                         success: reference.success,
                         reason: reference.reason,
                     };
-                    if sender.send((i, Err(ceiling))).is_err() {
+                    if sender.send((i, Judged::Ceiling(ceiling))).is_err() {
                         return;
                     }
+                    // Rendered and encoded once; only the mode differs between the jobs.
+                    let mut input = job_input(&instructions[t], &scene, Mode::Crossinstruct);
                     for &mode in &config.modes {
-                        let input = job_input(&instructions[t], &scene, mode);
+                        input.mode = mode;
                         let row = runtime
                             .block_on(plan_and_check(pipeline, task, seed, &scene, mode, &input));
-                        if sender.send((i, Ok(row))).is_err() {
+                        if sender.send((i, Judged::Plan(row))).is_err() {
                             return;
                         }
                     }
@@ -227,11 +229,11 @@ pub fn run(
         drop(sender);
         for (i, row) in receiver {
             match row {
-                Ok(row) => {
+                Judged::Plan(row) => {
                     on_row(&row);
                     by_unit[i].push(row);
                 }
-                Err(ceiling) => oracle_by_unit[i] = Some(ceiling),
+                Judged::Ceiling(ceiling) => oracle_by_unit[i] = Some(ceiling),
             }
         }
         for handle in handles {
@@ -245,6 +247,12 @@ pub fn run(
         backends,
         wall_seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// What a worker sends back for one scene: the planner's plan judged, or the reference plan's.
+enum Judged {
+    Plan(EvalRow),
+    Ceiling(OracleRow),
 }
 
 /// Why an evaluation could not run at all (a failed plan is a row, not an error).

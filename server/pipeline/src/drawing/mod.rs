@@ -41,6 +41,9 @@ const UNMOVED_PX: f64 = 5.0;
 /// How much nearer or further (metres) from the instruction's camera than the path's other
 /// anchors an end that no circle holds may lie on a free motion.
 const FREE_DEPTH_SLACK: f64 = 0.35;
+/// Pixels within which a path that starts where the previous one ended goes on from it (a pen
+/// lifted and put down again).
+const CONTINUES_PX: f64 = 40.0;
 
 /// What became of one anchor of a path, for the transcript.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -126,7 +129,7 @@ pub fn draw_builtin(
     let mut placed: Vec<Option<[f64; 3]>> = vec![None; keypoints.len()];
     for (n, path) in program.paths.iter().enumerate() {
         let surface = surface_of(path);
-        let (anchors, fixed, anchor_notes) = accept_anchors(
+        let (mut anchors, fixed, anchor_notes) = accept_anchors(
             &camera,
             path,
             specs,
@@ -135,7 +138,6 @@ pub fn draw_builtin(
             surface,
             n == 0,
         );
-        let mut anchors = anchors;
         // A path starting where the previous one ended starts from where that one got to.
         if anchors.iter().all(|a| a.at != 0)
             && let (Some(Some(prev_end)), Some(prev)) = (
@@ -143,7 +145,7 @@ pub fn draw_builtin(
                 n.checked_sub(1).map(|p| &program.paths[p]),
             )
             && crate::reasoning::sketch::dist(prev.points[prev.points.len() - 1], path.points[0])
-                < 40.0
+                < CONTINUES_PX
         {
             anchors.push(Anchored {
                 at: 0,
@@ -152,7 +154,6 @@ pub fn draw_builtin(
             });
         }
         if anchors.is_empty() {
-            let _ = &fixed;
             let what: Vec<String> = path
                 .stops
                 .iter()

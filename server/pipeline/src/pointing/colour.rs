@@ -110,14 +110,7 @@ pub fn colour_pixels(
 ) -> (usize, usize) {
     let r = radius.max(1.0);
     let (mut hit, mut n) = (0usize, 0usize);
-    let (x0, x1) = (
-        (c[0] - r).floor().max(0.0) as usize,
-        ((c[0] + r).ceil() as usize).min(img.w.saturating_sub(1)),
-    );
-    let (y0, y1) = (
-        (c[1] - r).floor().max(0.0) as usize,
-        ((c[1] + r).ceil() as usize).min(img.h.saturating_sub(1)),
-    );
+    let ((x0, x1), (y0, y1)) = img.disc_box(c, r);
     for y in y0..=y1 {
         for x in x0..=x1 {
             if (x as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) > r * r {

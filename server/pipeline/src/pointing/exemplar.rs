@@ -44,6 +44,18 @@ pub struct Prepared {
 }
 
 impl Prepared {
+    /// The pixel box (inclusive, clipped to the image) that holds the disc of radius `r`
+    /// around `c`: `((x0, x1), (y0, y1))`.
+    pub fn disc_box(&self, c: [f64; 2], r: f64) -> ((usize, usize), (usize, usize)) {
+        let span = |centre: f64, len: usize| {
+            (
+                (centre - r).floor().max(0.0) as usize,
+                ((centre + r).ceil().max(0.0) as usize).min(len.saturating_sub(1)),
+            )
+        };
+        (span(c[0], self.w), span(c[1], self.h))
+    }
+
     pub fn new(img: &Rgb, factor: usize) -> Self {
         let factor = factor.max(1);
         let (w, h) = (img.width / factor, img.height / factor);
@@ -121,14 +133,7 @@ impl Prepared {
         let r = radius.max(1.0);
         let mut h = [0f32; BINS];
         let mut n = 0usize;
-        let (x0, x1) = (
-            (c[0] - r).floor().max(0.0) as usize,
-            ((c[0] + r).ceil().max(0.0) as usize).min(self.w.saturating_sub(1)),
-        );
-        let (y0, y1) = (
-            (c[1] - r).floor().max(0.0) as usize,
-            ((c[1] + r).ceil().max(0.0) as usize).min(self.h.saturating_sub(1)),
-        );
+        let ((x0, x1), (y0, y1)) = self.disc_box(c, r);
         // Every other pixel each way for a larger disc: a quarter of the work, the same shares.
         let step = if r >= 6.0 { 2 } else { 1 };
         for y in (y0..=y1).step_by(step) {

@@ -227,6 +227,7 @@ fn point_one(
             .as_ref()
             .is_none_or(|o| within_loop(o, [x as f64, y as f64], slack))
     };
+    let circled = e.outline.is_some();
     let mut centre = e.uv;
     let mut radius = e.radius_px;
     let plain = Mask::new(centre, radius, in_loop);
@@ -234,7 +235,7 @@ fn point_one(
     let mut masks: Option<(Mask, Mask)> = None;
     if let Some(r) = &registered {
         let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
-        if e.outline.is_some() {
+        if circled {
             let with_rim = Mask::new(centre, radius, |x, y| {
                 in_loop(x, y) && r.changed_near_instruction(x, y, rim)
             });
@@ -272,30 +273,11 @@ fn point_one(
     );
     // The thing's own region in the instruction image: a thing is placed by it, not by the
     // patch around it (see `region`).
-    let in_loop_or_disc = |x: i64, y: i64| {
-        spec.hints
-            .exemplar
-            .as_ref()
-            .and_then(|x| x.outline.as_ref())
-            .is_none_or(|o| within_loop(o, [x as f64, y as f64], slack))
-    };
-    let circled = spec
-        .hints
-        .exemplar
-        .as_ref()
-        .is_some_and(|x| x.outline.is_some());
     let thing = region::colour_at(&full, e.uv, 0.35 * e.radius_px).and_then(|colour| {
         // A circled thing is bounded by its loop; what an arrow's end lies on may be larger
         // than the patch (a mat), but not much (the table).
         let limit = if circled { 1.2 } else { 3.0 } * e.radius_px;
-        let r = region::grow(
-            &full,
-            e.uv,
-            colour,
-            0.35 * e.radius_px,
-            limit,
-            &in_loop_or_disc,
-        )?;
+        let r = region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop)?;
         (r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
     });
     let exemplar_uv = thing.map_or(e.uv, |(_, r)| r.centroid);

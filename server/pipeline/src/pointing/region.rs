@@ -47,14 +47,7 @@ pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
     let hsv = img.hsv();
     let r = radius.max(1.0);
     let mut pixels = Vec::new();
-    let (x0, x1) = (
-        (at[0] - r).floor().max(0.0) as usize,
-        ((at[0] + r).ceil().max(0.0) as usize).min(img.w.saturating_sub(1)),
-    );
-    let (y0, y1) = (
-        (at[1] - r).floor().max(0.0) as usize,
-        ((at[1] + r).ceil().max(0.0) as usize).min(img.h.saturating_sub(1)),
-    );
+    let ((x0, x1), (y0, y1)) = img.disc_box(at, r);
     for y in y0..=y1 {
         for x in x0..=x1 {
             if (x as f64 - at[0]).powi(2) + (y as f64 - at[1]).powi(2) <= r * r {
