@@ -73,6 +73,18 @@ pub enum CalibrationError {
         min: f64,
         max: f64,
     },
+    #[error(
+        "focal lengths fx = {fx} and fy = {fy} are not those of a camera: each must lie between \
+         {min:.1} and {max:.0} px for a {width} px wide image (a field of view from 0.6° to 170°), \
+         and fx/fy between 1/4 and 4"
+    )]
+    ImplausibleFocal {
+        fx: f64,
+        fy: f64,
+        min: f64,
+        max: f64,
+        width: u32,
+    },
     #[error("`distortion` needs 4 or 5 coefficients [k1, k2, p1, p2, k3?], got {0}")]
     DistortionLength(usize),
     #[error(
@@ -215,6 +227,27 @@ impl Camera {
             if value <= 0.0 {
                 return Err(CalibrationError::NonPositiveFocal { field, value });
             }
+        }
+        // A focal length outside these bounds is a unit or typing error (metres for pixels,
+        // 1e300), never a lens: its rays are all parallel or all spread flat.
+        let long_side = f64::from(c.width.max(c.height));
+        let (min_focal, max_focal) = (
+            long_side / (2.0 * 85f64.to_radians().tan()),
+            100.0 * long_side,
+        );
+        let aspect = c.fx / c.fy;
+        if [c.fx, c.fy]
+            .iter()
+            .any(|f| !(min_focal..=max_focal).contains(f))
+            || !(0.25..=4.0).contains(&aspect)
+        {
+            return Err(CalibrationError::ImplausibleFocal {
+                fx: c.fx,
+                fy: c.fy,
+                min: min_focal,
+                max: max_focal,
+                width: c.width.max(c.height),
+            });
         }
         for (field, value, size) in [("cx", c.cx, c.width), ("cy", c.cy, c.height)] {
             let size = f64::from(size);

@@ -248,6 +248,109 @@ pub fn validate_view_camera(
     Ok(camera)
 }
 
+/// Smallest angle between two views' rays to what they both see: below it, depth along the rays
+/// is not determined (two copies of one camera).
+pub const MIN_PARALLAX_DEGREES: f64 = 2.0;
+
+/// Checks that a scene's views can be lifted from: each looks at the workspace (it lies in
+/// front and projects near the image), and two of them see it from directions at least
+/// [`MIN_PARALLAX_DEGREES`] apart. Without a workspace, the point two views look at is where
+/// their optical axes pass closest, which must lie in front of both.
+pub fn validate_scene_views(
+    cameras: &[Camera],
+    workspace: Option<&Workspace>,
+) -> Result<(), FieldError> {
+    use nalgebra::Point3;
+    // A target may project up to a quarter of the image outside it and still be "in view".
+    let sees = |camera: &Camera, target: &Point3<f64>| {
+        camera.project(target).is_some_and(|uv| {
+            let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+            (-0.25 * w..=1.25 * w).contains(&uv.x) && (-0.25 * h..=1.25 * h).contains(&uv.y)
+        })
+    };
+    let parallax = |a: &Camera, b: &Camera, target: &Point3<f64>| {
+        let (ra, rb) = ((target - a.centre()), (target - b.centre()));
+        let cos = ra.dot(&rb) / (ra.norm() * rb.norm()).max(f64::MIN_POSITIVE);
+        cos.clamp(-1.0, 1.0).acos().to_degrees()
+    };
+    let mut widest: Option<(usize, usize, f64)> = None;
+    if let Some(ws) = workspace {
+        let centre = Point3::from(ws.centre());
+        for (i, camera) in cameras.iter().enumerate() {
+            if !sees(camera, &centre) {
+                let c = ws.centre();
+                return Err(FieldError::new(
+                    format!("views[{i}].camera"),
+                    format!(
+                        "this camera does not look at the workspace: its centre ({:.3}, {:.3}, {:.3}) is \
+                         behind the camera or far outside its image. Check world_from_camera (it maps \
+                         camera to world, not world to camera) and its convention",
+                        c[0], c[1], c[2]
+                    ),
+                ));
+            }
+        }
+        for i in 0..cameras.len() {
+            for j in i + 1..cameras.len() {
+                let angle = parallax(&cameras[i], &cameras[j], &centre);
+                if widest.is_none_or(|(_, _, best)| angle > best) {
+                    widest = Some((i, j, angle));
+                }
+            }
+        }
+    } else {
+        for i in 0..cameras.len() {
+            for j in i + 1..cameras.len() {
+                let (a, b) = (&cameras[i], &cameras[j]);
+                let Some(target) = closest_approach(a, b) else {
+                    continue;
+                };
+                if sees(a, &target) && sees(b, &target) {
+                    let angle = parallax(a, b, &target);
+                    if widest.is_none_or(|(_, _, best)| angle > best) {
+                        widest = Some((i, j, angle));
+                    }
+                }
+            }
+        }
+    }
+    match widest {
+        Some((_, _, angle)) if angle >= MIN_PARALLAX_DEGREES => Ok(()),
+        Some((i, j, angle)) => Err(FieldError::new(
+            "views",
+            format!(
+                "no two views see the scene from directions at least {MIN_PARALLAX_DEGREES}° apart \
+                 (the widest pair, views {i} and {j}, are {angle:.2}° apart): lifting to 3D needs two \
+                 different viewpoints. Check that the views' calibrations are not copies of one another"
+            ),
+        )),
+        None => Err(FieldError::new(
+            "views",
+            "no two views look at a common point in front of both: check each world_from_camera \
+             (it maps camera to world, not world to camera) or give the scene a workspace",
+        )),
+    }
+}
+
+/// The midpoint of the shortest segment between two cameras' optical axes, when it lies in
+/// front of both; `None` for parallel axes or a point behind either camera.
+fn closest_approach(a: &Camera, b: &Camera) -> Option<nalgebra::Point3<f64>> {
+    let (pa, da) = (a.centre(), a.optical_axis());
+    let (pb, db) = (b.centre(), b.optical_axis());
+    let w = pa - pb;
+    let (bb, d, e) = (da.dot(&db), da.dot(&w), db.dot(&w));
+    let denominator = 1.0 - bb * bb;
+    if denominator < 1e-9 {
+        return None;
+    }
+    let s = (bb * e - d) / denominator;
+    let t = (e - bb * d) / denominator;
+    if s <= 0.0 || t <= 0.0 {
+        return None;
+    }
+    Some(nalgebra::center(&(pa + da * s), &(pb + db * t)))
+}
+
 /// Gripper state: 0 open, 1 closed.
 pub type Gripper = f64;
 

@@ -58,6 +58,37 @@ pub struct ServeArgs {
     /// Largest image width or height, pixels.
     #[arg(long, env = "CROSSINSTRUCT_MAX_IMAGE_SIDE", default_value_t = 8192)]
     pub max_image_side: u32,
+    /// Largest image in pixels (width × height), checked from its header before decoding.
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_MAX_IMAGE_PIXELS",
+        default_value_t = 16_777_216
+    )]
+    pub max_image_pixels: u64,
+    /// Pixels one planning job may decode, summed over its instruction images and views.
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_MAX_JOB_PIXELS",
+        default_value_t = 16_777_216
+    )]
+    pub max_job_pixels: u64,
+    /// Image uploads decoded at once (a decode holds up to 8 bytes per pixel); more wait.
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_MAX_CONCURRENT_DECODES",
+        default_value_t = 2
+    )]
+    pub max_concurrent_decodes: usize,
+    /// `npz` exports written at once; more are refused with 503 and `Retry-After`.
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_MAX_CONCURRENT_EXPORTS",
+        default_value_t = 2
+    )]
+    pub max_concurrent_exports: usize,
+    /// Largest export file, bytes.
+    #[arg(long, env = "CROSSINSTRUCT_MAX_EXPORT_BYTES", default_value_t = 256 * 1024 * 1024)]
+    pub max_export_bytes: u64,
     /// Largest JSON request body, bytes.
     #[arg(long, env = "CROSSINSTRUCT_MAX_JSON_BYTES", default_value_t = 2 * 1024 * 1024)]
     pub max_json_bytes: usize,
@@ -77,6 +108,21 @@ pub struct ServeArgs {
         default_value_t = 512
     )]
     pub max_concurrent_requests: usize,
+    /// Open connections at most; past it new ones are closed at once.
+    #[arg(long, env = "CROSSINSTRUCT_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// A request head (or the next one on a kept-alive connection) must arrive within this many
+    /// seconds, or the connection is closed.
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_HEADER_READ_TIMEOUT_SECS",
+        default_value_t = 20
+    )]
+    pub header_read_timeout_secs: u64,
+    /// A connection on which no byte moves either way for this many seconds is closed (event
+    /// streams send a keep-alive every 15 s).
+    #[arg(long, env = "CROSSINSTRUCT_IDLE_TIMEOUT_SECS", default_value_t = 60)]
+    pub idle_timeout_secs: u64,
     /// The web UI's files.
     #[arg(long, env = "CROSSINSTRUCT_STATIC_DIR", default_value_os_t = default_static_dir())]
     pub static_dir: PathBuf,
@@ -87,6 +133,14 @@ pub struct ServeArgs {
         value_delimiter = ','
     )]
     pub cors_origins: Vec<String>,
+    /// Host names the server answers to besides IP addresses, `localhost` and `*.localhost`
+    /// (a guard against DNS rebinding); `*` allows any.
+    #[arg(
+        long = "allowed-host",
+        env = "CROSSINSTRUCT_ALLOWED_HOSTS",
+        value_delimiter = ','
+    )]
+    pub allowed_hosts: Vec<String>,
     /// Do not load the demo tasks' instructions and scenes into an empty data directory.
     #[arg(long, env = "CROSSINSTRUCT_NO_DEMO")]
     pub no_demo: bool,

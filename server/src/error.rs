@@ -51,6 +51,12 @@ pub enum AppError {
     UnsupportedMediaType(String),
     #[error("this API needs `Authorization: Bearer <token>` with the server's API token")]
     Unauthorized,
+    /// Refused whoever asks (an unknown Host name, a cross-site write).
+    #[error("{0}")]
+    Forbidden(String),
+    /// Too much of one kind of work is running; the answer carries `Retry-After`.
+    #[error("{0}")]
+    Busy(String),
     /// A bug or an I/O failure on our side. The detail is logged, never sent: it may contain
     /// paths or SQL that are none of the client's business.
     #[error("internal error: {0}")]
@@ -85,6 +91,8 @@ impl AppError {
             AppError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             AppError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             AppError::Unauthorized => StatusCode::UNAUTHORIZED,
+            AppError::Forbidden(_) => StatusCode::FORBIDDEN,
+            AppError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -98,6 +106,8 @@ impl AppError {
             AppError::PayloadTooLarge(_) => "payload-too-large",
             AppError::UnsupportedMediaType(_) => "unsupported-media-type",
             AppError::Unauthorized => "unauthorized",
+            AppError::Forbidden(_) => "forbidden",
+            AppError::Busy(_) => "busy",
             AppError::Internal(_) => "internal",
         }
     }
@@ -169,6 +179,11 @@ impl IntoResponse for AppError {
             response
                 .headers_mut()
                 .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        if matches!(self, AppError::Busy(_)) {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
         }
         response
     }

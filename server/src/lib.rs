@@ -11,6 +11,7 @@ pub mod model;
 pub mod revise;
 pub mod routes;
 pub mod security;
+pub mod serve;
 pub mod startup;
 pub mod state;
 pub mod store;

@@ -18,6 +18,17 @@ fn same(a: &[u8], b: &[u8]) -> bool {
     a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
+/// Whether a request carries the server's token (always true for a server without one).
+pub fn authorized(token: Option<&Secret>, headers: &axum::http::HeaderMap) -> bool {
+    let Some(token) = token else { return true };
+    headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim)
+        .is_some_and(|given| same(given.as_bytes(), token.expose().as_bytes()))
+}
+
 /// Requires `Authorization: Bearer <token>` on `/api/*` when a token is configured.
 /// `/api/health` stays open so a supervisor can probe the server without the secret; it tells
 /// nothing but the version and backend names.
@@ -28,17 +39,11 @@ pub async fn require_token(
 ) -> Response {
     if let Some(token) = token {
         let path = request.uri().path();
-        if path.starts_with("/api") && path != "/api/health" {
-            let given = request
-                .headers()
-                .get(header::AUTHORIZATION)
-                .and_then(|v| v.to_str().ok())
-                .and_then(|v| v.strip_prefix("Bearer "))
-                .map(str::trim);
-            match given {
-                Some(given) if same(given.as_bytes(), token.expose().as_bytes()) => {}
-                _ => return AppError::Unauthorized.into_response(),
-            }
+        if path.starts_with("/api")
+            && path != "/api/health"
+            && !authorized(Some(&token), request.headers())
+        {
+            return AppError::Unauthorized.into_response();
         }
     }
     next.run(request).await
@@ -120,4 +125,145 @@ pub async fn problems_everywhere(request: Request, next: Next) -> Response {
         }
     }
     rewritten
+}
+
+/// Which `Host` names the server answers to, and which browser origins may change things.
+///
+/// DNS rebinding points a name the attacker owns at 127.0.0.1, so a web page the operator opens
+/// can reach the API as "same origin": refusing unknown `Host` names stops it. An IP literal
+/// cannot be rebound, so it is always accepted, as are `localhost` and `*.localhost`; other names
+/// must be listed (`--allowed-host`, or `*` for any).
+///
+/// A cross-site form or `fetch` needs no preflight for a simple POST, so an unsafe method from a
+/// browser must come from this server's own origin or a configured CORS origin. Browsers say
+/// where a request comes from (`Sec-Fetch-Site`, `Origin`); a client that sends neither (curl, a
+/// script) is not a browser and is not subject to this.
+#[derive(Debug, Clone, Default)]
+pub struct OriginPolicy {
+    pub allowed_hosts: Vec<String>,
+    pub cors_origins: Vec<String>,
+}
+
+impl OriginPolicy {
+    fn host_allowed(&self, host: &str) -> bool {
+        let name = host_name(host).to_ascii_lowercase();
+        if name.parse::<std::net::IpAddr>().is_ok()
+            || name == "localhost"
+            || name.ends_with(".localhost")
+        {
+            return true;
+        }
+        self.allowed_hosts
+            .iter()
+            .any(|allowed| allowed == "*" || allowed.eq_ignore_ascii_case(&name))
+    }
+
+    fn origin_allowed(&self, origin: &str, host: &str) -> bool {
+        let origin = origin.trim_end_matches('/');
+        if self
+            .cors_origins
+            .iter()
+            .any(|o| o.trim_end_matches('/').eq_ignore_ascii_case(origin))
+        {
+            return true;
+        }
+        // Same origin: the origin's authority is the Host the request was sent to.
+        origin
+            .split_once("://")
+            .is_some_and(|(_, authority)| authority.eq_ignore_ascii_case(host))
+    }
+}
+
+/// The name part of a `Host` value: without its port, IPv6 without brackets.
+fn host_name(host: &str) -> &str {
+    if let Some(rest) = host.strip_prefix('[') {
+        return rest.split(']').next().unwrap_or(rest);
+    }
+    match host.rsplit_once(':') {
+        Some((name, port)) if port.bytes().all(|b| b.is_ascii_digit()) => name,
+        _ => host,
+    }
+}
+
+pub async fn check_origin(
+    State(policy): State<std::sync::Arc<OriginPolicy>>,
+    request: Request,
+    next: Next,
+) -> Response {
+    let headers = request.headers();
+    let host = headers
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string)
+        .or_else(|| request.uri().authority().map(|a| a.to_string()));
+    let Some(host) = host else {
+        return AppError::bad_request(
+            Some("Host".into()),
+            "the request has no Host header; HTTP/1.1 requires one",
+        )
+        .into_response();
+    };
+    if !policy.host_allowed(&host) {
+        return AppError::Forbidden(format!(
+            "this server does not answer to the host name {:?} (a guard against DNS rebinding); \
+             start it with `--allowed-host {}` to allow it",
+            host_name(&host),
+            host_name(&host)
+        ))
+        .into_response();
+    }
+    let method = request.method();
+    let safe = matches!(
+        *method,
+        axum::http::Method::GET | axum::http::Method::HEAD | axum::http::Method::OPTIONS
+    );
+    if !safe {
+        let origin = headers.get(header::ORIGIN).and_then(|v| v.to_str().ok());
+        let fetch_site = headers
+            .get("sec-fetch-site")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("");
+        let allowed = match origin {
+            Some(origin) => policy.origin_allowed(origin, &host),
+            // Without an Origin, only a browser's own word that it is cross-site counts.
+            None => !matches!(fetch_site, "cross-site" | "same-site"),
+        };
+        if !allowed {
+            return AppError::Forbidden(format!(
+                "a {method} from another site ({}) is refused; the UI on this server, a client \
+                 that is not a browser, or an origin given with --cors-origin may change things",
+                origin.unwrap_or(fetch_site)
+            ))
+            .into_response();
+        }
+    }
+    next.run(request).await
+}
+
+/// Keeps the UI's file server inside its directory: a request whose path resolves (through
+/// symbolic links or `..`) to a file outside the static directory is answered 404, as if the file
+/// did not exist. The root is canonicalised once, at start.
+pub async fn stay_in_static_dir(
+    State(root): State<std::sync::Arc<std::path::PathBuf>>,
+    request: Request,
+    next: Next,
+) -> Response {
+    let decoded = percent_encoding::percent_decode_str(request.uri().path()).decode_utf8_lossy();
+    let mut path = root.as_ref().clone();
+    for part in decoded.split('/') {
+        match part {
+            "" | "." => {}
+            ".." => return StatusCode::NOT_FOUND.into_response(),
+            part => path.push(part),
+        }
+    }
+    let inside = match tokio::fs::canonicalize(&path).await {
+        Ok(resolved) => resolved.starts_with(root.as_ref()),
+        // Missing: the file server answers 404 itself.
+        Err(_) => true,
+    };
+    if !inside {
+        return StatusCode::NOT_FOUND.into_response();
+    }
+    next.run(request).await
 }

@@ -14,7 +14,7 @@ use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::response::{Html, IntoResponse};
 use axum::routing::{any, get};
 use tokio::net::TcpListener;
-use tokio::sync::watch;
+use tokio::sync::{Semaphore, watch};
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::services::ServeDir;
@@ -24,12 +24,13 @@ use tower_http::trace::TraceLayer;
 use crate::config::ServeArgs;
 use crate::error::AppError;
 use crate::security;
-use crate::state::{AppState, Limits};
+use crate::state::{AppState, Limits, Slots};
 use crate::store::Db;
 use crate::worker::{WorkerPool, WorkerSettings};
 
 pub struct Application {
     listener: TcpListener,
+    connections: crate::serve::ConnectionLimits,
     router: Router,
     db: Db,
     pipeline: Arc<crossinstruct_pipeline::Pipeline>,
@@ -104,10 +105,18 @@ impl Application {
             limits: Arc::new(Limits {
                 max_image_bytes: args.max_image_bytes,
                 max_image_side: args.max_image_side,
+                max_image_pixels: args.max_image_pixels.max(1),
+                max_job_pixels: args.max_job_pixels.max(1),
+                max_export_bytes: args.max_export_bytes.max(1),
                 max_json_bytes: args.max_json_bytes,
                 max_attempts: args.max_attempts.max(1),
             }),
+            slots: Slots {
+                decodes: Arc::new(Semaphore::new(args.max_concurrent_decodes.max(1))),
+                exports: Arc::new(Semaphore::new(args.max_concurrent_exports.max(1))),
+            },
             shutdown: shutdown_rx,
+            api_token: args.api_token.clone(),
             backends: Arc::new(backends),
         };
         let router = router(&args, state);
@@ -116,6 +125,12 @@ impl Application {
             .with_context(|| format!("binding {}", args.addr))?;
         Ok(Application {
             listener,
+            connections: crate::serve::ConnectionLimits {
+                max_connections: args.max_connections.max(1),
+                header_read_timeout: Duration::from_secs(args.header_read_timeout_secs.max(1)),
+                // Longer than the event streams' keep-alive interval, which counts as activity.
+                idle_timeout: Duration::from_secs(args.idle_timeout_secs.max(16)),
+            },
             router,
             db,
             pipeline: Arc::new(pipeline),
@@ -145,14 +160,19 @@ impl Application {
         }
         tracing::info!(%addr, "serving");
         let shutdown = self.shutdown;
-        axum::serve(self.listener, self.router)
-            .with_graceful_shutdown(async move {
+        crate::serve::serve(
+            self.listener,
+            self.router,
+            self.connections,
+            async move {
                 stop_signal().await;
                 tracing::info!("shutting down");
                 let _ = shutdown.send(true);
-            })
-            .await
-            .context("serving HTTP")?;
+            },
+            Duration::from_secs(10),
+        )
+        .await
+        .context("serving HTTP")?;
         workers.stop().await;
         tracing::info!("stopped");
         Ok(())
@@ -202,9 +222,14 @@ fn router(args: &ServeArgs, state: AppState) -> Router {
 
     let index = args.static_dir.join("index.html");
     let app_routes = if index.is_file() {
-        app = app.fallback_service(
-            ServeDir::new(&args.static_dir).append_index_html_on_directories(true),
-        );
+        let root = std::fs::canonicalize(&args.static_dir).unwrap_or(args.static_dir.clone());
+        let files = tower::ServiceBuilder::new()
+            .layer(axum::middleware::from_fn_with_state(
+                Arc::new(root),
+                security::stay_in_static_dir,
+            ))
+            .service(ServeDir::new(&args.static_dir).append_index_html_on_directories(true));
+        app = app.fallback_service(files);
         app
     } else {
         tracing::warn!(dir = %args.static_dir.display(), "no web UI found; serving a placeholder page");
@@ -246,7 +271,15 @@ fn router(args: &ServeArgs, state: AppState) -> Router {
                 ]),
         );
     }
+    let policy = Arc::new(security::OriginPolicy {
+        allowed_hosts: args.allowed_hosts.clone(),
+        cors_origins: args.cors_origins.clone(),
+    });
     router
+        .layer(axum::middleware::from_fn_with_state(
+            policy,
+            security::check_origin,
+        ))
         .layer(axum::middleware::from_fn(security::headers))
         .layer(axum::middleware::from_fn(security::problems_everywhere))
         .layer(TraceLayer::new_for_http())

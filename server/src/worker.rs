@@ -246,16 +246,17 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
         attempt,
         snapshot,
     } = job;
+    let mut pending_planning = None;
     let outcome = match build_input(&ctx.db, &snapshot).await {
         Err(message) => Outcome::Failed(message),
         Ok(input) => {
             let cancelled = Arc::new(AtomicBool::new(false));
             let cancel_now = Arc::new(Notify::new());
             let (tx, rx) = mpsc::unbounded_channel();
-            let sink = Sink {
+            let sink = Arc::new(Sink {
                 tx,
                 cancelled: cancelled.clone(),
-            };
+            });
             let keeper = tokio::spawn(keep_alive(
                 ctx.db.clone(),
                 id.clone(),
@@ -266,21 +267,43 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
                 cancelled.clone(),
                 cancel_now.clone(),
             ));
+            // Planning decodes images and searches them: CPU work that would stall this
+            // runtime's heartbeats, progress writes and cancel checks if it ran on it. It runs
+            // on a blocking thread instead; its few awaits (backend requests) still use this
+            // runtime's drivers through the handle.
+            let mut planning = {
+                let pipeline = ctx.pipeline.clone();
+                let sink = sink.clone();
+                let runtime = tokio::runtime::Handle::current();
+                tokio::task::spawn_blocking(move || {
+                    runtime.block_on(plan(&pipeline, &input, sink.as_ref()))
+                })
+            };
             let result = tokio::select! {
-                r = plan(&ctx.pipeline, &input, &sink) => Some(r),
+                r = &mut planning => Some(r.unwrap_or_else(|e| {
+                    Err(PipelineError::Permanent(format!("planning stopped unexpectedly: {e}")))
+                })),
                 _ = cancel_now.notified() => Some(Err(PipelineError::Cancelled)),
                 _ = stop.changed() => None,
             };
             // Closing the progress channel lets the keeper write what is still buffered (a fast
-            // pipeline can finish before a single report was stored) and then end.
+            // pipeline can finish before a single report was stored) and then end. A planning
+            // thread that is still running (cancelled, or shutting down) holds the other sender,
+            // so the keeper is stopped instead of waited for.
             drop(sink);
-            if result.is_none() {
+            if result.is_none() || !planning.is_finished() {
                 keeper.abort();
             } else if tokio::time::timeout(Duration::from_secs(5), keeper)
                 .await
                 .is_err()
             {
                 tracing::warn!(job = %id, "progress writer did not finish in time");
+            }
+            if result.is_some() && !planning.is_finished() {
+                // Cancelled: the outcome is recorded at once, and the planning thread ends at
+                // its next cancellation check. This worker waits for it before claiming more,
+                // so cancelled work never runs beside new work.
+                pending_planning = Some(planning);
             }
             match result {
                 // Shutting down: leave the job to `WorkerPool::stop`, which queues it again.
@@ -295,47 +318,35 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
             }
         }
     };
-    let label = match &outcome {
-        Outcome::Succeeded(_) => "succeeded",
-        Outcome::Failed(_) => "failed",
-        Outcome::Transient(_) => "failed temporarily",
-        Outcome::Cancelled => "cancelled",
-    };
     // The outcome is worth a few retries: losing it would mean running the job again.
-    let mut outcome = Some(outcome);
     for retry in 0..5 {
-        let Some(o) = outcome.take() else { break };
-        let o_copy = match &o {
-            Outcome::Succeeded(p) => Outcome::Succeeded(p.clone()),
-            Outcome::Failed(e) => Outcome::Failed(e.clone()),
-            Outcome::Transient(e) => Outcome::Transient(e.clone()),
-            Outcome::Cancelled => Outcome::Cancelled,
-        };
         match ctx
             .db
             .finish(
                 id.clone(),
                 worker.to_string(),
                 attempt,
-                o,
+                outcome.clone(),
                 backoff_ms(attempt),
             )
             .await
         {
-            Ok(true) => {
-                tracing::info!(job = %id, attempt, outcome = label, "job attempt ended");
-                return;
+            Ok(Some(recorded)) => {
+                tracing::info!(job = %id, attempt, outcome = recorded, "job attempt ended");
+                break;
             }
-            Ok(false) => {
+            Ok(None) => {
                 tracing::warn!(job = %id, attempt, "lease lost before the job ended; result discarded");
-                return;
+                break;
             }
             Err(e) => {
                 tracing::warn!(job = %id, error = %e, retry, "could not record the job's outcome");
-                outcome = Some(o_copy);
                 tokio::time::sleep(Duration::from_millis(200 << retry)).await;
             }
         }
+    }
+    if let Some(planning) = pending_planning {
+        let _ = planning.await;
     }
 }
 

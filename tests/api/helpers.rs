@@ -306,6 +306,20 @@ pub fn camera(width: u32, height: u32) -> Value {
     })
 }
 
+/// A second view for [`camera`]: 20 cm to the side, turned to look at the world origin, so the
+/// two views see the scene from directions about 11° apart (identical views cannot be lifted
+/// from, and the server refuses them).
+pub fn camera_beside(width: u32, height: u32) -> Value {
+    let (s, c) = (-0.2f64 / 1.04f64.sqrt(), 1.0 / 1.04f64.sqrt());
+    json!({
+        "width": width, "height": height,
+        "fx": 50.0, "fy": 50.0,
+        "cx": (width as f64 - 1.0) / 2.0, "cy": (height as f64 - 1.0) / 2.0,
+        "world_from_camera": [[c, 0.0, s, 0.2], [0.0, 1.0, 0.0, 0.0], [-s, 0.0, c, -1.0], [0.0, 0.0, 0.0, 1.0]],
+        "convention": "opencv"
+    })
+}
+
 pub fn instruction_body(image_id: &str, title: &str) -> Value {
     json!({
         "title": title,
@@ -326,7 +340,7 @@ pub async fn small_setup(app: &TestApp) -> (String, String) {
     let image2 = app.upload_png(png(64, 48, 2)).await;
     let scene = json!({"name": "small", "views": [
         {"image_id": image, "camera": camera(64, 48)},
-        {"image_id": image2, "camera": camera(64, 48)}
+        {"image_id": image2, "camera": camera_beside(64, 48)}
     ]});
     let r = app.post_json("/api/scenes", &scene).await;
     assert_eq!(r.status(), 201);

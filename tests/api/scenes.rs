@@ -47,7 +47,7 @@ async fn bad_scenes_get_field_problems_and_nothing_is_written() {
     let i2 = app.upload_png(png(64, 48, 2)).await;
     let good = json!({"name": "s", "views": [
         {"image_id": i1, "camera": camera(64, 48)},
-        {"image_id": i2, "camera": camera(64, 48)}
+        {"image_id": i2, "camera": camera_beside(64, 48)}
     ], "workspace": {"min": [-1.0, -1.0, 0.0], "max": [1.0, 1.0, 1.0]}});
 
     let mut singular = good.clone();

@@ -233,6 +233,48 @@ pub struct Exported {
     pub extension: &'static str,
 }
 
+/// Writes the `npz` dataset to `out` as it is produced (see [`npz::write_dataset`]): the server
+/// streams it instead of holding the file. `max_bytes` bounds the file's size, checked before
+/// anything is sampled.
+pub fn write_npz<W: std::io::Write>(
+    out: W,
+    plan: &Plan,
+    options: &ExportOptions,
+    max_bytes: u64,
+) -> Result<W, ExportError> {
+    check_npz(plan, options, max_bytes)?;
+    npz::write_dataset(out, plan, options).map_err(|e| ExportError {
+        field: "format",
+        detail: format!("cannot write the npz: {e}"),
+    })
+}
+
+/// Checks an `npz` export can be written within `max_bytes`, without writing it.
+pub fn check_npz(plan: &Plan, options: &ExportOptions, max_bytes: u64) -> Result<(), ExportError> {
+    options.validate(plan)?;
+    if plan.waypoints.is_empty() {
+        return Err(ExportError {
+            field: "format",
+            detail: "the plan has no waypoints to export".into(),
+        });
+    }
+    let bytes = npz::estimated_bytes(options.samples, plan.waypoints.len());
+    if bytes > max_bytes {
+        return Err(ExportError {
+            field: "samples",
+            detail: format!(
+                "{} samples × {} steps make a {:.1} MiB file; this server writes at most {:.1} MiB \
+                 per export (ask for fewer samples)",
+                options.samples,
+                plan.waypoints.len(),
+                bytes as f64 / 1048576.0,
+                max_bytes as f64 / 1048576.0
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Writes `plan` in `format`. The caller has already decided that the format may be written
 /// (robot-facing formats need an approved revision).
 pub fn export(

@@ -18,90 +18,48 @@ use crossinstruct_core::trajectory::{SampleNoise, TrajectoryDistribution};
 
 use super::{ExportOptions, rotation_between};
 
-/// One array: little-endian element bytes, their NumPy dtype, and the shape.
-pub struct NpyArray {
-    pub name: &'static str,
-    pub descr: &'static str,
-    pub shape: Vec<usize>,
-    pub data: Vec<u8>,
-}
-
-impl NpyArray {
-    fn f32(name: &'static str, shape: Vec<usize>, values: &[f32]) -> Self {
-        NpyArray {
-            name,
-            descr: "<f4",
-            shape,
-            data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        }
-    }
-
-    fn i64(name: &'static str, values: &[i64]) -> Self {
-        NpyArray {
-            name,
-            descr: "<i8",
-            shape: vec![values.len()],
-            data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        }
-    }
-
-    fn bool(name: &'static str, values: &[bool]) -> Self {
-        NpyArray {
-            name,
-            descr: "|b1",
-            shape: vec![values.len()],
-            data: values.iter().map(|&v| v as u8).collect(),
-        }
-    }
-
-    /// The `.npy` file: magic, version 1.0, a header dict padded so the data starts on a
-    /// 64-byte boundary, then the data in C order.
-    pub fn to_npy(&self) -> Vec<u8> {
-        let shape = match self.shape.as_slice() {
-            [n] => format!("({n},)"),
-            dims => format!(
-                "({})",
-                dims.iter()
-                    .map(usize::to_string)
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        };
-        let mut header = format!(
-            "{{'descr': '{}', 'fortran_order': False, 'shape': {shape}, }}",
-            self.descr
-        );
-        let unpadded = 10 + header.len() + 1;
-        header.push_str(&" ".repeat((64 - unpadded % 64) % 64));
-        header.push('\n');
-        let mut out = Vec::with_capacity(10 + header.len() + self.data.len());
-        out.extend_from_slice(b"\x93NUMPY\x01\x00");
-        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        out.extend_from_slice(header.as_bytes());
-        out.extend_from_slice(&self.data);
-        out
-    }
-}
-
-/// Zips `arrays` as `<name>.npy` entries, stored (as `np.savez` does).
-pub fn write_npz(arrays: &[NpyArray]) -> std::io::Result<Vec<u8>> {
-    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
-    let options = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Stored)
-        .large_file(false);
-    for a in arrays {
-        zip.start_file(format!("{}.npy", a.name), options)
-            .map_err(std::io::Error::other)?;
-        zip.write_all(&a.to_npy())?;
-    }
-    Ok(zip.finish().map_err(std::io::Error::other)?.into_inner())
+/// An array's `.npy` header: magic, version 1.0, and a header dict padded so the data starts
+/// on a 64-byte boundary (the data follows in C order).
+pub fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
+    let shape = match shape {
+        [n] => format!("({n},)"),
+        dims => format!(
+            "({})",
+            dims.iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    };
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat((64 - unpadded % 64) % 64));
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    out
 }
 
 const OBS: usize = 8;
 const ACT: usize = 7;
 
-/// The dataset of `options.samples` trajectories drawn from the plan's distribution.
-pub fn dataset(plan: &Plan, options: &ExportOptions) -> std::io::Result<Vec<u8>> {
+/// Bytes of array data per row: observations and next observations (f32 × 8 each), actions
+/// (f32 × 7), reward (f32), terminal and timeout (bool), episode id (i64).
+const BYTES_PER_ROW: u64 = (2 * OBS as u64 + ACT as u64 + 1) * 4 + 2 + 8;
+
+/// The size of the archive for `samples` episodes of `steps` rows, within a few kilobytes (zip
+/// and npy headers): known before anything is sampled, so a limit can refuse it up front.
+pub fn estimated_bytes(samples: usize, steps: usize) -> u64 {
+    let rows = samples as u64 * steps as u64;
+    rows * BYTES_PER_ROW + samples as u64 * 8 + 8 * 256
+}
+
+/// Writes the dataset of `options.samples` trajectories drawn from the plan's distribution as
+/// an `.npz` to `out`, one array after another and row by row, so that only the sampled
+/// positions are held in memory (24 bytes a row), never the file. Returns `out`.
+pub fn write_dataset<W: Write>(out: W, plan: &Plan, options: &ExportOptions) -> std::io::Result<W> {
     let distribution = TrajectoryDistribution {
         waypoints: plan.waypoints.clone(),
     };
@@ -115,55 +73,101 @@ pub fn dataset(plan: &Plan, options: &ExportOptions) -> std::io::Result<Vec<u8>>
     let samples = distribution.sample(options.samples, noise, options.seed);
     let h = plan.waypoints.len();
     let rows = samples.len() * h;
-    let mut observations = Vec::with_capacity(rows * OBS);
-    let mut next_observations = Vec::with_capacity(rows * OBS);
-    let mut actions = Vec::with_capacity(rows * ACT);
-    let mut rewards = Vec::with_capacity(rows);
-    let mut terminals = Vec::with_capacity(rows);
-    let mut episode_ids = Vec::with_capacity(rows);
-    let mut episode_starts = Vec::with_capacity(samples.len());
-    let obs = |p: &[f64; 3], t: usize| {
+    let observation = |p: &[f64; 3], t: usize| {
         let w = &plan.waypoints[t];
         let q = crossinstruct_core::trajectory::normalize_quaternion(w.orientation);
         [p[0], p[1], p[2], q[0], q[1], q[2], q[3], w.gripper].map(|v| v as f32)
     };
-    for (e, positions) in samples.iter().enumerate() {
-        episode_starts.push((e * h) as i64);
-        for t in 0..h {
-            let last = t + 1 == h;
-            let next = if last { t } else { t + 1 };
-            observations.extend_from_slice(&obs(&positions[t], t));
-            next_observations.extend_from_slice(&obs(&positions[next], next));
-            let (a, b) = (&plan.waypoints[t], &plan.waypoints[next]);
-            let rotation = rotation_between(a.orientation, b.orientation);
-            actions.extend_from_slice(
-                &[
-                    positions[next][0] - positions[t][0],
-                    positions[next][1] - positions[t][1],
-                    positions[next][2] - positions[t][2],
-                    rotation.x,
-                    rotation.y,
-                    rotation.z,
-                    b.gripper,
-                ]
-                .map(|v| v as f32),
-            );
-            rewards.push(if last { 1.0f32 } else { 0.0 });
-            terminals.push(last);
-            episode_ids.push(e as i64);
+    let next = |t: usize| if t + 1 == h { t } else { t + 1 };
+    let rotations: Vec<_> = (0..h)
+        .map(|t| {
+            rotation_between(
+                plan.waypoints[t].orientation,
+                plan.waypoints[next(t)].orientation,
+            )
+        })
+        .collect();
+
+    let mut zip = zip::ZipWriter::new_stream(out);
+    let options_zip = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .large_file(estimated_bytes(samples.len(), h) >= u64::from(u32::MAX));
+    let entry = |zip: &mut zip::ZipWriter<zip::write::StreamWriter<W>>,
+                 name: &str,
+                 descr: &str,
+                 shape: &[usize]|
+     -> std::io::Result<()> {
+        zip.start_file(format!("{name}.npy"), options_zip)
+            .map_err(std::io::Error::other)?;
+        zip.write_all(&npy_header(descr, shape))
+    };
+    let mut row = Vec::with_capacity(64);
+    let mut each_row = |zip: &mut zip::ZipWriter<zip::write::StreamWriter<W>>,
+                        fill: &dyn Fn(&mut Vec<u8>, usize, usize)|
+     -> std::io::Result<()> {
+        for e in 0..samples.len() {
+            for t in 0..h {
+                row.clear();
+                fill(&mut row, e, t);
+                zip.write_all(&row)?;
+            }
         }
+        Ok(())
+    };
+    let f32s = |row: &mut Vec<u8>, values: &[f32]| {
+        for v in values {
+            row.extend_from_slice(&v.to_le_bytes());
+        }
+    };
+
+    entry(&mut zip, "observations", "<f4", &[rows, OBS])?;
+    each_row(&mut zip, &|row, e, t| {
+        f32s(row, &observation(&samples[e][t], t))
+    })?;
+    entry(&mut zip, "actions", "<f4", &[rows, ACT])?;
+    each_row(&mut zip, &|row, e, t| {
+        let (p, q) = (&samples[e][t], &samples[e][next(t)]);
+        let rotation = &rotations[t];
+        f32s(
+            row,
+            &[
+                q[0] - p[0],
+                q[1] - p[1],
+                q[2] - p[2],
+                rotation.x,
+                rotation.y,
+                rotation.z,
+                plan.waypoints[next(t)].gripper,
+            ]
+            .map(|v| v as f32),
+        )
+    })?;
+    entry(&mut zip, "next_observations", "<f4", &[rows, OBS])?;
+    each_row(&mut zip, &|row, e, t| {
+        f32s(row, &observation(&samples[e][next(t)], next(t)))
+    })?;
+    entry(&mut zip, "rewards", "<f4", &[rows])?;
+    each_row(&mut zip, &|row, _, t| {
+        f32s(row, &[if t + 1 == h { 1.0 } else { 0.0 }])
+    })?;
+    entry(&mut zip, "terminals", "|b1", &[rows])?;
+    each_row(&mut zip, &|row, _, t| row.push(u8::from(t + 1 == h)))?;
+    entry(&mut zip, "timeouts", "|b1", &[rows])?;
+    each_row(&mut zip, &|row, _, _| row.push(0))?;
+    entry(&mut zip, "episode_ids", "<i8", &[rows])?;
+    each_row(&mut zip, &|row, e, _| {
+        row.extend_from_slice(&(e as i64).to_le_bytes())
+    })?;
+    entry(&mut zip, "episode_starts", "<i8", &[samples.len()])?;
+    for e in 0..samples.len() {
+        zip.write_all(&((e * h) as i64).to_le_bytes())?;
     }
-    let arrays = [
-        NpyArray::f32("observations", vec![rows, OBS], &observations),
-        NpyArray::f32("actions", vec![rows, ACT], &actions),
-        NpyArray::f32("next_observations", vec![rows, OBS], &next_observations),
-        NpyArray::f32("rewards", vec![rows], &rewards),
-        NpyArray::bool("terminals", &terminals),
-        NpyArray::bool("timeouts", &vec![false; rows]),
-        NpyArray::i64("episode_ids", &episode_ids),
-        NpyArray::i64("episode_starts", &episode_starts),
-    ];
-    write_npz(&arrays)
+    Ok(zip.finish().map_err(std::io::Error::other)?.into_inner())
+}
+
+/// The whole dataset in memory (the command line's export, which writes a file).
+pub fn dataset(plan: &Plan, options: &ExportOptions) -> std::io::Result<Vec<u8>> {
+    write_dataset(Vec::new(), plan, options)
 }
 
 #[cfg(test)]
@@ -172,13 +176,12 @@ mod tests {
 
     #[test]
     fn npy_header_is_aligned_and_shaped() {
-        let a = NpyArray::f32("x", vec![2, 3], &[0.0; 6]);
-        let bytes = a.to_npy();
+        let bytes = npy_header("<f4", &[2, 3]);
         let header_len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
         assert_eq!((10 + header_len) % 64, 0);
         let header = std::str::from_utf8(&bytes[10..10 + header_len]).unwrap_or("");
         assert!(header.contains("'shape': (2, 3)"), "{header}");
         assert!(header.ends_with('\n'));
-        assert_eq!(bytes.len(), 10 + header_len + 24);
+        assert_eq!(bytes.len(), 10 + header_len);
     }
 }

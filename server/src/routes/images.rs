@@ -1,5 +1,7 @@
-//! `POST /api/images`, `GET /api/images/{id}`, `GET /api/images`: PNG or JPEG bytes, validated by
-//! decoding them fully (a truncated file or a text file is refused), stored once per content.
+//! `POST /api/images`, `GET /api/images/{id}`, `GET /api/images`: PNG or JPEG bytes, stored once
+//! per content. An upload is checked in increasing cost: its signature, whether the same bytes are
+//! stored already, its size from the header (pixel budget), then a full decode in one of a few
+//! decode slots (a truncated or corrupt file is refused).
 
 use std::io::Cursor;
 
@@ -20,32 +22,37 @@ use crate::routes::PageParams;
 use crate::state::{AppState, Limits};
 use crate::store::NewImage;
 
-/// Checks the bytes really are a whole image of the declared type, within the limits.
-fn decode(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<(u32, u32)> {
-    let name = if declared == ImageFormat::Png {
+fn format_name(format: ImageFormat) -> &'static str {
+    if format == ImageFormat::Png {
         "PNG"
     } else {
         "JPEG"
-    };
-    match image::guess_format(bytes) {
-        Ok(found) if found == declared => {}
-        Ok(found) => {
-            return Err(AppError::validation(
-                "body",
-                format!(
-                    "the body is declared {name} but looks like {found:?}; send the right Content-Type"
-                ),
-            ));
-        }
-        Err(_) => {
-            return Err(AppError::validation(
-                "body",
-                format!(
-                    "the body is not a {name} image (its first bytes are not a {name} signature)"
-                ),
-            ));
-        }
     }
+}
+
+/// Checks the signature: the bytes are an image of the declared type (cheap; before anything
+/// else, so that a mislabelled upload is refused even when the same bytes are stored already).
+fn check_signature(bytes: &[u8], declared: ImageFormat) -> AppResult<()> {
+    let name = format_name(declared);
+    match image::guess_format(bytes) {
+        Ok(found) if found == declared => Ok(()),
+        Ok(found) => Err(AppError::validation(
+            "body",
+            format!(
+                "the body is declared {name} but looks like {found:?}; send the right Content-Type"
+            ),
+        )),
+        Err(_) => Err(AppError::validation(
+            "body",
+            format!("the body is not a {name} image (its first bytes are not a {name} signature)"),
+        )),
+    }
+}
+
+/// Reads the size from the header and holds it to the limits, before a pixel is decoded: an
+/// image bomb (a small file that decodes to gigabytes) is refused here.
+fn check_header(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<(u32, u32)> {
+    let name = format_name(declared);
     let reader = ImageReader::with_format(Cursor::new(bytes), declared);
     let (w, h) = reader
         .into_dimensions()
@@ -59,16 +66,93 @@ fn decode(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<(u3
             ),
         ));
     }
-    // Decode all of it: only a full decode notices a truncated or corrupt file.
+    let pixels = u64::from(w) * u64::from(h);
+    if pixels > limits.max_image_pixels {
+        return Err(AppError::validation(
+            "body",
+            format!(
+                "the image is {w}×{h} = {pixels} px; at most {} px are accepted (scale it down)",
+                limits.max_image_pixels
+            ),
+        ));
+    }
+    Ok((w, h))
+}
+
+/// Decodes the whole image: only a full decode notices a corrupt file. The JPEG decoder fills
+/// in a truncated scan with grey rather than failing, so a JPEG must also end its last scan
+/// with an end-of-image marker.
+fn check_pixels(bytes: &[u8], declared: ImageFormat, limits: &Limits) -> AppResult<()> {
+    let name = format_name(declared);
+    if declared == ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
+        return Err(AppError::validation(
+            "body",
+            "the JPEG ends before its end-of-image marker (the file is truncated); send the whole file",
+        ));
+    }
     let mut reader = ImageReader::with_format(Cursor::new(bytes), declared);
     let mut decoder_limits = image::Limits::default();
     decoder_limits.max_image_width = Some(limits.max_image_side);
     decoder_limits.max_image_height = Some(limits.max_image_side);
+    // 16-bit RGBA is the widest layout either format decodes to.
+    decoder_limits.max_alloc = Some(limits.max_image_pixels.saturating_mul(8) + (16 << 20));
     reader.limits(decoder_limits);
     reader.decode().map_err(|e| {
         AppError::validation("body", format!("the {name} image cannot be decoded: {e}"))
     })?;
-    Ok((w, h))
+    Ok(())
+}
+
+/// Walks a JPEG's segments from start-of-image to end-of-image (ITU T.81 B.1.1): marker
+/// segments carry their length, entropy-coded data after a start-of-scan runs to the next
+/// marker that is neither a stuffed `FF 00` nor a restart marker. False when the bytes run out
+/// first.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return false;
+    }
+    let mut i = 2;
+    loop {
+        // Markers may be preceded by fill bytes 0xFF.
+        while i < bytes.len() && bytes[i] == 0xFF && bytes.get(i + 1) == Some(&0xFF) {
+            i += 1;
+        }
+        let (Some(&0xFF), Some(&marker)) = (bytes.get(i), bytes.get(i + 1)) else {
+            return false;
+        };
+        i += 2;
+        match marker {
+            0xD9 => return true,
+            0x01 | 0xD0..=0xD7 => continue,
+            _ => {}
+        }
+        let Some(len) = bytes
+            .get(i..i + 2)
+            .map(|b| usize::from(u16::from_be_bytes([b[0], b[1]])))
+        else {
+            return false;
+        };
+        if len < 2 {
+            return false;
+        }
+        i += len;
+        if i > bytes.len() {
+            return false;
+        }
+        if marker == 0xDA {
+            // Entropy-coded data up to the next real marker.
+            loop {
+                match (bytes.get(i), bytes.get(i + 1)) {
+                    (Some(&0xFF), Some(&next)) if next == 0x00 || (0xD0..=0xD7).contains(&next) => {
+                        i += 2
+                    }
+                    (Some(&0xFF), Some(_)) => break,
+                    (Some(_), _) => i += 1,
+                    (None, _) => return false,
+                }
+            }
+        }
+    }
 }
 
 #[utoipa::path(post, path = "/api/images", tag = "images",
@@ -114,10 +198,24 @@ async fn upload(
             "the body is empty; send the image bytes",
         ));
     }
+    check_signature(&bytes, format)?;
+    let sha256 = hex(&Sha256::digest(&bytes));
+    // The same bytes stored before were checked then: answer without decoding them again.
+    if let Some(stored) = state.db.image_by_sha256(sha256.clone()).await? {
+        return Ok(image_response(StatusCode::OK, &stored));
+    }
+    let (width, height) = check_header(&bytes, format, &state.limits)?;
+    // A full decode holds the whole raster; only a few run at once.
+    let _slot = state
+        .slots
+        .decodes
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(AppError::internal)?;
     let limits = state.limits.clone();
     let image = tokio::task::spawn_blocking(move || -> AppResult<NewImage> {
-        let (width, height) = decode(&bytes, format, &limits)?;
-        let sha256 = hex(&Sha256::digest(&bytes));
+        check_pixels(&bytes, format, &limits)?;
         Ok(NewImage {
             sha256,
             content_type,
@@ -134,11 +232,15 @@ async fn upload(
     } else {
         StatusCode::OK
     };
-    let mut response = (status, Json(&stored)).into_response();
+    Ok(image_response(status, &stored))
+}
+
+fn image_response(status: StatusCode, stored: &Image) -> Response {
+    let mut response = (status, Json(stored)).into_response();
     if let Ok(location) = HeaderValue::from_str(&format!("/api/images/{}", stored.id)) {
         response.headers_mut().insert(header::LOCATION, location);
     }
-    Ok(response)
+    response
 }
 
 fn hex(bytes: &[u8]) -> String {

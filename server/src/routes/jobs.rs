@@ -76,7 +76,12 @@ async fn submit(
     };
     let submitted = state
         .db
-        .submit_job(request, idempotency, state.limits.max_attempts)
+        .submit_job(
+            request,
+            idempotency,
+            state.limits.max_attempts,
+            state.limits.max_job_pixels,
+        )
         .await?;
     let status = if submitted.created {
         StatusCode::ACCEPTED
@@ -238,7 +243,36 @@ async fn pump(
                 return;
             }
         };
-        let empty = events.is_empty();
+        if events.is_empty() {
+            // Nothing after `last`: a job that has ended will say nothing more (a client may
+            // resume from an id past this job's last event), so the stream ends with it.
+            match db.get_job(job_id.clone()).await {
+                Ok(job) if job.status.is_terminal() => {
+                    // It may have ended between the two reads: send what it said last.
+                    if let Ok(rest) = db.events_after(job_id.clone(), last, 200).await {
+                        for e in rest {
+                            let event = Event::default()
+                                .id(e.id.to_string())
+                                .event(e.kind)
+                                .data(e.data);
+                            if tx.send(Ok(event)).await.is_err() {
+                                return;
+                            }
+                        }
+                    }
+                    return;
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    tracing::warn!(%job_id, error = %e, "event stream stopped");
+                    return;
+                }
+            }
+            if !wait_for(&mut rx, &job_id, &mut shutdown).await {
+                return;
+            }
+            continue;
+        }
         for e in events {
             last = e.id;
             let end = ends_stream(&e.kind, &e.data);
@@ -252,9 +286,6 @@ async fn pump(
             if end {
                 return;
             }
-        }
-        if empty && !wait_for(&mut rx, &job_id, &mut shutdown).await {
-            return;
         }
     }
 }

@@ -54,6 +54,10 @@ pub fn api() -> (axum::Router<AppState>, OpenApi) {
         .merge(reviews::router())
         .split_for_parts();
     openapi.info.title = "CrossInstruct".into();
+    // utoipa fills these from the package that expands its macro; they must be ours.
+    openapi.info.version = env!("CARGO_PKG_VERSION").into();
+    openapi.info.contact = None;
+    openapi.info.license = Some(utoipa::openapi::License::new(env!("CARGO_PKG_LICENSE")));
     openapi.info.description = Some(
         "Sketched instructions to robot motion. Errors are RFC 9457 application/problem+json."
             .into(),

@@ -2,6 +2,7 @@
 //! export a revision in robot-ready and learning-ready formats.
 
 use axum::Json;
+use axum::body::Body;
 use axum::extract::{Path, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -167,7 +168,8 @@ struct ExportParams {
         (status = 400, body = Problem, content_type = "application/problem+json"),
         (status = 404, body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "a robot-facing format of a revision that is not approved (pass allow_unapproved=true to override), or a job without a plan", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "an option out of range", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "an option out of range, or an npz larger than the server's export limit", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "as many npz exports as the server writes at once are running; retry after `Retry-After` seconds", body = Problem, content_type = "application/problem+json"),
     ))]
 async fn export_plan(
     State(state): State<AppState>,
@@ -208,6 +210,9 @@ async fn export_plan(
             format.as_str()
         )));
     }
+    if format == Format::Npz {
+        return stream_npz(&state, &id, revision, source.plan, options);
+    }
     // Sampling thousands of trajectories is CPU work: keep it off the async workers.
     let exported = tokio::task::spawn_blocking(move || {
         export(&source.plan, &source.provenance, format, &options)
@@ -229,6 +234,95 @@ async fn export_plan(
         headers.insert(header::CONTENT_DISPOSITION, v);
     }
     Ok(response)
+}
+
+/// Sends an `npz` as it is written: a blocking thread samples and writes it into a bounded
+/// channel that the response body drains, so a large dataset costs its sampled positions in
+/// memory, not the file. Only a few are written at once; more are told to retry.
+fn stream_npz(
+    state: &AppState,
+    id: &str,
+    revision: u32,
+    plan: crossinstruct_core::plan::Plan,
+    options: ExportOptions,
+) -> AppResult<Response> {
+    let max_bytes = state.limits.max_export_bytes;
+    crate::export::check_npz(&plan, &options, max_bytes)
+        .map_err(|e| AppError::validation(e.field, e.detail))?;
+    let permit = state.slots.exports.clone().try_acquire_owned().map_err(|_| {
+        AppError::Busy(
+            "as many npz exports as this server writes at once are being written; try again in a moment"
+                .into(),
+        )
+    })?;
+    let (tx, rx) = tokio::sync::mpsc::channel::<std::io::Result<axum::body::Bytes>>(4);
+    let id_for_log = id.to_string();
+    tokio::task::spawn_blocking(move || {
+        let _permit = permit;
+        let writer = ChannelWriter {
+            tx: tx.clone(),
+            buffer: Vec::with_capacity(ChannelWriter::CHUNK),
+        };
+        match crate::export::write_npz(writer, &plan, &options, max_bytes) {
+            Ok(mut writer) => {
+                let _ = std::io::Write::flush(&mut writer);
+            }
+            Err(e) => {
+                // The client went away (or the write failed): the stream ends short, which
+                // the client sees as a truncated download.
+                tracing::debug!(job = %id_for_log, error = %e, "npz export stopped");
+                let _ = tx.blocking_send(Err(std::io::Error::other(e.detail)));
+            }
+        }
+    });
+    let mut response =
+        Body::from_stream(tokio_stream::wrappers::ReceiverStream::new(rx)).into_response();
+    let headers = response.headers_mut();
+    headers.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/octet-stream"),
+    );
+    if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{id}-r{revision}.npz\""))
+    {
+        headers.insert(header::CONTENT_DISPOSITION, v);
+    }
+    Ok(response)
+}
+
+/// A `Write` that hands its bytes to an async body in chunks.
+struct ChannelWriter {
+    tx: tokio::sync::mpsc::Sender<std::io::Result<axum::body::Bytes>>,
+    buffer: Vec<u8>,
+}
+
+impl ChannelWriter {
+    const CHUNK: usize = 256 * 1024;
+
+    fn send(&mut self) -> std::io::Result<()> {
+        if self.buffer.is_empty() {
+            return Ok(());
+        }
+        let chunk = std::mem::replace(&mut self.buffer, Vec::with_capacity(Self::CHUNK));
+        self.tx
+            .blocking_send(Ok(axum::body::Bytes::from(chunk)))
+            .map_err(|_| {
+                std::io::Error::new(std::io::ErrorKind::BrokenPipe, "the client went away")
+            })
+    }
+}
+
+impl std::io::Write for ChannelWriter {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.buffer.extend_from_slice(data);
+        if self.buffer.len() >= Self::CHUNK {
+            self.send()?;
+        }
+        Ok(data.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.send()
+    }
 }
 
 pub fn router() -> OpenApiRouter<AppState> {

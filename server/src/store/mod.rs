@@ -307,6 +307,18 @@ impl Db {
         .await
     }
 
+    pub async fn image_by_sha256(&self, sha256: String) -> AppResult<Option<Image>> {
+        self.call(move |c| {
+            Ok(c.query_row(
+                &format!("SELECT {IMAGE_COLS} FROM images WHERE sha256 = ?1"),
+                params![sha256],
+                image_row,
+            )
+            .optional()?)
+        })
+        .await
+    }
+
     pub async fn image_bytes(&self, id: String) -> AppResult<Option<ImageBytes>> {
         self.call(move |c| {
             Ok(c.query_row(
@@ -617,13 +629,19 @@ fn validate_scene(tx: &Connection, body: &SceneBody) -> AppResult<()> {
             format!("at most {MAX_VIEWS} views allowed"),
         ));
     }
+    let mut cameras = Vec::with_capacity(body.views.len());
     for (i, view) in body.views.iter().enumerate() {
         let size = image_size(tx, &view.image_id, &format!("views[{i}].image_id"))?;
-        crossinstruct_core::domain::validate_view_camera(i, &view.camera, Some(size))?;
+        cameras.push(crossinstruct_core::domain::validate_view_camera(
+            i,
+            &view.camera,
+            Some(size),
+        )?);
     }
     if let Some(w) = &body.workspace {
         w.validate()?;
     }
+    crossinstruct_core::domain::validate_scene_views(&cameras, body.workspace.as_ref())?;
     Ok(())
 }
 
@@ -835,6 +853,7 @@ pub struct Claimed {
 }
 
 /// How an attempt ended, as the worker reports it.
+#[derive(Debug, Clone)]
 pub enum Outcome {
     Succeeded(String),
     Failed(String),
@@ -848,6 +867,7 @@ impl Db {
         request: crate::model::JobRequest,
         idempotency: Option<(String, String)>,
         max_attempts: u32,
+        max_job_pixels: u64,
     ) -> AppResult<Submitted> {
         let submitted = self
             .write(move |tx| {
@@ -870,6 +890,7 @@ impl Db {
                     }
                 }
                 let snapshot = snapshot(tx, &request)?;
+                check_job_pixels(tx, &snapshot, max_job_pixels)?;
                 let id = new_id("job");
                 let mode = serde_json::to_value(request.mode)?;
                 tx.execute(
@@ -1147,7 +1168,9 @@ impl Db {
 
     /// Records how an attempt ended. Fenced by the lease (owner and attempt number), so a worker
     /// that lost its job can never complete it: this is what makes success happen exactly once.
-    /// Returns false when the lease was lost.
+    /// Returns what was recorded (`succeeded`, `failed`, `transient` or `cancelled`: a job whose
+    /// cancellation was asked for is cancelled whatever the attempt's outcome), or `None` when the
+    /// lease was lost.
     pub async fn finish(
         &self,
         id: String,
@@ -1155,7 +1178,7 @@ impl Db {
         attempt: u32,
         outcome: Outcome,
         backoff_ms: i64,
-    ) -> AppResult<bool> {
+    ) -> AppResult<Option<&'static str>> {
         let id2 = id.clone();
         let done = self
             .write(move |tx| {
@@ -1168,7 +1191,7 @@ impl Db {
                     )
                     .optional()?;
                 let Some((cancel_requested, attempts, max_attempts)) = current else {
-                    return Ok(false);
+                    return Ok(None);
                 };
                 let outcome = match outcome {
                     Outcome::Succeeded(_) | Outcome::Transient(_) | Outcome::Failed(_)
@@ -1241,7 +1264,7 @@ impl Db {
                     params![id, attempt, label, error],
                 )?;
                 status_event(tx, &id)?;
-                Ok(true)
+                Ok(Some(label))
             })
             .await?;
         self.notify(&id2);
@@ -1291,6 +1314,37 @@ impl Db {
 }
 
 /// Resolves a job request into a frozen snapshot, checking every reference.
+/// Planning decodes every instruction image and view of a job: their pixels, summed, must fit
+/// the job's budget, or one job could hold gigabytes.
+fn check_job_pixels(tx: &Connection, snapshot: &Snapshot, max_job_pixels: u64) -> AppResult<()> {
+    let ids = snapshot
+        .instructions
+        .iter()
+        .map(|i| &i.image_id)
+        .chain(snapshot.scene.views.iter().map(|v| &v.image_id));
+    let mut total: u64 = 0;
+    for id in ids {
+        let pixels: Option<i64> = tx
+            .query_row(
+                "SELECT width * height FROM images WHERE id = ?1",
+                params![id],
+                |r| r.get(0),
+            )
+            .optional()?;
+        total = total.saturating_add(pixels.unwrap_or(0).max(0) as u64);
+    }
+    if total > max_job_pixels {
+        return Err(AppError::validation(
+            "scene_id",
+            format!(
+                "this job's images add up to {total} px; a job may decode at most {max_job_pixels} px \
+                 (use smaller images, fewer views or fewer instructions)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Snapshot> {
     if request.instruction_ids.is_empty() {
         return Err(AppError::validation(

@@ -118,10 +118,22 @@ pub fn draw_builtin(
         })
         .collect();
     let camera = InstructionCamera::new(ctx, program.instruction, &matched).ok_or_else(|| {
-        PipelineError::Permanent(format!(
-            "could not find any of the things the sketch is anchored to ({}) in at least two views; take views where they are visible, or circle them more tightly",
-            specs.iter().map(|s| s.label.as_str()).collect::<Vec<_>>().join("; ")
-        ))
+        let names = specs.iter().map(|s| s.label.as_str()).collect::<Vec<_>>().join("; ");
+        // Found in two views yet not lifted: the views' rays do not meet, which is the
+        // calibrations' fault, not the pointing's.
+        let seen_twice_unlifted = keypoints
+            .iter()
+            .any(|k| k.position.is_none() && k.pixels.iter().flatten().count() >= 2);
+        PipelineError::Permanent(if seen_twice_unlifted {
+            format!(
+                "the things the sketch is anchored to ({names}) were found in two or more views, but \
+                 their rays do not meet in front of the cameras: check the views' calibrations"
+            )
+        } else {
+            format!(
+                "could not find any of the things the sketch is anchored to ({names}) in at least two views; take views where they are visible, or circle them more tightly"
+            )
+        })
     })?;
     let mut motion = Motion::new(ctx.input.scene.workspace);
     let mut notes = Vec::new();
