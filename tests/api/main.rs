@@ -6,6 +6,7 @@ mod helpers;
 mod auth;
 mod backends;
 mod demo;
+mod hardening;
 mod images;
 mod instructions;
 mod jobs;
