@@ -104,7 +104,11 @@ async fn request_heads_hyper_cannot_parse_get_problems_too() {
         "a".repeat(70_000)
     );
     let (answer, _) = raw(&app, long.as_bytes(), Duration::from_secs(10)).await;
-    assert!(answer.starts_with("HTTP/1.1 414"), "{}", &answer[..100.min(answer.len())]);
+    assert!(
+        answer.starts_with("HTTP/1.1 414"),
+        "{}",
+        &answer[..100.min(answer.len())]
+    );
     assert_eq!(body_of(&answer)["status"], 414);
     app.assert_alive().await;
 }
@@ -228,7 +232,12 @@ async fn degenerate_calibrations_are_refused_with_what_to_fix() {
 
     let mut twins = good.clone();
     twins["views"][1]["camera"] = camera(64, 48);
-    let p = assert_problem(app.post_json("/api/scenes", &twins).await, 422, Some("views")).await;
+    let p = assert_problem(
+        app.post_json("/api/scenes", &twins).await,
+        422,
+        Some("views"),
+    )
+    .await;
     assert!(
         p["detail"]
             .as_str()
@@ -334,9 +343,8 @@ async fn unknown_host_names_and_cross_site_writes_are_refused() {
         "{answer}"
     );
     for host in ["localhost:1", "ui.localhost", "[::1]:8080", "10.1.2.3:80"] {
-        let request = format!(
-            "GET /api/health HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
-        );
+        let request =
+            format!("GET /api/health HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n");
         let (answer, _) = raw(&app, request.as_bytes(), Duration::from_secs(10)).await;
         assert!(answer.starts_with("HTTP/1.1 200"), "{host}: {answer}");
     }
@@ -417,26 +425,37 @@ async fn the_file_server_does_not_follow_links_out_of_its_directory() {
     let outside = tempfile::tempdir().expect("dir");
     std::fs::write(outside.path().join("secret.txt"), "not for the web").expect("write");
     let web = tempfile::tempdir().expect("dir");
-    std::fs::write(web.path().join("index.html"), "<!doctype html><title>ui</title>")
-        .expect("write");
-    std::os::unix::fs::symlink(outside.path().join("secret.txt"), web.path().join("leak.txt"))
-        .expect("symlink");
+    std::fs::write(
+        web.path().join("index.html"),
+        "<!doctype html><title>ui</title>",
+    )
+    .expect("write");
+    std::os::unix::fs::symlink(
+        outside.path().join("secret.txt"),
+        web.path().join("leak.txt"),
+    )
+    .expect("symlink");
     std::os::unix::fs::symlink(outside.path(), web.path().join("out")).expect("symlink");
     let app = spawn_with(Options {
-        args: vec![
-            "--static-dir".into(),
-            web.path().display().to_string(),
-        ],
+        args: vec!["--static-dir".into(), web.path().display().to_string()],
         ..Options::default()
     })
     .await;
     let r = app.get("/").send().await.expect("index");
     assert_eq!(r.status(), 200);
-    for path in ["/leak.txt", "/out/secret.txt", "/out/../out/secret.txt", "/%2e%2e/secret.txt"] {
+    for path in [
+        "/leak.txt",
+        "/out/secret.txt",
+        "/out/../out/secret.txt",
+        "/%2e%2e/secret.txt",
+    ] {
         let r = app.get(path).send().await.expect("get");
         assert_eq!(r.status(), 404, "{path}");
         assert!(
-            !r.text().await.unwrap_or_default().contains("not for the web"),
+            !r.text()
+                .await
+                .unwrap_or_default()
+                .contains("not for the web"),
             "{path}"
         );
     }
@@ -445,7 +464,8 @@ async fn the_file_server_does_not_follow_links_out_of_its_directory() {
 /// The push-button task scaled up `factor` times: views near the per-job pixel budget, so
 /// planning is seconds of CPU work.
 async fn large_job(app: &TestApp, factor: f64) -> Value {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/push-button");
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/push-button");
     let mut body: Value =
         serde_json::from_slice(&std::fs::read(dir.join("instruction.json")).expect("instruction"))
             .expect("json");
@@ -460,10 +480,9 @@ async fn large_job(app: &TestApp, factor: f64) -> Value {
     assert_eq!(r.status(), 201, "{:?}", r.text().await);
     let instruction: Value = r.json().await.expect("json");
 
-    let mut scene: Value = serde_json::from_slice(
-        &std::fs::read(dir.join("scene/scene.json")).expect("scene"),
-    )
-    .expect("json");
+    let mut scene: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("scene/scene.json")).expect("scene"))
+            .expect("json");
     for view in scene["views"].as_array_mut().expect("views") {
         let file = view["image"].as_str().expect("image").to_string();
         let original = image::open(dir.join("scene").join(&file)).expect("view");
@@ -504,7 +523,10 @@ async fn poll_job(app: &TestApp, id: &str, until: impl Fn(&Value) -> bool) -> (V
         if until(&job) {
             return (job, Instant::now());
         }
-        assert!(Instant::now() < deadline, "job never reached the state: {job}");
+        assert!(
+            Instant::now() < deadline,
+            "job never reached the state: {job}"
+        );
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
 }
@@ -571,7 +593,10 @@ async fn cpu_heavy_planning_keeps_its_lease_and_stops_at_once_when_cancelled() {
     while !logged("cancelled") && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    assert!(logged("cancelled"), "the worker did not log {id} as cancelled");
+    assert!(
+        logged("cancelled"),
+        "the worker did not log {id} as cancelled"
+    );
     assert!(!logged("failed"), "the worker logged {id} as failed");
 }
 
@@ -602,7 +627,10 @@ async fn npz_exports_are_capped_in_size_and_in_how_many_run_at_once() {
     // 10 000 samples of 50 steps make a 53 MB file: refused before anything is sampled.
     let p = assert_problem(export("samples=10000".into()).await, 422, Some("samples")).await;
     assert!(
-        p["detail"].as_str().unwrap_or_default().contains("at most 47.7 MiB"),
+        p["detail"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("at most 47.7 MiB"),
         "{p}"
     );
 
@@ -612,7 +640,9 @@ async fn npz_exports_are_capped_in_size_and_in_how_many_run_at_once() {
     let busy = export("samples=2".into()).await;
     assert_eq!(busy.status(), 503);
     assert_eq!(
-        busy.headers().get("retry-after").and_then(|v| v.to_str().ok()),
+        busy.headers()
+            .get("retry-after")
+            .and_then(|v| v.to_str().ok()),
         Some("1")
     );
     assert_problem(busy, 503, None).await;

@@ -197,6 +197,80 @@ fn uv_of(v: &Value) -> Option<[f64; 2]> {
     p.iter().all(|x| x.is_finite()).then_some(p)
 }
 
+/// Reads the reasoning stage's answer (already parsed as JSON) into keypoints, or says what in
+/// it breaks the schema. `instruction_size` is the size of the instruction image as sent;
+/// `scale` maps it back to the original.
+pub fn parse_reasoning(
+    v: &Value,
+    instruction_size: (f64, f64),
+    scale: &crate::imaging::Scale,
+) -> Result<ReasoningOut, String> {
+    let (iw, ih) = instruction_size;
+    let ins_scale = scale;
+    let kps = v
+        .get("keypoints")
+        .and_then(Value::as_array)
+        .ok_or("`keypoints` must be an array")?;
+    if kps.is_empty() {
+        return Err("`keypoints` is empty: name at least one keypoint".to_string());
+    }
+    let mut out = Vec::new();
+    for (i, k) in kps.iter().enumerate() {
+        let label = k
+            .get("label")
+            .and_then(Value::as_str)
+            .filter(|l| !l.trim().is_empty())
+            .ok_or(format!("keypoints[{i}].label must be a non-empty string"))?;
+        let role = match k.get("role").and_then(Value::as_str).unwrap_or("object") {
+            "target" => Role::Target,
+            "start" => Role::Start,
+            "via" => Role::Via,
+            _ => Role::Object,
+        };
+        let mut hints = KeypointHints {
+            role,
+            ..KeypointHints::default()
+        };
+        match k.get("instruction_uv") {
+            None | Some(Value::Null) => {}
+            Some(uv) => {
+                let p = uv_of(uv).ok_or(format!(
+                    "keypoints[{i}].instruction_uv must be [u, v] or null"
+                ))?;
+                if p[0] < -1.0 || p[1] < -1.0 || p[0] > iw || p[1] > ih {
+                    return Err(format!(
+                        "keypoints[{i}].instruction_uv {p:?} lies outside the {iw}×{ih} instruction image"
+                    ));
+                }
+                let orig = ins_scale.to_original(p);
+                hints.instruction_uv = Some(orig);
+                // Lets the built-in pointer use the patch there as an exemplar.
+                hints.exemplar = Some(Exemplar {
+                    instruction: 0,
+                    uv: orig,
+                    radius_px: 14.0 * ins_scale.factor[0].max(1.0),
+                    outline: None,
+                });
+            }
+        }
+        out.push(KeypointSpec {
+            label: label.trim().to_string(),
+            hints,
+            metadata: Default::default(),
+        });
+    }
+    let task = v
+        .get("task")
+        .and_then(Value::as_str)
+        .unwrap_or("")
+        .to_string();
+    Ok(ReasoningOut {
+        keypoints: out,
+        program: None,
+        notes: json!({"task": task}),
+    })
+}
+
 pub fn reasoning_schema() -> Value {
     json!({
         "type": "object",
@@ -280,37 +354,7 @@ impl Reasoner for OpenAiReasoner {
             );
             let out = self
                 .ask(ctx, Stage::Reasoning, messages, &reasoning_schema(), |v| {
-                    let kps = v.get("keypoints").and_then(Value::as_array).ok_or("`keypoints` must be an array")?;
-                    if kps.is_empty() {
-                        return Err("`keypoints` is empty: name at least one keypoint".to_string());
-                    }
-                    let mut out = Vec::new();
-                    for (i, k) in kps.iter().enumerate() {
-                        let label = k.get("label").and_then(Value::as_str).filter(|l| !l.trim().is_empty()).ok_or(format!("keypoints[{i}].label must be a non-empty string"))?;
-                        let role = match k.get("role").and_then(Value::as_str).unwrap_or("object") {
-                            "target" => Role::Target,
-                            "start" => Role::Start,
-                            "via" => Role::Via,
-                            _ => Role::Object,
-                        };
-                        let mut hints = KeypointHints { role, ..KeypointHints::default() };
-                        match k.get("instruction_uv") {
-                            None | Some(Value::Null) => {}
-                            Some(uv) => {
-                                let p = uv_of(uv).ok_or(format!("keypoints[{i}].instruction_uv must be [u, v] or null"))?;
-                                if p[0] < -1.0 || p[1] < -1.0 || p[0] > iw || p[1] > ih {
-                                    return Err(format!("keypoints[{i}].instruction_uv {p:?} lies outside the {iw}×{ih} instruction image"));
-                                }
-                                let orig = ins_scale.to_original(p);
-                                hints.instruction_uv = Some(orig);
-                                // Lets the built-in pointer use the patch there as an exemplar.
-                                hints.exemplar = Some(Exemplar { instruction: 0, uv: orig, radius_px: 14.0 * ins_scale.factor[0].max(1.0), outline: None });
-                            }
-                        }
-                        out.push(KeypointSpec { label: label.trim().to_string(), hints, metadata: Default::default() });
-                    }
-                    let task = v.get("task").and_then(Value::as_str).unwrap_or("").to_string();
-                    Ok(ReasoningOut { keypoints: out, program: None, notes: json!({"task": task}) })
+                    parse_reasoning(v, (iw, ih), &ins_scale)
                 })
                 .await?;
             Ok(out)

@@ -292,3 +292,91 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(upload, list_images))
         .routes(routes!(get_image))
 }
+
+/// Fuzzing of the image checks with bounded proptest cases (`PROPTEST_CASES` raises them):
+/// arbitrary bytes and damaged copies of real files are accepted whole or refused, never a panic,
+/// and no strict prefix of a JPEG passes for a whole one.
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn config() -> ProptestConfig {
+        ProptestConfig {
+            cases: std::env::var("PROPTEST_CASES")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(300),
+            ..ProptestConfig::default()
+        }
+    }
+
+    fn limits() -> Limits {
+        Limits {
+            max_image_bytes: 1 << 20,
+            max_image_side: 4096,
+            max_image_pixels: 1 << 20,
+            max_job_pixels: 1 << 22,
+            max_json_bytes: 1 << 20,
+            max_export_bytes: 1 << 20,
+            max_attempts: 1,
+        }
+    }
+
+    fn encoded(format: ImageFormat) -> Vec<u8> {
+        let img =
+            image::RgbImage::from_fn(37, 23, |x, y| image::Rgb([x as u8 * 7, y as u8 * 11, 99]));
+        let mut out = Cursor::new(Vec::new());
+        let _ = img.write_to(&mut out, format);
+        out.into_inner()
+    }
+
+    /// Every check an upload goes through, in order.
+    fn check(bytes: &[u8], format: ImageFormat) -> AppResult<(u32, u32)> {
+        check_signature(bytes, format)?;
+        let size = check_header(bytes, format, &limits())?;
+        check_pixels(bytes, format, &limits())?;
+        Ok(size)
+    }
+
+    proptest! {
+        #![proptest_config(config())]
+
+        #[test]
+        fn arbitrary_bytes_are_refused_without_a_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2000)) {
+            for format in [ImageFormat::Png, ImageFormat::Jpeg] {
+                let _ = check(&bytes, format);
+                let _ = jpeg_is_complete(&bytes);
+            }
+        }
+
+        #[test]
+        fn damaged_files_are_accepted_whole_or_refused(
+            png in any::<bool>(),
+            flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..8),
+            cut in any::<prop::sample::Index>(),
+            truncate in any::<bool>(),
+        ) {
+            let format = if png { ImageFormat::Png } else { ImageFormat::Jpeg };
+            let mut bytes = encoded(format);
+            for (at, value) in flips {
+                let i = at.index(bytes.len());
+                bytes[i] = value;
+            }
+            if truncate {
+                bytes.truncate(cut.index(bytes.len()));
+            }
+            if let Ok((w, h)) = check(&bytes, format) {
+                prop_assert!(w >= 1 && h >= 1 && u64::from(w) * u64::from(h) <= limits().max_image_pixels);
+            }
+        }
+
+        #[test]
+        fn no_strict_prefix_of_a_jpeg_is_whole(cut in any::<prop::sample::Index>()) {
+            let bytes = encoded(ImageFormat::Jpeg);
+            prop_assert!(jpeg_is_complete(&bytes));
+            let cut = cut.index(bytes.len());
+            prop_assert!(!jpeg_is_complete(&bytes[..cut]));
+        }
+    }
+}
