@@ -116,10 +116,10 @@ proptest! {
                          "color": "#ff0000", "width": width}],
             "texts": [{"text": text, "at": [at.0, at.1], "color": "#ffffff", "size": 12}],
         });
-        if let Ok(sketch) = serde_json::from_value::<Sketch>(value) {
-            if let Err(e) = sketch.validate(640, 480) {
-                prop_assert!(!e.field.is_empty() && !e.message.is_empty());
-            }
+        if let Ok(sketch) = serde_json::from_value::<Sketch>(value)
+            && let Err(e) = sketch.validate(640, 480)
+        {
+            prop_assert!(!e.field.is_empty() && !e.message.is_empty());
         }
     }
 }
