@@ -58,20 +58,29 @@ pub struct ServeArgs {
     /// Largest image width or height, pixels.
     #[arg(long, env = "CROSSINSTRUCT_MAX_IMAGE_SIDE", default_value_t = 8192)]
     pub max_image_side: u32,
-    /// Largest image in pixels (width × height), checked from its header before decoding.
+    /// Largest image in pixels (width × height; 4K UHD fits), checked from its header before
+    /// decoding.
     #[arg(
         long,
         env = "CROSSINSTRUCT_MAX_IMAGE_PIXELS",
-        default_value_t = 16_777_216
+        default_value_t = 8_388_608
     )]
     pub max_image_pixels: u64,
-    /// Pixels one planning job may decode, summed over its instruction images and views.
+    /// Pixels one planning job may decode, summed over its instruction images and views (a job
+    /// holds about 57 bytes per pixel while it plans).
     #[arg(
         long,
         env = "CROSSINSTRUCT_MAX_JOB_PIXELS",
         default_value_t = 16_777_216
     )]
     pub max_job_pixels: u64,
+    /// Image uploads received at once (each buffers up to the image byte limit); more wait.
+    #[arg(
+        long,
+        env = "CROSSINSTRUCT_MAX_CONCURRENT_UPLOADS",
+        default_value_t = 4
+    )]
+    pub max_concurrent_uploads: usize,
     /// Image uploads decoded at once (a decode holds up to 8 bytes per pixel); more wait.
     #[arg(
         long,
@@ -105,7 +114,7 @@ pub struct ServeArgs {
     #[arg(
         long,
         env = "CROSSINSTRUCT_MAX_CONCURRENT_REQUESTS",
-        default_value_t = 512
+        default_value_t = 256
     )]
     pub max_concurrent_requests: usize,
     /// Open connections at most; past it new ones are closed at once.

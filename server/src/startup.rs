@@ -112,6 +112,7 @@ impl Application {
                 max_attempts: args.max_attempts.max(1),
             }),
             slots: Slots {
+                uploads: Arc::new(Semaphore::new(args.max_concurrent_uploads.max(1))),
                 decodes: Arc::new(Semaphore::new(args.max_concurrent_decodes.max(1))),
                 exports: Arc::new(Semaphore::new(args.max_concurrent_exports.max(1))),
             },

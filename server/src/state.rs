@@ -24,6 +24,8 @@ pub struct Limits {
 /// requests cannot add up to more than the README's stated peak.
 #[derive(Debug, Clone)]
 pub struct Slots {
+    /// Image uploads being received (each buffers up to `max_image_bytes`).
+    pub uploads: Arc<tokio::sync::Semaphore>,
     /// Full decodes of uploaded images (each holds up to `max_image_pixels` × 8 bytes).
     pub decodes: Arc<tokio::sync::Semaphore>,
     /// `npz` exports being written.

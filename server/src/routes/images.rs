@@ -188,6 +188,15 @@ async fn upload(
             )));
         }
     };
+    // Bodies are buffered whole: only a few at a time, so that memory is bounded by the limits
+    // and not by how many clients upload at once.
+    let _receiving = state
+        .slots
+        .uploads
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(AppError::internal)?;
     let max = state.limits.max_image_bytes;
     let bytes = axum::body::to_bytes(body, max)
         .await
