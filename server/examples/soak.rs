@@ -19,7 +19,6 @@
 //! ```
 
 use std::io::{BufRead, BufReader, Cursor};
-use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -28,59 +27,12 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use tokio::io::AsyncWriteExt;
 
-fn arg(name: &str, default: u64) -> u64 {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn binary() -> PathBuf {
-    if let Some(p) = std::env::var_os("CROSSINSTRUCT_BIN") {
-        return PathBuf::from(p);
-    }
-    let exe = std::env::current_exe().expect("current exe");
-    let bin = exe
-        .parent()
-        .and_then(Path::parent)
-        .map(|d| d.join("crossinstruct"))
-        .expect("target dir");
-    if !bin.is_file() {
-        eprintln!(
-            "{} is missing: run `cargo build --release -p crossinstruct` first",
-            bin.display()
-        );
-        std::process::exit(2);
-    }
-    bin
-}
-
-fn fixtures() -> PathBuf {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    for c in [
-        manifest.join("../../shared/fixtures/metaworld"),
-        manifest.join("../shared/fixtures/metaworld"),
-    ] {
-        if c.join("MANIFEST.json").is_file() {
-            return c;
-        }
-    }
-    eprintln!(
-        "the Meta-World fixtures (shared/fixtures/metaworld beside the repository) are missing"
-    );
-    std::process::exit(2);
-}
+#[path = "support/mod.rs"]
+mod support;
+use support::{arg, binary, fixtures, memory, percentile};
 
 fn rss_kib(pid: u32) -> u64 {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .unwrap_or_default()
-        .lines()
-        .find(|l| l.starts_with("VmRSS:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0)
+    memory(pid).0
 }
 
 /// Samples the server's RSS every 20 ms into a running maximum.
@@ -104,13 +56,6 @@ impl PeakSampler {
     fn take(&self) -> u64 {
         self.peak.swap(0, Ordering::Relaxed)
     }
-}
-
-fn percentile(sorted: &[Duration], p: f64) -> Duration {
-    if sorted.is_empty() {
-        return Duration::ZERO;
-    }
-    sorted[(((sorted.len() - 1) as f64) * p).round() as usize]
 }
 
 /// The largest image the default limits accept, at its most expensive to decode: 16-bit RGBA,

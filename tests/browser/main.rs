@@ -1173,12 +1173,15 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
     let _serial = SERIAL.lock().await;
     let h = start().await;
     h.open("#/scenes").await;
-    let good = {
+    let (good, good_second) = {
         let scene: Value = serde_json::from_str(
             &std::fs::read_to_string(scene_dir().join("scene.json")).expect("scene"),
         )
         .expect("json");
-        scene["views"][0]["camera"].clone()
+        (
+            scene["views"][0]["camera"].clone(),
+            scene["views"][1]["camera"].clone(),
+        )
     };
     let mut bad = good.clone();
     bad["fx"] = json!(-5.0);
@@ -1243,11 +1246,12 @@ async fn a_bad_calibration_is_explained_and_a_good_one_shows_its_frustum() {
         .count();
     assert_eq!(named_bench, 0, "nothing was stored: {scenes}");
 
-    // With the good calibration in both rows, a workspace box: an inverted one is explained in
-    // the form and not sent; a right one is stored with the scene.
+    // With the second view's own calibration in its row (two copies of one camera are refused:
+    // they cannot be lifted from), a workspace box: an inverted one is explained in the form and
+    // not sent; a right one is stored with the scene.
     h.js(&format!(
         "const t = document.getElementById('scene-calibration-1'); t.value = {}; t.dispatchEvent(new Event('input')); return true",
-        serde_json::to_string(&good.to_string()).expect("json string")
+        serde_json::to_string(&good_second.to_string()).expect("json string")
     ))
     .await;
     let set_workspace = |values: [&str; 6]| {
