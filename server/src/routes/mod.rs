@@ -1,11 +1,13 @@
 //! The HTTP API of DESIGN §5, one module per resource. Each exposes `router()`, an
 //! `OpenApiRouter` so the OpenAPI document is generated from the handlers themselves.
 
+pub mod exports;
 pub mod health;
 pub mod images;
 pub mod instructions;
 pub mod jobs;
 pub mod reviews;
+pub mod revisions;
 pub mod scenes;
 
 use axum::Json;
@@ -52,6 +54,8 @@ pub fn api() -> (axum::Router<AppState>, OpenApi) {
         .merge(scenes::router())
         .merge(jobs::router())
         .merge(reviews::router())
+        .merge(revisions::router())
+        .merge(exports::router())
         .split_for_parts();
     openapi.info.title = "CrossInstruct".into();
     // utoipa fills these from the package that expands its macro; they must be ours.
