@@ -661,3 +661,38 @@ async fn npz_exports_are_capped_in_size_and_in_how_many_run_at_once() {
     }
     assert!(ok, "the export slot was never given back");
 }
+
+#[tokio::test]
+async fn a_job_row_with_an_unknown_status_is_an_error_not_a_failed_job() {
+    let app = spawn_idle().await;
+    let (instruction, scene) = small_setup(&app).await;
+    let r = app
+        .post_json(
+            "/api/jobs",
+            &json!({"instruction_ids": [instruction], "scene_id": scene}),
+        )
+        .await;
+    let id = r.json::<Value>().await.expect("job")["id"]
+        .as_str()
+        .expect("id")
+        .to_string();
+    {
+        let db = rusqlite::Connection::open(app.db_path()).expect("open the database");
+        // What a bad migration or a hand edit could leave behind (the column has no CHECK).
+        db.execute_batch("PRAGMA ignore_check_constraints = ON")
+            .expect("pragma");
+        db.execute(
+            "UPDATE jobs SET status = 'paused' WHERE id = ?1",
+            [id.as_str()],
+        )
+        .expect("update");
+    }
+    let r = app
+        .get(&format!("/api/jobs/{id}"))
+        .send()
+        .await
+        .expect("get");
+    let p = assert_problem(r, 500, None).await;
+    assert_ne!(p["status"], "failed");
+    app.assert_alive().await;
+}

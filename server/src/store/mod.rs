@@ -754,20 +754,34 @@ const JOB_COLS: &str = "j.seq, j.id, j.status, j.stage, j.progress, j.message, j
       COALESCE((SELECT MAX(revision) FROM plan_revisions pr WHERE pr.job_id = j.id), 1) \
      ORDER BY r.seq DESC LIMIT 1)";
 
+/// A column value this program never writes: an error, never a silent default (a bad row must
+/// not read as a failed job, or as a plan in another mode).
+pub(crate) fn unknown_value(column: usize, what: &str, value: &str) -> rusqlite::Error {
+    rusqlite::Error::FromSqlConversionFailure(
+        column,
+        rusqlite::types::Type::Text,
+        format!("unknown {what} {value:?} in the database").into(),
+    )
+}
+
 fn job_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, Job)> {
     let status: String = r.get(2)?;
+    let status =
+        JobStatus::parse(&status).ok_or_else(|| unknown_value(2, "job status", &status))?;
     let mode: String = r.get(7)?;
+    let mode = serde_json::from_value(serde_json::Value::String(mode.clone()))
+        .map_err(|_| unknown_value(7, "job mode", &mode))?;
     let ids: Option<String> = r.get(16)?;
     Ok((
         r.get(0)?,
         Job {
             id: r.get(1)?,
-            status: JobStatus::parse(&status).unwrap_or(JobStatus::Failed),
+            status,
             stage: r.get(3)?,
             progress: r.get(4)?,
             message: r.get(5)?,
             error: r.get(6)?,
-            mode: serde_json::from_value(serde_json::Value::String(mode)).unwrap_or_default(),
+            mode,
             scene_id: r.get(8)?,
             attempts: r.get(9)?,
             max_attempts: r.get(10)?,

@@ -60,14 +60,15 @@ const REVIEW_COLS: &str = "seq, id, job_id, revision, decision, reviewer, commen
 
 fn review_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, Review)> {
     let decision: String = r.get(4)?;
+    let decision = Decision::parse(&decision)
+        .ok_or_else(|| super::unknown_value(4, "review decision", &decision))?;
     Ok((
         r.get(0)?,
         Review {
             id: r.get(1)?,
             job_id: r.get(2)?,
             revision: r.get(3)?,
-            // The column's CHECK allows only these two.
-            decision: Decision::parse(&decision).unwrap_or(Decision::Reject),
+            decision,
             reviewer: r.get(5)?,
             comment: r.get(6)?,
             created_at: r.get(7)?,
