@@ -80,6 +80,41 @@ pub struct PlanOptions {
     pub use_cache: bool,
 }
 
+impl PlanOptions {
+    /// Most steps a trajectory may have: the one bound the API, the command line and the
+    /// pipeline share.
+    pub const MAX_HORIZON: usize = 2000;
+    pub const MAX_PIXEL_SIGMA: f64 = 100.0;
+
+    /// Checks the options; on failure names the field (`options.horizon`, …) and what is wrong.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if !(2..=Self::MAX_HORIZON).contains(&self.horizon) {
+            return Err((
+                "options.horizon",
+                format!(
+                    "horizon must be between 2 and {} steps, got {}",
+                    Self::MAX_HORIZON,
+                    self.horizon
+                ),
+            ));
+        }
+        if !(self.pixel_sigma.is_finite()
+            && self.pixel_sigma > 0.0
+            && self.pixel_sigma <= Self::MAX_PIXEL_SIGMA)
+        {
+            return Err((
+                "options.pixel_sigma",
+                format!(
+                    "pixel_sigma must be in (0, {}] px, got {}",
+                    Self::MAX_PIXEL_SIGMA,
+                    self.pixel_sigma
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for PlanOptions {
     fn default() -> Self {
         PlanOptions {
@@ -425,19 +460,10 @@ pub(crate) fn prepare<'s>(
             input.scene.views.len()
         )));
     }
-    let o = &input.options;
-    if !(2..=10_000).contains(&o.horizon) {
-        return Err(p(format!(
-            "options.horizon must be between 2 and 10000, got {}",
-            o.horizon
-        )));
-    }
-    if !(o.pixel_sigma.is_finite() && o.pixel_sigma > 0.0 && o.pixel_sigma <= 100.0) {
-        return Err(p(format!(
-            "options.pixel_sigma must be in (0, 100] px, got {}",
-            o.pixel_sigma
-        )));
-    }
+    input
+        .options
+        .check()
+        .map_err(|(field, detail)| p(format!("{field}: {detail}")))?;
     let mut cameras = Vec::new();
     let mut views = Vec::new();
     for (i, v) in input.scene.views.iter().enumerate() {

@@ -1373,27 +1373,9 @@ fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Sn
         ));
     }
     let options = request.options.clone().unwrap_or_default();
-    if !(2..=2000).contains(&options.horizon) {
-        return Err(AppError::validation(
-            "options.horizon",
-            format!(
-                "horizon must be between 2 and 2000 steps, got {}",
-                options.horizon
-            ),
-        ));
-    }
-    if !(options.pixel_sigma.is_finite()
-        && options.pixel_sigma > 0.0
-        && options.pixel_sigma <= 100.0)
-    {
-        return Err(AppError::validation(
-            "options.pixel_sigma",
-            format!(
-                "pixel_sigma must be in (0, 100] px, got {}",
-                options.pixel_sigma
-            ),
-        ));
-    }
+    options
+        .check()
+        .map_err(|(field, detail)| AppError::validation(field, detail))?;
     let mut instructions = Vec::new();
     for (i, id) in request.instruction_ids.iter().enumerate() {
         let row = tx
