@@ -9,9 +9,7 @@
 //! cargo run --release -p crossinstruct --example loadtest [-- --jobs 400 --concurrency 200 --poll-secs 10]
 //! ```
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -19,7 +17,7 @@ use serde_json::{Value, json};
 
 #[path = "support/mod.rs"]
 mod support;
-use support::{arg, binary, fixtures, memory, percentile};
+use support::{arg, fixtures, memory, percentile, start_server};
 
 fn report(name: &str, mut lat: Vec<Duration>, wall: Duration) {
     lat.sort();
@@ -53,36 +51,9 @@ async fn main() {
     let workers = arg("--workers", 2);
 
     let dir = tempfile::tempdir().expect("temp dir");
-    let mut child = Command::new(binary())
-        .args([
-            "serve",
-            "--addr",
-            "127.0.0.1:0",
-            "--workers",
-            &workers.to_string(),
-            "--data-dir",
-        ])
-        .arg(dir.path())
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start the server");
+    let workers_arg = workers.to_string();
+    let (mut child, base) = start_server(&["--workers", &workers_arg], dir.path());
     let pid = child.id();
-    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
-    let base = loop {
-        match lines.next() {
-            Some(Ok(l)) => {
-                if let Some(u) = l.strip_prefix("listening on ") {
-                    break u.trim().to_string();
-                }
-            }
-            _ => panic!("the server did not start"),
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    #[allow(deprecated)]
-    let _ = rustls::crypto::ring::default_provider().install_default();
     let client = reqwest::Client::builder()
         .pool_max_idle_per_host(concurrency)
         .timeout(Duration::from_secs(60))

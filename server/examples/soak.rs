@@ -18,8 +18,8 @@
 //! cargo run --release -p crossinstruct --example soak [-- --secs 120]
 //! ```
 
-use std::io::{BufRead, BufReader, Cursor};
-use std::process::{Command, Stdio};
+use std::io::Cursor;
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -29,7 +29,7 @@ use tokio::io::AsyncWriteExt;
 
 #[path = "support/mod.rs"]
 mod support;
-use support::{arg, binary, fixtures, memory, percentile};
+use support::{arg, fixtures, memory, percentile, start_server};
 
 fn rss_kib(pid: u32) -> u64 {
     memory(pid).0
@@ -187,30 +187,9 @@ async fn main() {
     let secs = arg("--secs", 120);
     let held_connections = arg("--held-connections", 800) as usize;
     let dir = tempfile::tempdir().expect("temp dir");
-    let mut child = Command::new(binary())
-        .args(["serve", "--addr", "127.0.0.1:0", "--no-demo", "--data-dir"])
-        .arg(dir.path())
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start the server");
+    let (mut child, base) = start_server(&["--no-demo"], dir.path());
     let pid = child.id();
-    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
-    let base = loop {
-        match lines.next() {
-            Some(Ok(l)) => {
-                if let Some(u) = l.strip_prefix("listening on ") {
-                    break u.trim().to_string();
-                }
-            }
-            _ => panic!("the server did not start"),
-        }
-    };
     let addr = base.trim_start_matches("http://").to_string();
-    std::thread::spawn(move || for _ in lines {});
-    #[allow(deprecated)]
-    let _ = rustls::crypto::ring::default_provider().install_default();
     let client = reqwest::Client::builder()
         .timeout(Duration::from_secs(60))
         .build()

@@ -1,7 +1,9 @@
 //! What the benchmark examples share: their arguments, the release binary they start, the
 //! Meta-World fixtures they plan on, and the server's memory as `/proc` reports it.
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 pub fn arg(name: &str, default: u64) -> u64 {
@@ -70,4 +72,34 @@ pub fn percentile(sorted: &[Duration], p: f64) -> Duration {
     }
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
     sorted[i.min(sorted.len() - 1)]
+}
+
+/// Starts the release server on a free loopback port with `args` after `serve`, its data in
+/// `data_dir`; returns the process and its base URL once it says where it listens.
+pub fn start_server(args: &[&str], data_dir: &Path) -> (Child, String) {
+    let mut child = Command::new(binary())
+        .arg("serve")
+        .args(["--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start the server");
+    let mut lines = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    let base = loop {
+        match lines.next() {
+            Some(Ok(l)) => {
+                if let Some(u) = l.strip_prefix("listening on ") {
+                    break u.trim().to_string();
+                }
+            }
+            _ => panic!("the server did not start"),
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    #[allow(deprecated)]
+    let _ = rustls::crypto::ring::default_provider().install_default();
+    (child, base)
 }
