@@ -218,6 +218,13 @@ async fn a_job_whose_images_exceed_the_pixel_budget_is_refused() {
     assert_eq!(app.count("/api/jobs").await, 0);
 }
 
+/// Posts `body` to `path` and checks it is refused with 422 on `field`, saying `says`.
+async fn refused(app: &TestApp, path: &str, body: &Value, field: &str, says: &str) {
+    let p = assert_problem(app.post_json(path, body).await, 422, Some(field)).await;
+    let detail = p["detail"].as_str().unwrap_or_default();
+    assert!(detail.contains(says), "{field}: {detail}");
+}
+
 #[tokio::test]
 async fn degenerate_calibrations_are_refused_with_what_to_fix() {
     let app = spawn_app().await;
@@ -232,19 +239,7 @@ async fn degenerate_calibrations_are_refused_with_what_to_fix() {
 
     let mut twins = good.clone();
     twins["views"][1]["camera"] = camera(64, 48);
-    let p = assert_problem(
-        app.post_json("/api/scenes", &twins).await,
-        422,
-        Some("views"),
-    )
-    .await;
-    assert!(
-        p["detail"]
-            .as_str()
-            .unwrap_or_default()
-            .contains("0.00° apart"),
-        "{p}"
-    );
+    refused(&app, "/api/scenes", &twins, "views", "0.00° apart").await;
 
     // Turned half a turn about y: it looks away from the workspace.
     let mut away = good.clone();
@@ -254,10 +249,12 @@ async fn degenerate_calibrations_are_refused_with_what_to_fix() {
         [0.0, 0.0, -1.0, -1.0],
         [0.0, 0.0, 0.0, 1.0]
     ]);
-    assert_problem(
-        app.post_json("/api/scenes", &away).await,
-        422,
-        Some("views[0].camera"),
+    refused(
+        &app,
+        "/api/scenes",
+        &away,
+        "views[0].camera",
+        "does not look at the workspace",
     )
     .await;
     // Without a workspace, two cameras looking away from each other share nothing to see.
@@ -265,29 +262,26 @@ async fn degenerate_calibrations_are_refused_with_what_to_fix() {
     away_no_workspace
         .as_object_mut()
         .map(|o| o.remove("workspace"));
-    assert_problem(
-        app.post_json("/api/scenes", &away_no_workspace).await,
-        422,
-        Some("views"),
+    refused(
+        &app,
+        "/api/scenes",
+        &away_no_workspace,
+        "views",
+        "common point",
     )
     .await;
 
     let mut absurd = good.clone();
     absurd["views"][1]["camera"]["fx"] = json!(1e300);
     absurd["views"][1]["camera"]["fy"] = json!(1e-300);
-    let p = assert_problem(
-        app.post_json("/api/scenes", &absurd).await,
-        422,
-        Some("views[1].camera"),
+    refused(
+        &app,
+        "/api/scenes",
+        &absurd,
+        "views[1].camera",
+        "focal lengths",
     )
     .await;
-    assert!(
-        p["detail"]
-            .as_str()
-            .unwrap_or_default()
-            .contains("focal lengths"),
-        "{p}"
-    );
     assert_eq!(app.count("/api/scenes").await, 1);
 }
 
