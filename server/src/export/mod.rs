@@ -234,15 +234,12 @@ pub struct Exported {
 }
 
 /// Writes the `npz` dataset to `out` as it is produced (see [`npz::write_dataset`]): the server
-/// streams it instead of holding the file. `max_bytes` bounds the file's size, checked before
-/// anything is sampled.
+/// streams it instead of holding the file. The caller has passed [`check_npz`] first.
 pub fn write_npz<W: std::io::Write>(
     out: W,
     plan: &Plan,
     options: &ExportOptions,
-    max_bytes: u64,
 ) -> Result<W, ExportError> {
-    check_npz(plan, options, max_bytes)?;
     npz::write_dataset(out, plan, options).map_err(|e| ExportError {
         field: "format",
         detail: format!("cannot write the npz: {e}"),

@@ -156,7 +156,7 @@ fn stream_npz(
             tx: tx.clone(),
             buffer: Vec::with_capacity(ChannelWriter::CHUNK),
         };
-        match crate::export::write_npz(writer, &plan, &options, max_bytes) {
+        match crate::export::write_npz(writer, &plan, &options) {
             Ok(mut writer) => {
                 let _ = std::io::Write::flush(&mut writer);
             }

@@ -232,6 +232,7 @@ async fn pump(
     mut shutdown: tokio::sync::watch::Receiver<bool>,
 ) {
     let mut rx = db.subscribe();
+    let mut job_ended = false;
     loop {
         if *shutdown.borrow() {
             return;
@@ -244,23 +245,16 @@ async fn pump(
             }
         };
         if events.is_empty() {
+            if job_ended {
+                return;
+            }
             // Nothing after `last`: a job that has ended will say nothing more (a client may
-            // resume from an id past this job's last event), so the stream ends with it.
+            // resume from an id past this job's last event), so the stream ends with it, after
+            // one more read for what it said as it ended.
             match db.get_job(job_id.clone()).await {
                 Ok(job) if job.status.is_terminal() => {
-                    // It may have ended between the two reads: send what it said last.
-                    if let Ok(rest) = db.events_after(job_id.clone(), last, 200).await {
-                        for e in rest {
-                            let event = Event::default()
-                                .id(e.id.to_string())
-                                .event(e.kind)
-                                .data(e.data);
-                            if tx.send(Ok(event)).await.is_err() {
-                                return;
-                            }
-                        }
-                    }
-                    return;
+                    job_ended = true;
+                    continue;
                 }
                 Ok(_) => {}
                 Err(e) => {
