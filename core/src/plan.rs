@@ -35,6 +35,11 @@ impl Stage {
         Stage::Orienting,
     ];
 
+    /// The stage of a wire name (`as_str`'s inverse).
+    pub fn parse(name: &str) -> Option<Stage> {
+        Stage::ALL.into_iter().find(|s| s.as_str() == name)
+    }
+
     pub fn as_str(self) -> &'static str {
         match self {
             Stage::Reasoning => "reasoning",

@@ -8,6 +8,7 @@ pub mod error;
 pub mod export;
 pub mod extract;
 pub mod model;
+pub mod review_policy;
 pub mod revise;
 pub mod routes;
 pub mod security;

@@ -6,7 +6,7 @@
 
 use crossinstruct_core::camera::CameraCalibration;
 use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
-use crossinstruct_core::plan::Mode;
+use crossinstruct_core::plan::{Mode, Stage};
 use crossinstruct_pipeline::PlanOptions;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -139,7 +139,8 @@ pub struct Job {
     pub id: String,
     pub status: JobStatus,
     /// The pipeline stage last reported (`reasoning`, `pointing`, …), if any.
-    pub stage: Option<String>,
+    #[schema(value_type = Option<String>)]
+    pub stage: Option<Stage>,
     /// Overall fraction done, 0..1.
     pub progress: f64,
     pub message: Option<String>,

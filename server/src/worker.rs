@@ -18,7 +18,7 @@ use crossinstruct_pipeline::{
 };
 use tokio::sync::{Notify, mpsc, watch};
 
-use crate::store::{Claimed, Db, Outcome, Snapshot, now_ms};
+use crate::store::{Claimed, Db, LeaseFence, Outcome, Snapshot, now_ms};
 
 /// The one place where jobs meet planning.
 async fn plan(
@@ -133,9 +133,9 @@ async fn work(ctx: Arc<Ctx>, worker: String, mut stop: watch::Receiver<bool>) {
         }
         match ctx.db.claim(worker.clone(), lease_ms).await {
             Ok(Some(job)) => {
-                let id = job.id.clone();
-                tracing::info!(job = %id, attempt = job.attempt, %worker, "job started");
-                run_job(&ctx, &worker, job, &mut stop).await;
+                let fence = &job.fence;
+                tracing::info!(job = %fence.job_id, attempt = fence.attempt, %worker, "job started");
+                run_job(&ctx, job, &mut stop).await;
             }
             Ok(None) => {
                 tokio::select! {
@@ -240,12 +240,9 @@ fn backoff_ms(attempt: u32) -> i64 {
     (1000i64 << attempt.saturating_sub(1).min(6)).min(60_000)
 }
 
-async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiver<bool>) {
-    let Claimed {
-        id,
-        attempt,
-        snapshot,
-    } = job;
+async fn run_job(ctx: &Ctx, job: Claimed, stop: &mut watch::Receiver<bool>) {
+    let Claimed { fence, snapshot } = job;
+    let (id, attempt) = (fence.job_id.clone(), fence.attempt);
     let mut pending_planning = None;
     let outcome = match build_input(&ctx.db, &snapshot).await {
         Err(message) => Outcome::Failed(message),
@@ -259,9 +256,7 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
             });
             let keeper = tokio::spawn(keep_alive(
                 ctx.db.clone(),
-                id.clone(),
-                worker.to_string(),
-                attempt,
+                fence.clone(),
                 ctx.lease,
                 rx,
                 cancelled.clone(),
@@ -308,10 +303,7 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
             match result {
                 // Shutting down: leave the job to `WorkerPool::stop`, which queues it again.
                 None => return,
-                Some(Ok(plan)) => match serde_json::to_string(&plan) {
-                    Ok(json) => Outcome::Succeeded(json),
-                    Err(e) => Outcome::Failed(format!("the plan could not be stored: {e}")),
-                },
+                Some(Ok(plan)) => Outcome::Succeeded(Box::new(plan)),
                 Some(Err(PipelineError::Permanent(m))) => Outcome::Failed(m),
                 Some(Err(PipelineError::Transient(m))) => Outcome::Transient(m),
                 Some(Err(PipelineError::Cancelled)) => Outcome::Cancelled,
@@ -322,13 +314,7 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
     for retry in 0..5 {
         match ctx
             .db
-            .finish(
-                id.clone(),
-                worker.to_string(),
-                attempt,
-                outcome.clone(),
-                backoff_ms(attempt),
-            )
+            .finish(fence.clone(), outcome.clone(), backoff_ms(attempt))
             .await
         {
             Ok(Some(recorded)) => {
@@ -352,12 +338,9 @@ async fn run_job(ctx: &Ctx, worker: &str, job: Claimed, stop: &mut watch::Receiv
 
 /// Heartbeats the lease, writes progress (coalesced), and notices cancellation; ends when the
 /// pipeline's progress sink is dropped.
-#[allow(clippy::too_many_arguments)]
 async fn keep_alive(
     db: Db,
-    id: String,
-    worker: String,
-    attempt: u32,
+    fence: LeaseFence,
     lease: Duration,
     mut progress: mpsc::UnboundedReceiver<Progress>,
     cancelled: Arc<AtomicBool>,
@@ -366,7 +349,8 @@ async fn keep_alive(
     let lease_ms = lease.as_millis() as i64;
     let mut beat = tokio::time::interval((lease / 3).max(Duration::from_millis(200)));
     let mut signals = db.subscribe();
-    let mut last_stage: Option<String> = None;
+    let id = fence.job_id.clone();
+    let mut last_stage = None;
     let mut last_write = Instant::now();
     let stop = |cancelled: &AtomicBool, cancel_now: &Notify| {
         cancelled.store(true, Ordering::Relaxed);
@@ -386,14 +370,13 @@ async fn keep_alive(
                 // The pipeline has returned: everything buffered is written, so stop.
                 let Some(p) = p else { return };
                 // Write every stage change, otherwise at most four updates a second.
-                let stage = p.stage.as_str().to_string();
-                let changed = last_stage.as_deref() != Some(stage.as_str());
+                let changed = last_stage != Some(p.stage);
                 if changed || last_write.elapsed() >= Duration::from_millis(250) {
-                    last_stage = Some(stage.clone());
+                    last_stage = Some(p.stage);
                     last_write = Instant::now();
                     let fraction = if p.fraction.is_finite() { p.fraction.clamp(0.0, 1.0) } else { 0.0 };
                     if let Err(e) = db
-                        .report_progress(id.clone(), worker.clone(), attempt, stage, fraction, p.message)
+                        .report_progress(fence.clone(), p.stage, fraction, p.message)
                         .await
                     {
                         tracing::warn!(job = %id, error = %e, "could not record progress");
@@ -402,10 +385,7 @@ async fn keep_alive(
             }
         }
         if check {
-            match db
-                .heartbeat(id.clone(), worker.clone(), attempt, lease_ms)
-                .await
-            {
+            match db.heartbeat(fence.clone(), lease_ms).await {
                 Ok(Some(false)) => {}
                 Ok(Some(true)) => stop(&cancelled, &cancel_now),
                 Ok(None) => {

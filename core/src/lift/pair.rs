@@ -15,7 +15,8 @@
 use nalgebra::{Matrix3, Point3, Vector3};
 
 use super::lanes::{F4, Lane, V3};
-use super::{CONVERGED_CHI2, LiftedPoint, Observation, ViewTerms};
+use super::solve::CONVERGED_CHI2;
+use super::{LiftedPoint, Observation, ViewTerms};
 use crate::camera::MIN_DEPTH;
 
 /// The two cameras of a pair and their essential matrix (`(n_a,1)ᵀ E (n_b,1) = 0`).

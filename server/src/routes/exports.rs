@@ -13,7 +13,7 @@ use utoipa_axum::routes;
 use crate::error::{AppError, AppResult, Problem};
 use crate::export::{Encoding, ExportOptions, Format, RosMessage, export};
 use crate::extract::ApiQuery;
-use crate::model::ReviewStatus;
+use crate::review_policy;
 use crate::state::AppState;
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -92,17 +92,13 @@ async fn export_plan(
     };
     let source = state.db.export_source(id.clone(), params.revision).await?;
     let revision = source.provenance.revision;
-    if format.is_robot_facing()
-        && source.status != ReviewStatus::Approved
-        && !params.allow_unapproved.unwrap_or(false)
-    {
-        return Err(AppError::Conflict(format!(
-            "revision {revision} of job {id} is {}; {} is for a robot and needs an approved revision: \
-             approve it (POST /api/jobs/{id}/reviews) or pass allow_unapproved=true",
-            source.status.as_str(),
-            format.as_str()
-        )));
-    }
+    review_policy::may_export(
+        &id,
+        revision,
+        source.status,
+        format,
+        params.allow_unapproved.unwrap_or(false),
+    )?;
     if format == Format::Npz {
         return stream_npz(&state, &id, revision, source.plan, options);
     }

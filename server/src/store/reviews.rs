@@ -4,12 +4,15 @@
 
 use rusqlite::{Connection, OptionalExtension, params};
 
-use super::{Db, NOW, Snapshot, load_job, new_id, page};
+use super::jobs::load_job;
+use super::page::page;
+use super::{Db, NOW, Snapshot, new_id};
 use crate::error::{AppError, AppResult};
 use crate::export::Provenance;
 use crate::model::{
     Decision, Job, JobStatus, Review, ReviewBody, ReviewStatus, RevisionBody, RevisionSummary,
 };
+use crate::review_policy;
 use crate::revise::{Edit, apply_edits};
 use crossinstruct_core::domain::validate_view_camera;
 use crossinstruct_core::plan::Plan;
@@ -227,12 +230,7 @@ impl Db {
             let job = succeeded_job(tx, &job_id)?;
             let parent = resolve_revision(tx, &job_id, body.parent)?;
             let (parent_summary, parent_plan) = load_revision(tx, &job, parent)?;
-            if parent_summary.status == ReviewStatus::Approved {
-                return Err(AppError::Conflict(format!(
-                    "revision {parent} of job {job_id} is approved, and an approved plan is immutable; \
-                     reject it first (POST /api/jobs/{job_id}/reviews) to edit it"
-                )));
-            }
+            review_policy::may_edit(&job_id, parent, parent_summary.status)?;
             let snapshot: String =
                 tx.query_row("SELECT snapshot FROM jobs WHERE id = ?1", params![job_id], |r| {
                     r.get(0)
