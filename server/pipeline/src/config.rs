@@ -23,6 +23,19 @@
 
 use std::time::Duration;
 
+/// A setting that cannot be used; the message names the variable and what it was given.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{name} must be a whole number, got {value:?}")]
+    NotWholeNumber { name: &'static str, value: String },
+    #[error("CROSSINSTRUCT_REASONER must be builtin or openai, got {0:?}")]
+    UnknownReasoner(String),
+    #[error("CROSSINSTRUCT_POINTER must be builtin or molmo, got {0:?}")]
+    UnknownPointer(String),
+    #[error("{name} must start with http:// or https://, got {url:?}")]
+    NotHttpUrl { name: &'static str, url: String },
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ReasonerKind {
     #[default]
@@ -102,23 +115,24 @@ impl Default for PipelineConfig {
 }
 
 impl PipelineConfig {
-    pub fn from_env() -> Result<Self, String> {
+    pub fn from_env() -> Result<Self, ConfigError> {
         Self::from_lookup(|k| std::env::var(k).ok())
     }
 
     /// Reads the settings through `get` (the environment, or a map in tests).
-    pub fn from_lookup(get: impl Fn(&str) -> Option<String>) -> Result<Self, String> {
+    pub fn from_lookup(get: impl Fn(&str) -> Option<String>) -> Result<Self, ConfigError> {
         let mut c = PipelineConfig::default();
         let get = |k: &str| {
             get(k)
                 .map(|v| v.trim().to_string())
                 .filter(|v| !v.is_empty())
         };
-        let num = |k: &str| -> Result<Option<u64>, String> {
-            get(k)
-                .map(|v| {
-                    v.parse::<u64>()
-                        .map_err(|_| format!("{k} must be a whole number, got {v:?}"))
+        let num = |name: &'static str| -> Result<Option<u64>, ConfigError> {
+            get(name)
+                .map(|value| {
+                    value
+                        .parse::<u64>()
+                        .map_err(|_| ConfigError::NotWholeNumber { name, value })
                 })
                 .transpose()
         };
@@ -126,22 +140,14 @@ impl PipelineConfig {
             c.reasoner = match v.to_lowercase().as_str() {
                 "builtin" | "built-in" => ReasonerKind::Builtin,
                 "openai" => ReasonerKind::Openai,
-                _ => {
-                    return Err(format!(
-                        "CROSSINSTRUCT_REASONER must be builtin or openai, got {v:?}"
-                    ));
-                }
+                _ => return Err(ConfigError::UnknownReasoner(v)),
             };
         }
         if let Some(v) = get("CROSSINSTRUCT_POINTER") {
             c.pointer = match v.to_lowercase().as_str() {
                 "builtin" | "built-in" => PointerKind::Builtin,
                 "molmo" => PointerKind::Molmo,
-                _ => {
-                    return Err(format!(
-                        "CROSSINSTRUCT_POINTER must be builtin or molmo, got {v:?}"
-                    ));
-                }
+                _ => return Err(ConfigError::UnknownPointer(v)),
             };
         }
         if let Some(v) = get("CROSSINSTRUCT_REASONER_BASE_URL") {
@@ -197,9 +203,10 @@ impl PipelineConfig {
             ),
         ] {
             if !(url.starts_with("http://") || url.starts_with("https://")) {
-                return Err(format!(
-                    "{name} must start with http:// or https://, got {url:?}"
-                ));
+                return Err(ConfigError::NotHttpUrl {
+                    name,
+                    url: url.clone(),
+                });
             }
         }
         Ok(c)
@@ -227,5 +234,30 @@ mod tests {
         assert!(!format!("{c:?}").contains("sk-secret"));
         let bad: HashMap<&str, &str> = [("CROSSINSTRUCT_POINTER", "sam")].into();
         assert!(PipelineConfig::from_lookup(|k| bad.get(k).map(|v| v.to_string())).is_err());
+    }
+
+    #[test]
+    fn a_setting_that_cannot_be_used_is_named_with_what_it_was_given() {
+        let refused = |key: &str, value: &str| {
+            PipelineConfig::from_lookup(|k| (k == key).then(|| value.to_string()))
+                .unwrap_err()
+                .to_string()
+        };
+        assert_eq!(
+            refused("CROSSINSTRUCT_RETRIES", " three "),
+            "CROSSINSTRUCT_RETRIES must be a whole number, got \"three\""
+        );
+        assert_eq!(
+            refused("CROSSINSTRUCT_REASONER", "claude"),
+            "CROSSINSTRUCT_REASONER must be builtin or openai, got \"claude\""
+        );
+        assert_eq!(
+            refused("CROSSINSTRUCT_POINTER", "sam"),
+            "CROSSINSTRUCT_POINTER must be builtin or molmo, got \"sam\""
+        );
+        assert_eq!(
+            refused("CROSSINSTRUCT_POINTER_BASE_URL", "ftp://host"),
+            "CROSSINSTRUCT_POINTER_BASE_URL must start with http:// or https://, got \"ftp://host\""
+        );
     }
 }

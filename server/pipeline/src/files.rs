@@ -13,8 +13,8 @@ use serde::Deserialize;
 
 use crate::http::sha256_hex;
 use crate::{
-    ImageInput, InstructionInput, JobInput, Pipeline, PipelineConfig, PipelineError, PlanOptions,
-    Progress, ProgressSink, SceneInput, ViewInput,
+    BackendError, ConfigError, ImageInput, InstructionInput, JobInput, Pipeline, PipelineConfig,
+    PipelineError, PlanOptions, Progress, ProgressSink, SceneInput, ViewInput,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -22,8 +22,13 @@ pub enum PlanFilesError {
     /// A file is missing or malformed: the message names it.
     #[error("{0}")]
     Input(String),
+    /// The backend settings cannot be used. (The message says the setting's error, so it is
+    /// no `source` as well: a printed chain would say it twice.)
     #[error("backend configuration: {0}")]
-    Config(String),
+    Config(ConfigError),
+    /// A configured backend cannot be set up (same message rule as `Config`).
+    #[error("backend configuration: {0}")]
+    Backend(BackendError),
     #[error(transparent)]
     Pipeline(#[from] PipelineError),
 }
@@ -169,7 +174,7 @@ pub async fn plan_files(
     out: Option<&Path>,
 ) -> Result<Plan, PlanFilesError> {
     let config = PipelineConfig::from_env().map_err(PlanFilesError::Config)?;
-    let pipeline = Pipeline::new(config).map_err(PlanFilesError::Config)?;
+    let pipeline = Pipeline::new(config).map_err(PlanFilesError::Backend)?;
     plan_files_with(
         &pipeline,
         &[instruction.to_path_buf()],

@@ -17,6 +17,18 @@ use crate::PipelineError;
 use crate::config::{Endpoint, PipelineConfig};
 use crate::imaging::{Rgb, Scale};
 
+/// Why a network backend could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum BackendError {
+    /// The HTTP client could not be built. The message carries reqwest's, so the error is not
+    /// also its `source` (a printed chain would say it twice).
+    #[error("cannot build the HTTP client for the {role}: {error}")]
+    HttpClient {
+        role: &'static str,
+        error: reqwest::Error,
+    },
+}
+
 pub fn sha256_hex(bytes: &[u8]) -> String {
     let d = Sha256::digest(bytes);
     d.iter().map(|b| format!("{b:02x}")).collect()
@@ -145,12 +157,12 @@ impl ChatClient {
         config: &PipelineConfig,
         cache: Cache,
         role: &'static str,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, BackendError> {
         install_tls_provider();
         let http = reqwest::Client::builder()
             .timeout(config.call_timeout)
             .build()
-            .map_err(|e| format!("cannot build the HTTP client for the {role}: {e}"))?;
+            .map_err(|error| BackendError::HttpClient { role, error })?;
         Ok(ChatClient {
             http,
             endpoint: endpoint.clone(),

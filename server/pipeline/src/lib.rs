@@ -1,11 +1,38 @@
-//! The planning pipeline (DESIGN §2): `reasoning → pointing → drawing → lifting → orienting`,
-//! one module per stage ([`reasoning`], [`pointing`], [`drawing`], [`lifting`],
-//! [`orienting`]), each holding the stage's built-in backend; the network backends are
-//! [`openai`] (reasoner) and [`molmo`] (pointer).
+//! The planning pipeline (DESIGN §2): `reasoning → pointing → drawing → lifting → orienting`.
+//! Each stage is one module, which also holds the stage's built-in backend:
+//!
+//! | stage | module | files | what it makes |
+//! |---|---|---|---|
+//! | reasoning | [`reasoning`] | `reasoning/mod.rs`; the sketch's geometry `sketch.rs`, its words `vocabulary.rs`, the program read from them `program/` | the keypoints of the task (and, built in, what happens along each path) |
+//! | pointing | [`pointing`] | `pointing/mod.rs`; appearance matching `exemplar/`, the joint choice across views `choice.rs`, colours `colour.rs`, regions `region.rs` | every keypoint in pixels in every view, or "not visible" |
+//! | drawing | [`drawing`] | `drawing/mod.rs`; the instruction's camera `camera.rs`, the path through 3D `transfer.rs`, the hand's motion `motion.rs` | one 2D trajectory per view |
+//! | lifting | [`lifting`] | `lifting.rs` | a Gaussian per step in the world frame |
+//! | orienting | [`orienting`] | `orienting.rs` | an orientation and a gripper value per step |
+//!
+//! The network backends are [`openai`] (the reasoner: reasoning, drawing and orienting;
+//! `openai/mod.rs`, its schemas and answer readers `openai/answers.rs`) and [`molmo`] (the
+//! pointer, `molmo.rs`), over the client in [`http`]. The roles themselves are traits in
+//! [`backend`]; [`registration`] finds which view took an instruction image, [`imaging`] is the
+//! raster toolkit the backends share, [`files`] plans from files.
 //!
 //! The server's job worker and the `crossinstruct plan` command both call [`Pipeline::run`]: the
 //! one place where jobs meet planning. Backends are chosen by [`PipelineConfig`] (environment
 //! variables, see [`config`]); the built-in pair is the default and needs no network.
+//!
+//! # Errors
+//!
+//! A run fails with a [`PipelineError`]: `Permanent` (the inputs cannot be planned: the job
+//! fails with the message), `Transient` (a backend may answer later: the job is tried again) or
+//! `Cancelled`. Its message is what the job's failure shows, and its first clause is the failure
+//! label of `crossinstruct eval`. Errors before and below a run are typed:
+//!
+//! - [`ConfigError`]: a backend setting in the environment cannot be used
+//!   ([`PipelineConfig::from_env`]);
+//! - [`BackendError`]: a configured network backend cannot be set up ([`Pipeline::new`]);
+//! - [`reasoning::SketchError`]: the built-in reasoner cannot read a sketch; a run fails
+//!   `Permanent` with every instruction's reason;
+//! - [`openai::SchemaProblem`]: an answer breaks its stage's schema; it is sent back to the
+//!   model once, and a second broken answer fails the run `Permanent` with the last problem.
 
 pub mod backend;
 pub mod config;
@@ -21,8 +48,9 @@ pub mod pointing;
 pub mod reasoning;
 pub mod registration;
 
-pub use config::{PipelineConfig, PointerKind, ReasonerKind};
+pub use config::{ConfigError, PipelineConfig, PointerKind, ReasonerKind};
 pub use files::{PlanFilesError, load_job_input, plan_files, plan_files_with};
+pub use http::BackendError;
 
 use std::sync::Arc;
 
@@ -180,7 +208,7 @@ struct Produced {
 }
 
 impl Pipeline {
-    pub fn new(config: PipelineConfig) -> Result<Self, String> {
+    pub fn new(config: PipelineConfig) -> Result<Self, BackendError> {
         let cache = http::Cache::new(if config.cache {
             config.cache_entries
         } else {

@@ -1,5 +1,5 @@
 //! The Molmo pointer over an OpenAI-compatible server (e.g. `vllm serve allenai/Molmo-7B-D-0924`):
-//! "Point to <label>" once per keypoint per view, concurrently (bounded). Molmo answers
+//! `Point to <label>` once per keypoint per view, concurrently (bounded). Molmo answers
 //! `<point x="…" y="…" alt="…">…</point>` or `<points x1="…" y1="…" x2="…" …>` with coordinates in
 //! percent of the image's width and height; values outside 0–100 are discarded, and an answer
 //! with no usable point means "not visible".
@@ -14,7 +14,7 @@ use serde_json::json;
 use crate::PipelineError;
 use crate::backend::{Context, KeypointSpec, Pointer, PointingOut};
 use crate::config::PipelineConfig;
-use crate::http::{Cache, ChatClient, SentImage, message_content, sanitize};
+use crate::http::{BackendError, Cache, ChatClient, SentImage, message_content, sanitize};
 
 /// Confidence given to a point Molmo returns (it reports none).
 pub const MOLMO_CONFIDENCE: f64 = 0.9;
@@ -28,7 +28,7 @@ pub struct MolmoPointer {
 }
 
 impl MolmoPointer {
-    pub fn new(config: &PipelineConfig, cache: Cache) -> Result<Self, String> {
+    pub fn new(config: &PipelineConfig, cache: Cache) -> Result<Self, BackendError> {
         Ok(MolmoPointer {
             client: ChatClient::new(&config.pointer_endpoint, config, cache, "pointer")?,
             concurrency: config.pointer_concurrency.max(1),

@@ -120,7 +120,7 @@ proptest! {
                     }
                 }
             }
-            Err(e) => prop_assert!(!e.is_empty()),
+            Err(e) => prop_assert!(!e.to_string().is_empty()),
         }
     }
 

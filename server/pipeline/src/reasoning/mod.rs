@@ -20,6 +20,7 @@ use crate::backend::{
     Context, DrawInput, DrawingOut, OrientInput, OrientingOut, Reasoner, ReasoningOut,
 };
 pub use program::{Action, PathPlan, Program, Stop, StopKind};
+pub use sketch::SketchError;
 
 pub const REASONER_NAME: &str = "builtin-reasoner";
 

@@ -6,6 +6,32 @@
 use crossinstruct_core::domain::{Sketch, StrokeKind};
 use serde::{Deserialize, Serialize};
 
+/// Why a sketch cannot be read; the message says what to draw.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SketchError {
+    #[error(
+        "the sketch has no strokes: draw an arrow for the motion (and circle the thing to act on)"
+    )]
+    NoStrokes,
+    #[error("no circle and no arrow could be read from the strokes")]
+    Unreadable,
+    /// Circles but no path to carry them along; `circles` are the circles' strokes (0-based).
+    #[error(
+        "the sketch circles something ({}) but has no arrow: draw an arrow from it to where it should go",
+        stroke_names(.circles)
+    )]
+    NoArrow { circles: Vec<usize> },
+}
+
+/// "stroke 1, stroke 3": strokes as the operator numbers them.
+fn stroke_names(strokes: &[usize]) -> String {
+    strokes
+        .iter()
+        .map(|s| format!("stroke {}", s + 1))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// A circled region.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Region {
@@ -142,9 +168,9 @@ fn continues(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
 }
 
 /// Reads the regions and paths of a sketch. Errors say what to draw.
-pub fn read(sketch: &Sketch) -> Result<Geometry, String> {
+pub fn read(sketch: &Sketch) -> Result<Geometry, SketchError> {
     if sketch.strokes.is_empty() {
-        return Err("the sketch has no strokes: draw an arrow for the motion (and circle the thing to act on)".into());
+        return Err(SketchError::NoStrokes);
     }
     let mut regions = Vec::new();
     let mut open: Vec<(usize, Vec<[f64; 2]>, bool)> = Vec::new();
@@ -206,7 +232,7 @@ pub fn read(sketch: &Sketch) -> Result<Geometry, String> {
         }
     }
     if regions.is_empty() && chains.is_empty() {
-        return Err("no circle and no arrow could be read from the strokes".into());
+        return Err(SketchError::Unreadable);
     }
     // Paths are done in the order they were drawn (one that continues another is already part
     // of it).
@@ -309,7 +335,7 @@ mod tests {
 
     #[test]
     fn an_empty_sketch_says_what_to_draw() {
-        let e = read(&sketch(Vec::new())).unwrap_err();
+        let e = read(&sketch(Vec::new())).unwrap_err().to_string();
         assert!(e.contains("draw an arrow"), "{e}");
     }
 }

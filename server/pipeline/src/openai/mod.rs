@@ -5,22 +5,25 @@
 //! pixels and is mapped back exactly (pixel-centre convention). An answer that breaks the schema
 //! gets one repair round, then the stage fails with the reason.
 
+pub mod answers;
+
 use std::time::Instant;
 
-use crossinstruct_core::domain::Quaternion;
 use crossinstruct_core::plan::{Stage, TranscriptEntry};
-use crossinstruct_core::trajectory::interpolate_orientations;
 use futures::future::BoxFuture;
 use serde_json::{Value, json};
 
 use crate::PipelineError;
 use crate::backend::{
-    Context, DrawInput, DrawingOut, Exemplar, KeypointHints, KeypointSpec, OrientInput,
-    OrientingOut, Reasoner, ReasoningOut, Role,
+    Context, DrawInput, DrawingOut, OrientInput, OrientingOut, Reasoner, ReasoningOut,
 };
 use crate::config::PipelineConfig;
-use crate::http::{Cache, ChatClient, SentImage, message_content, sanitize};
+use crate::http::{BackendError, Cache, ChatClient, SentImage, message_content, sanitize};
 use crate::imaging::{Scale, draw_sketch};
+pub use answers::{
+    SchemaProblem, drawing_schema, orienting_schema, parse_drawing, parse_orienting,
+    parse_reasoning, reasoning_schema,
+};
 
 pub struct OpenAiReasoner {
     client: ChatClient,
@@ -43,7 +46,7 @@ struct Images {
 }
 
 impl OpenAiReasoner {
-    pub fn new(config: &PipelineConfig, cache: Cache) -> Result<Self, String> {
+    pub fn new(config: &PipelineConfig, cache: Cache) -> Result<Self, BackendError> {
         Ok(OpenAiReasoner {
             client: ChatClient::new(&config.reasoner_endpoint, config, cache, "reasoner")?,
             max_tokens: config.reasoner_max_tokens,
@@ -117,7 +120,7 @@ impl OpenAiReasoner {
         stage: Stage,
         mut messages: Vec<Value>,
         schema: &Value,
-        validate: impl Fn(&Value) -> Result<T, String>,
+        validate: impl Fn(&Value) -> Result<T, SchemaProblem>,
     ) -> Result<T, PipelineError> {
         let mut round = 0;
         loop {
@@ -154,7 +157,7 @@ impl OpenAiReasoner {
                 }
             };
             let problem = match serde_json::from_str::<Value>(&content) {
-                Err(e) => format!("the answer is not JSON ({e})"),
+                Err(e) => SchemaProblem::NotJson(e),
                 Ok(v) => match validate(&v) {
                     Ok(t) => {
                         record(
@@ -168,7 +171,7 @@ impl OpenAiReasoner {
             };
             self.client.forget(&body);
             record(
-                json!({"content": content, "schema_problem": problem}),
+                json!({"content": content, "schema_problem": problem.to_string()}),
                 answer.cached,
             );
             if round == 1 {
@@ -186,149 +189,6 @@ impl OpenAiReasoner {
 
 fn round2(p: [f64; 2]) -> [f64; 2] {
     p.map(|v| (v * 100.0).round() / 100.0)
-}
-
-fn uv_of(v: &Value) -> Option<[f64; 2]> {
-    let a = v.as_array()?;
-    if a.len() != 2 {
-        return None;
-    }
-    let p = [a[0].as_f64()?, a[1].as_f64()?];
-    p.iter().all(|x| x.is_finite()).then_some(p)
-}
-
-/// Reads the reasoning stage's answer (already parsed as JSON) into keypoints, or says what in
-/// it breaks the schema. `instruction_size` is the size of the instruction image as sent;
-/// `scale` maps it back to the original.
-pub fn parse_reasoning(
-    v: &Value,
-    instruction_size: (f64, f64),
-    scale: &crate::imaging::Scale,
-) -> Result<ReasoningOut, String> {
-    let (iw, ih) = instruction_size;
-    let ins_scale = scale;
-    let kps = v
-        .get("keypoints")
-        .and_then(Value::as_array)
-        .ok_or("`keypoints` must be an array")?;
-    if kps.is_empty() {
-        return Err("`keypoints` is empty: name at least one keypoint".to_string());
-    }
-    let mut out = Vec::new();
-    for (i, k) in kps.iter().enumerate() {
-        let label = k
-            .get("label")
-            .and_then(Value::as_str)
-            .filter(|l| !l.trim().is_empty())
-            .ok_or(format!("keypoints[{i}].label must be a non-empty string"))?;
-        let role = match k.get("role").and_then(Value::as_str).unwrap_or("object") {
-            "target" => Role::Target,
-            "start" => Role::Start,
-            "via" => Role::Via,
-            _ => Role::Object,
-        };
-        let mut hints = KeypointHints {
-            role,
-            ..KeypointHints::default()
-        };
-        match k.get("instruction_uv") {
-            None | Some(Value::Null) => {}
-            Some(uv) => {
-                let p = uv_of(uv).ok_or(format!(
-                    "keypoints[{i}].instruction_uv must be [u, v] or null"
-                ))?;
-                if p[0] < -1.0 || p[1] < -1.0 || p[0] > iw || p[1] > ih {
-                    return Err(format!(
-                        "keypoints[{i}].instruction_uv {p:?} lies outside the {iw}×{ih} instruction image"
-                    ));
-                }
-                let orig = ins_scale.to_original(p);
-                hints.instruction_uv = Some(orig);
-                // Lets the built-in pointer use the patch there as an exemplar.
-                hints.exemplar = Some(Exemplar {
-                    instruction: 0,
-                    uv: orig,
-                    radius_px: 14.0 * ins_scale.factor[0].max(1.0),
-                    outline: None,
-                });
-            }
-        }
-        out.push(KeypointSpec {
-            label: label.trim().to_string(),
-            hints,
-            metadata: Default::default(),
-        });
-    }
-    let task = v
-        .get("task")
-        .and_then(Value::as_str)
-        .unwrap_or("")
-        .to_string();
-    Ok(ReasoningOut {
-        keypoints: out,
-        program: None,
-        notes: json!({"task": task}),
-    })
-}
-
-pub fn reasoning_schema() -> Value {
-    json!({
-        "type": "object",
-        "properties": {
-            "task": {"type": "string"},
-            "keypoints": {"type": "array", "items": {
-                "type": "object",
-                "properties": {
-                    "label": {"type": "string"},
-                    "role": {"type": "string"},
-                    "instruction_uv": {"type": ["array", "null"], "items": {"type": "number"}}
-                },
-                "required": ["label", "role", "instruction_uv"],
-                "additionalProperties": false
-            }}
-        },
-        "required": ["task", "keypoints"],
-        "additionalProperties": false
-    })
-}
-
-pub fn drawing_schema() -> Value {
-    json!({
-        "type": "object",
-        "properties": {
-            "trajectories": {"type": "array", "items": {
-                "type": "object",
-                "properties": {
-                    "view": {"type": "integer"},
-                    "points": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
-                },
-                "required": ["view", "points"],
-                "additionalProperties": false
-            }}
-        },
-        "required": ["trajectories"],
-        "additionalProperties": false
-    })
-}
-
-pub fn orienting_schema() -> Value {
-    json!({
-        "type": "object",
-        "properties": {
-            "keyframes": {"type": "array", "items": {
-                "type": "object",
-                "properties": {
-                    "t": {"type": "integer"},
-                    "orientation": {"type": "array", "items": {"type": "number"}},
-                    "gripper": {"type": "number"}
-                },
-                "required": ["t", "orientation", "gripper"],
-                "additionalProperties": false
-            }}
-        },
-        "required": ["keyframes"],
-        "additionalProperties": false
-    })
 }
 
 impl Reasoner for OpenAiReasoner {
@@ -416,38 +276,7 @@ impl Reasoner for OpenAiReasoner {
                 .collect();
             let n_kp = input.keypoints.len();
             self.ask(ctx, Stage::Drawing, messages, &drawing_schema(), |v| {
-                let trs = v.get("trajectories").and_then(Value::as_array).ok_or("`trajectories` must be an array")?;
-                let mut out: Vec<Option<Vec<[f64; 2]>>> = vec![None; m];
-                for (i, t) in trs.iter().enumerate() {
-                    let view = t.get("view").and_then(Value::as_u64).ok_or(format!("trajectories[{i}].view must be an integer"))? as usize;
-                    if view >= m {
-                        return Err(format!("trajectories[{i}].view = {view}, but there are only {m} views"));
-                    }
-                    let pts = t.get("points").and_then(Value::as_array).ok_or(format!("trajectories[{i}].points must be an array"))?;
-                    if pts.len() < 2 {
-                        return Err(format!("trajectories[{i}] has {} points; at least 2 are needed", pts.len()));
-                    }
-                    let (s, w, h) = scales[view];
-                    let mut line = Vec::with_capacity(pts.len());
-                    for (j, p) in pts.iter().enumerate() {
-                        let p = uv_of(p).ok_or(format!("trajectories[{i}].points[{j}] must be [u, v]"))?;
-                        if p[0] < -w * 0.5 || p[1] < -h * 0.5 || p[0] > w * 1.5 || p[1] > h * 1.5 {
-                            return Err(format!("trajectories[{i}].points[{j}] = {p:?} is far outside the {w}×{h} image"));
-                        }
-                        line.push(s.to_original(p));
-                    }
-                    out[view] = Some(line);
-                }
-                let missing: Vec<usize> = (0..m).filter(|v| out[*v].is_none()).collect();
-                if !missing.is_empty() {
-                    return Err(format!("no trajectory for view(s) {missing:?}: give one per view"));
-                }
-                Ok(DrawingOut {
-                    trajectories_2d: out.into_iter().flatten().collect(),
-                    keypoint_pixels: vec![None; n_kp],
-                    motion: None,
-                    notes: json!({}),
-                })
+                parse_drawing(v, &scales, n_kp)
             })
             .await
         })
@@ -480,62 +309,7 @@ impl Reasoner for OpenAiReasoner {
                 json!({"role": "user", "content": text}),
             ];
             self.ask(ctx, Stage::Orienting, messages, &orienting_schema(), |v| {
-                let kf = v
-                    .get("keyframes")
-                    .and_then(Value::as_array)
-                    .ok_or("`keyframes` must be an array")?;
-                if kf.is_empty() {
-                    return Err("`keyframes` is empty".into());
-                }
-                let mut keys: Vec<(f64, Quaternion, f64)> = Vec::new();
-                for (i, k) in kf.iter().enumerate() {
-                    let t = k
-                        .get("t")
-                        .and_then(Value::as_u64)
-                        .ok_or(format!("keyframes[{i}].t must be a step index"))?
-                        as usize;
-                    if t >= h {
-                        return Err(format!("keyframes[{i}].t = {t} but the path has {h} steps"));
-                    }
-                    let q = k
-                        .get("orientation")
-                        .and_then(Value::as_array)
-                        .ok_or(format!("keyframes[{i}].orientation must be [x, y, z, w]"))?;
-                    let q: Vec<f64> = q.iter().filter_map(Value::as_f64).collect();
-                    if q.len() != 4 || q.iter().map(|v| v * v).sum::<f64>().sqrt() < 1e-6 {
-                        return Err(format!(
-                            "keyframes[{i}].orientation must be 4 numbers of a non-zero quaternion"
-                        ));
-                    }
-                    let g = k
-                        .get("gripper")
-                        .and_then(Value::as_f64)
-                        .ok_or(format!("keyframes[{i}].gripper must be a number"))?;
-                    if !(0.0..=1.0).contains(&g) {
-                        return Err(format!(
-                            "keyframes[{i}].gripper = {g} must be between 0 and 1"
-                        ));
-                    }
-                    keys.push((t as f64, [q[0], q[1], q[2], q[3]], g));
-                }
-                keys.sort_by(|a, b| a.0.total_cmp(&b.0));
-                let orientations = interpolate_orientations(
-                    &keys.iter().map(|k| (k.0, k.1)).collect::<Vec<_>>(),
-                    h,
-                );
-                let gripper = (0..h)
-                    .map(|t| {
-                        keys.iter()
-                            .rev()
-                            .find(|k| k.0 <= t as f64)
-                            .unwrap_or(&keys[0])
-                            .2
-                    })
-                    .collect();
-                Ok(OrientingOut {
-                    orientations,
-                    gripper,
-                })
+                parse_orienting(v, h)
             })
             .await
         })
