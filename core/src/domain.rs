@@ -29,6 +29,7 @@ impl FieldError {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "lowercase")]
 pub enum StrokeKind {
     /// A freehand pen stroke.
@@ -82,14 +83,19 @@ impl<'de> Deserialize<'de> for Color {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Stroke {
     pub kind: StrokeKind,
-    /// Polyline in pixels of the instruction image.
+    /// Polyline `[[u, v], …]` in pixels of the instruction image; at least 2 points.
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<Vec<f64>>))]
     pub points: Vec<[f64; 2]>,
+    /// `#rrggbb`
+    #[cfg_attr(feature = "openapi", schema(value_type = String, example = "#ff0000"))]
     pub color: Color,
-    /// Line width in pixels.
+    /// Line width in pixels (default 4).
     #[serde(default = "default_stroke_width")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<f64>))]
     pub width: f64,
 }
 
@@ -98,14 +104,19 @@ fn default_stroke_width() -> f64 {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TextLabel {
+    /// 1 to 500 characters.
     pub text: String,
-    /// Anchor (left end of the baseline) in pixels of the instruction image.
+    /// Anchor `[u, v]` in pixels (the left end of the baseline, in the instruction image).
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<f64>))]
     pub at: [f64; 2],
+    #[cfg_attr(feature = "openapi", schema(value_type = String))]
     pub color: Color,
-    /// Font size in pixels.
+    /// Font size in pixels (default 18).
     #[serde(default = "default_text_size")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<f64>))]
     pub size: f64,
 }
 
@@ -194,11 +205,14 @@ impl Sketch {
     }
 }
 
-/// Axis-aligned box in the world frame.
+/// Axis-aligned box in the world frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Workspace {
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<f64>))]
     pub min: [f64; 3],
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<f64>))]
     pub max: [f64; 3],
 }
 

@@ -3,6 +3,7 @@
 
 pub mod camera;
 pub mod domain;
+pub mod edit;
 pub mod lift;
 pub mod lift_request;
 pub mod plan;

@@ -8,6 +8,7 @@ use crate::trajectory::Waypoint;
 
 /// Planning mode: the full method, or the paper's ablation without the pointing model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     #[default]

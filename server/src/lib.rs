@@ -7,6 +7,7 @@ pub mod demo;
 pub mod error;
 pub mod export;
 pub mod extract;
+pub mod ids;
 pub mod model;
 pub mod review_policy;
 pub mod revise;

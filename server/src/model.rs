@@ -1,6 +1,9 @@
-//! The JSON shapes of the API (DESIGN §5) with their OpenAPI schemas. Core's domain types carry
-//! no `ToSchema`, so the `*Schema` mirrors below describe them for the OpenAPI document only;
-//! parsing always goes through core's serde types.
+//! The JSON shapes of the API (DESIGN §5) with their OpenAPI schemas. Core's wire types
+//! (strokes, labels, workspaces, modes, plan edits) derive their schemas themselves (core's
+//! `openapi` feature). The camera calibration and the plan keep `*Schema` mirrors below: their
+//! Rust fields are fixed-size arrays and nalgebra matrices, and the document must state their
+//! shapes (`min_items`, row-major 4×4, per-view nullables) that a derive cannot see; parsing
+//! always goes through core's serde types.
 
 #![allow(dead_code)] // the *Schema mirrors are read by utoipa's derive, never by code
 
@@ -9,11 +12,14 @@ use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
 use crossinstruct_core::plan::{Mode, Stage};
 use crossinstruct_pipeline::PlanOptions;
 use serde::{Deserialize, Serialize};
+
+use crate::ids::{ImageId, InstructionId, JobId, ReviewId, SceneId};
 use utoipa::ToSchema;
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Image {
-    pub id: String,
+    #[schema(value_type = String)]
+    pub id: ImageId,
     pub width: u32,
     pub height: u32,
     /// Hex SHA-256 of the bytes; an image is stored once per content.
@@ -28,23 +34,22 @@ pub struct Image {
 #[serde(deny_unknown_fields)]
 pub struct InstructionBody {
     pub title: String,
-    pub image_id: String,
+    #[schema(value_type = String)]
+    pub image_id: ImageId,
     #[serde(default)]
-    #[schema(value_type = Vec<StrokeSchema>)]
     pub strokes: Vec<Stroke>,
     #[serde(default)]
-    #[schema(value_type = Vec<TextSchema>)]
     pub texts: Vec<TextLabel>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Instruction {
-    pub id: String,
+    #[schema(value_type = String)]
+    pub id: InstructionId,
     pub title: String,
-    pub image_id: String,
-    #[schema(value_type = Vec<StrokeSchema>)]
+    #[schema(value_type = String)]
+    pub image_id: ImageId,
     pub strokes: Vec<Stroke>,
-    #[schema(value_type = Vec<TextSchema>)]
     pub texts: Vec<TextLabel>,
     pub created_at: String,
     pub updated_at: String,
@@ -53,7 +58,8 @@ pub struct Instruction {
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ViewBody {
-    pub image_id: String,
+    #[schema(value_type = String)]
+    pub image_id: ImageId,
     #[schema(value_type = CameraSchema)]
     pub camera: CameraCalibration,
 }
@@ -65,16 +71,15 @@ pub struct SceneBody {
     pub name: String,
     pub views: Vec<ViewBody>,
     #[serde(default)]
-    #[schema(value_type = Option<WorkspaceSchema>)]
     pub workspace: Option<Workspace>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Scene {
-    pub id: String,
+    #[schema(value_type = String)]
+    pub id: SceneId,
     pub name: String,
     pub views: Vec<ViewBody>,
-    #[schema(value_type = Option<WorkspaceSchema>)]
     pub workspace: Option<Workspace>,
     pub created_at: String,
 }
@@ -84,10 +89,11 @@ pub struct Scene {
 #[serde(deny_unknown_fields)]
 pub struct JobRequest {
     /// One or more in-context examples, in order.
-    pub instruction_ids: Vec<String>,
-    pub scene_id: String,
+    #[schema(value_type = Vec<String>)]
+    pub instruction_ids: Vec<InstructionId>,
+    #[schema(value_type = String)]
+    pub scene_id: SceneId,
     #[serde(default)]
-    #[schema(value_type = ModeSchema)]
     pub mode: Mode,
     #[serde(default)]
     #[schema(value_type = Option<PlanOptionsSchema>)]
@@ -136,7 +142,8 @@ impl JobStatus {
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Job {
-    pub id: String,
+    #[schema(value_type = String)]
+    pub id: JobId,
     pub status: JobStatus,
     /// The pipeline stage last reported (`reasoning`, `pointing`, …), if any.
     #[schema(value_type = Option<String>)]
@@ -146,10 +153,11 @@ pub struct Job {
     pub message: Option<String>,
     /// Why the job failed (or, while it waits for a retry, why the last attempt failed).
     pub error: Option<String>,
-    #[schema(value_type = ModeSchema)]
     pub mode: Mode,
-    pub instruction_ids: Vec<String>,
-    pub scene_id: String,
+    #[schema(value_type = Vec<String>)]
+    pub instruction_ids: Vec<InstructionId>,
+    #[schema(value_type = String)]
+    pub scene_id: SceneId,
     pub attempts: u32,
     pub max_attempts: u32,
     pub cancel_requested: bool,
@@ -257,8 +265,10 @@ pub struct ReviewBody {
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct Review {
-    pub id: String,
-    pub job_id: String,
+    #[schema(value_type = String)]
+    pub id: ReviewId,
+    #[schema(value_type = String)]
+    pub job_id: JobId,
     pub revision: u32,
     pub decision: Decision,
     pub reviewer: String,
@@ -288,7 +298,8 @@ pub struct RevisionBody {
 
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 pub struct RevisionSummary {
-    pub job_id: String,
+    #[schema(value_type = String)]
+    pub job_id: JobId,
     /// 1 is the plan the pipeline made; each edit adds one.
     pub revision: u32,
     /// The revision this one was edited from (`null` for revision 1).
@@ -318,43 +329,6 @@ pub struct RevisionDetail {
 
 // ---- OpenAPI mirrors of core types -------------------------------------------------------------
 
-#[derive(ToSchema)]
-#[schema(as = Stroke)]
-pub struct StrokeSchema {
-    #[schema(value_type = StrokeKindSchema)]
-    kind: String,
-    /// Polyline `[[u, v], …]` in pixels of the instruction image; at least 2 points.
-    points: Vec<Vec<f64>>,
-    /// `#rrggbb`
-    #[schema(example = "#ff0000")]
-    color: String,
-    /// Line width in pixels (default 4).
-    width: Option<f64>,
-}
-
-#[derive(ToSchema, Serialize)]
-#[schema(as = StrokeKind)]
-#[allow(clippy::enum_variant_names)]
-#[serde(rename_all = "lowercase")]
-pub enum StrokeKindSchema {
-    Freehand,
-    Line,
-    Arrow,
-    Ellipse,
-}
-
-#[derive(ToSchema)]
-#[schema(as = TextLabel)]
-pub struct TextSchema {
-    /// 1 to 500 characters.
-    text: String,
-    /// Anchor `[u, v]` in pixels.
-    at: Vec<f64>,
-    color: String,
-    /// Font size in pixels (default 18).
-    size: Option<f64>,
-}
-
 /// A camera calibration (DESIGN §3).
 #[derive(ToSchema)]
 #[schema(as = CameraCalibration)]
@@ -381,22 +355,6 @@ pub enum ConventionSchema {
     Opengl,
 }
 
-/// Axis-aligned box in the world frame, metres.
-#[derive(ToSchema)]
-#[schema(as = Workspace)]
-pub struct WorkspaceSchema {
-    min: Vec<f64>,
-    max: Vec<f64>,
-}
-
-#[derive(ToSchema, Serialize)]
-#[schema(as = Mode)]
-#[serde(rename_all = "snake_case")]
-pub enum ModeSchema {
-    Crossinstruct,
-    VlmOnly,
-}
-
 #[derive(ToSchema)]
 #[schema(as = PlanOptions)]
 pub struct PlanOptionsSchema {
@@ -414,7 +372,7 @@ pub struct PlanOptionsSchema {
 #[derive(ToSchema)]
 #[schema(as = Plan)]
 pub struct PlanSchema {
-    #[schema(value_type = ModeSchema)]
+    #[schema(value_type = Mode)]
     mode: String,
     /// Steps per trajectory (H).
     horizon: u32,

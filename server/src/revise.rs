@@ -6,11 +6,10 @@
 use std::collections::BTreeSet;
 
 use crossinstruct_core::camera::Camera;
+pub use crossinstruct_core::edit::Edit;
 use crossinstruct_core::lift::{LiftOptions, Observation, lift_point};
 use crossinstruct_core::plan::{Plan, PointedPixel, Stage, TranscriptEntry};
 use nalgebra::Point2;
-use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 /// How far (pixels) a moved keypoint pulls the trajectory of its view with it: trajectory points
 /// at distance d from the keypoint's old pixel move by exp(-d²/2r²) of its displacement.
@@ -20,35 +19,6 @@ pub const KEYPOINT_PULL_RADIUS_PX: f64 = 20.0;
 const NEGLIGIBLE_WEIGHT: f64 = 0.01;
 
 pub const MAX_EDITS: usize = 100;
-
-/// One correction. Pixels are in the view image's pixel frame (DESIGN §3).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Edit {
-    /// Moves keypoint `keypoint`'s pixel in `view` to `uv` (it becomes visible there if it was
-    /// not); its 3D position is lifted again, and the trajectory of that view near the old pixel
-    /// follows it.
-    Keypoint {
-        keypoint: usize,
-        view: usize,
-        uv: [f64; 2],
-    },
-    /// Moves step `step` of `view`'s 2D trajectory to `uv`; the `spread` steps on either side
-    /// follow with a raised-cosine falloff.
-    TrajectoryPoint {
-        view: usize,
-        step: usize,
-        uv: [f64; 2],
-        #[serde(default)]
-        spread: usize,
-    },
-    /// Sets the gripper (0 open, 1 closed) on steps `from_step..=to_step`.
-    Gripper {
-        from_step: usize,
-        to_step: usize,
-        gripper: f64,
-    },
-}
 
 /// Why a set of edits cannot be applied; `field` is the JSON path of the edit at fault.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -183,7 +183,7 @@ async fn build_input(db: &Db, snapshot: &Snapshot) -> Result<JobInput, String> {
             continue;
         }
         let image = db
-            .image_bytes(id.to_string())
+            .image_bytes(id.into())
             .await
             .map_err(|e| format!("could not load image {id}: {e}"))?
             .ok_or_else(|| format!("image {id} is missing from the store"))?;
@@ -362,7 +362,7 @@ async fn keep_alive(
             _ = beat.tick() => check = true,
             s = signals.recv() => {
                 // Someone touched this job (e.g. asked to cancel it): look now, not at the next beat.
-                if matches!(&s, Ok(j) if *j == id) {
+                if matches!(&s, Ok(j) if j.as_str() == id.as_str()) {
                     check = true;
                 }
             }

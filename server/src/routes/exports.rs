@@ -13,6 +13,7 @@ use utoipa_axum::routes;
 use crate::error::{AppError, AppResult, Problem};
 use crate::export::{Encoding, ExportOptions, Format, RosMessage, export};
 use crate::extract::ApiQuery;
+use crate::ids::JobId;
 use crate::review_policy;
 use crate::state::AppState;
 
@@ -66,7 +67,7 @@ struct ExportParams {
     ))]
 async fn export_plan(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
     ApiQuery(params): ApiQuery<ExportParams>,
 ) -> AppResult<Response> {
     let format = Format::parse(&params.format).ok_or_else(|| {

@@ -17,6 +17,7 @@ use utoipa_axum::routes;
 
 use crate::error::{AppError, AppResult, Problem};
 use crate::extract::ApiQuery;
+use crate::ids::ImageId;
 use crate::model::{Image, ImagePage};
 use crate::routes::PageParams;
 use crate::state::{AppState, Limits};
@@ -262,12 +263,15 @@ fn hex(bytes: &[u8]) -> String {
         (status = 200, description = "the bytes, with their content type", content_type = "image/png"),
         (status = 404, body = Problem, content_type = "application/problem+json"),
     ))]
-async fn get_image(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Response> {
+async fn get_image(State(state): State<AppState>, Path(id): Path<ImageId>) -> AppResult<Response> {
     let image = state
         .db
         .image_bytes(id.clone())
         .await?
-        .ok_or(AppError::NotFound { what: "image", id })?;
+        .ok_or(AppError::NotFound {
+            what: "image",
+            id: id.into(),
+        })?;
     let mut response = image.bytes.into_response();
     let h = response.headers_mut();
     if let Ok(v) = HeaderValue::from_str(&image.content_type) {

@@ -9,6 +9,7 @@ use utoipa_axum::routes;
 
 use crate::error::{AppResult, Problem};
 use crate::extract::{ApiJson, ApiQuery};
+use crate::ids::InstructionId;
 use crate::model::{Instruction, InstructionBody, InstructionPage};
 use crate::routes::PageParams;
 use crate::state::AppState;
@@ -57,7 +58,7 @@ async fn list(
     responses((status = 200, body = Instruction), (status = 404, body = Problem, content_type = "application/problem+json")))]
 async fn get_one(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<InstructionId>,
 ) -> AppResult<Json<Instruction>> {
     Ok(Json(state.db.get_instruction(id).await?))
 }
@@ -70,7 +71,7 @@ async fn get_one(
               (status = 422, body = Problem, content_type = "application/problem+json")))]
 async fn replace(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<InstructionId>,
     ApiJson(body): ApiJson<InstructionBody>,
 ) -> AppResult<Json<Instruction>> {
     Ok(Json(state.db.update_instruction(id, body).await?))
@@ -81,7 +82,10 @@ async fn replace(
     responses((status = 204, description = "deleted"),
               (status = 404, body = Problem, content_type = "application/problem+json"),
               (status = 409, description = "a queued or running job uses it", body = Problem, content_type = "application/problem+json")))]
-async fn delete(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<StatusCode> {
+async fn delete(
+    State(state): State<AppState>,
+    Path(id): Path<InstructionId>,
+) -> AppResult<StatusCode> {
     state.db.delete_instruction(id).await?;
     Ok(StatusCode::NO_CONTENT)
 }

@@ -17,6 +17,7 @@ use utoipa_axum::routes;
 
 use crate::error::{AppError, AppResult, Problem};
 use crate::extract::{ApiJson, ApiQuery};
+use crate::ids::JobId;
 use crate::model::{Job, JobPage, JobRequest, JobStatus};
 use crate::state::AppState;
 use crate::store::Db;
@@ -135,7 +136,7 @@ async fn list(
 #[utoipa::path(get, path = "/api/jobs/{id}", tag = "jobs",
     params(("id" = String, Path)),
     responses((status = 200, body = Job), (status = 404, body = Problem, content_type = "application/problem+json")))]
-async fn get_one(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Json<Job>> {
+async fn get_one(State(state): State<AppState>, Path(id): Path<JobId>) -> AppResult<Json<Job>> {
     Ok(Json(state.db.get_job(id).await?))
 }
 
@@ -146,7 +147,7 @@ async fn get_one(State(state): State<AppState>, Path(id): Path<String>) -> AppRe
         (status = 404, body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "the job already succeeded or failed", body = Problem, content_type = "application/problem+json"),
     ))]
-async fn cancel(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Response> {
+async fn cancel(State(state): State<AppState>, Path(id): Path<JobId>) -> AppResult<Response> {
     let job = state.db.cancel_job(id).await?;
     Ok(with_location(StatusCode::ACCEPTED, &job))
 }
@@ -168,7 +169,7 @@ struct PlanParams {
     ))]
 async fn plan(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
     ApiQuery(params): ApiQuery<PlanParams>,
 ) -> AppResult<Response> {
     let (_, plan) = state.db.get_revision(id, params.revision).await?;
@@ -226,7 +227,7 @@ async fn wait_for(
 
 async fn pump(
     db: Db,
-    job_id: String,
+    job_id: JobId,
     mut last: i64,
     tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>,
     mut shutdown: tokio::sync::watch::Receiver<bool>,
@@ -294,7 +295,7 @@ async fn pump(
     ))]
 async fn events(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
     headers: HeaderMap,
     ApiQuery(params): ApiQuery<EventParams>,
 ) -> AppResult<Response> {

@@ -10,6 +10,7 @@ use utoipa_axum::routes;
 
 use crate::error::{AppResult, Problem};
 use crate::extract::{ApiJson, ApiQuery};
+use crate::ids::JobId;
 use crate::model::{Review, ReviewBody, ReviewPage};
 use crate::state::AppState;
 
@@ -25,7 +26,7 @@ use crate::state::AppState;
     ))]
 async fn add_review(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
     ApiJson(body): ApiJson<ReviewBody>,
 ) -> AppResult<Response> {
     let review = state.db.add_review(id, body).await?;
@@ -40,7 +41,7 @@ async fn add_review(
     ))]
 async fn list_reviews(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
     ApiQuery(page): ApiQuery<crate::routes::PageParams>,
 ) -> AppResult<Json<ReviewPage>> {
     let (limit, before) = page.resolve()?;

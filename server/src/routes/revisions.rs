@@ -10,6 +10,7 @@ use utoipa_axum::routes;
 
 use crate::error::{AppError, AppResult, Problem};
 use crate::extract::ApiJson;
+use crate::ids::JobId;
 use crate::model::{RevisionBody, RevisionDetail, RevisionPage, RevisionSummary};
 use crate::state::AppState;
 
@@ -29,7 +30,7 @@ fn detail(summary: RevisionSummary, plan: String) -> AppResult<RevisionDetail> {
     ))]
 async fn list_revisions(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
 ) -> AppResult<Json<RevisionPage>> {
     let items = state.db.list_revisions(id).await?;
     Ok(Json(RevisionPage {
@@ -50,7 +51,7 @@ async fn list_revisions(
     ))]
 async fn create_revision(
     State(state): State<AppState>,
-    Path(id): Path<String>,
+    Path(id): Path<JobId>,
     ApiJson(body): ApiJson<RevisionBody>,
 ) -> AppResult<Response> {
     let (summary, plan) = state.db.create_revision(id.clone(), body).await?;
@@ -71,7 +72,7 @@ async fn create_revision(
     ))]
 async fn get_revision(
     State(state): State<AppState>,
-    Path((id, revision)): Path<(String, String)>,
+    Path((id, revision)): Path<(JobId, String)>,
 ) -> AppResult<Json<RevisionDetail>> {
     let n = revision.parse::<u32>().map_err(|_| AppError::NotFound {
         what: "revision",

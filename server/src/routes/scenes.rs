@@ -9,6 +9,7 @@ use utoipa_axum::routes;
 
 use crate::error::{AppResult, Problem};
 use crate::extract::{ApiJson, ApiQuery};
+use crate::ids::SceneId;
 use crate::model::{Scene, SceneBody, ScenePage};
 use crate::routes::PageParams;
 use crate::routes::instructions::created;
@@ -45,7 +46,7 @@ async fn list(
 #[utoipa::path(get, path = "/api/scenes/{id}", tag = "scenes",
     params(("id" = String, Path)),
     responses((status = 200, body = Scene), (status = 404, body = Problem, content_type = "application/problem+json")))]
-async fn get_one(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<Json<Scene>> {
+async fn get_one(State(state): State<AppState>, Path(id): Path<SceneId>) -> AppResult<Json<Scene>> {
     Ok(Json(state.db.get_scene(id).await?))
 }
 
@@ -54,7 +55,7 @@ async fn get_one(State(state): State<AppState>, Path(id): Path<String>) -> AppRe
     responses((status = 204, description = "deleted"),
               (status = 404, body = Problem, content_type = "application/problem+json"),
               (status = 409, description = "a queued or running job uses it", body = Problem, content_type = "application/problem+json")))]
-async fn delete(State(state): State<AppState>, Path(id): Path<String>) -> AppResult<StatusCode> {
+async fn delete(State(state): State<AppState>, Path(id): Path<SceneId>) -> AppResult<StatusCode> {
     state.db.delete_scene(id).await?;
     Ok(StatusCode::NO_CONTENT)
 }

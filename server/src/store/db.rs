@@ -41,10 +41,6 @@ pub fn now_ms() -> i64 {
         .unwrap_or(0)
 }
 
-pub fn new_id(prefix: &str) -> String {
-    format!("{prefix}_{}", uuid::Uuid::now_v7().simple())
-}
-
 /// A handle on the database; cheap to clone.
 #[derive(Clone)]
 pub struct Db {

@@ -3,8 +3,9 @@
 use rusqlite::{Connection, OptionalExtension, params};
 
 use super::page::newest_first;
-use super::{Db, NOW, new_id};
+use super::{Db, NOW};
 use crate::error::{AppError, AppResult};
+use crate::ids::ImageId;
 use crate::model::Image;
 
 // ---- images ------------------------------------------------------------------------------------
@@ -54,7 +55,7 @@ impl Db {
             if let Some(found) = existing {
                 return Ok((found, false));
             }
-            let id = new_id("img");
+            let id = ImageId::generate();
             let stored = tx.query_row(
                 &format!(
                     "INSERT INTO images (id, sha256, content_type, width, height, size_bytes, bytes, created_at)
@@ -88,7 +89,7 @@ impl Db {
         .await
     }
 
-    pub async fn image_bytes(&self, id: String) -> AppResult<Option<ImageBytes>> {
+    pub async fn image_bytes(&self, id: ImageId) -> AppResult<Option<ImageBytes>> {
         self.call(move |c| {
             Ok(c.query_row(
                 "SELECT content_type, sha256, width, height, bytes FROM images WHERE id = ?1",
@@ -108,7 +109,7 @@ impl Db {
         .await
     }
 
-    pub async fn get_image(&self, id: String) -> AppResult<Option<Image>> {
+    pub async fn get_image(&self, id: ImageId) -> AppResult<Option<Image>> {
         self.call(move |c| {
             Ok(c.query_row(
                 &format!("SELECT {IMAGE_COLS} FROM images WHERE id = ?1"),

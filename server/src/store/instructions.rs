@@ -4,8 +4,9 @@ use rusqlite::{Connection, OptionalExtension, params};
 
 use super::images::image_size;
 use super::page::newest_first;
-use super::{Db, NOW, new_id};
+use super::{Db, NOW};
 use crate::error::{AppError, AppResult};
+use crate::ids::{ImageId, InstructionId};
 use crate::model::{Instruction, InstructionBody};
 use crossinstruct_core::domain::Sketch;
 
@@ -13,7 +14,7 @@ use crossinstruct_core::domain::Sketch;
 
 pub(super) fn instruction_row(
     r: &rusqlite::Row<'_>,
-) -> rusqlite::Result<(i64, String, String, String, String, String, String)> {
+) -> rusqlite::Result<(i64, InstructionId, String, ImageId, String, String, String)> {
     Ok((
         r.get(0)?,
         r.get(1)?,
@@ -26,7 +27,7 @@ pub(super) fn instruction_row(
 }
 
 pub(super) fn instruction_from(
-    row: (i64, String, String, String, String, String, String),
+    row: (i64, InstructionId, String, ImageId, String, String, String),
 ) -> AppResult<(i64, Instruction)> {
     let (seq, id, title, image_id, sketch, created_at, updated_at) = row;
     let sketch: Sketch = serde_json::from_str(&sketch)?;
@@ -89,7 +90,7 @@ impl Db {
                      VALUES (?1, ?2, ?3, ?4, {NOW}, {NOW}) RETURNING {INSTRUCTION_COLS}"
                 ),
                 params![
-                    new_id("ins"),
+                    InstructionId::generate(),
                     body.title,
                     body.image_id,
                     serde_json::to_string(&sketch)?
@@ -103,7 +104,7 @@ impl Db {
 
     pub async fn update_instruction(
         &self,
-        id: String,
+        id: InstructionId,
         body: InstructionBody,
     ) -> AppResult<Instruction> {
         self.write(move |tx| {
@@ -118,13 +119,16 @@ impl Db {
                     instruction_row,
                 )
                 .optional()?
-                .ok_or(AppError::NotFound { what: "instruction", id })?;
+                .ok_or(AppError::NotFound {
+                    what: "instruction",
+                    id: id.into(),
+                })?;
             Ok(instruction_from(row)?.1)
         })
         .await
     }
 
-    pub async fn get_instruction(&self, id: String) -> AppResult<Instruction> {
+    pub async fn get_instruction(&self, id: InstructionId) -> AppResult<Instruction> {
         self.call(move |c| {
             let row = c
                 .query_row(
@@ -135,7 +139,7 @@ impl Db {
                 .optional()?
                 .ok_or(AppError::NotFound {
                     what: "instruction",
-                    id,
+                    id: id.into(),
                 })?;
             Ok(instruction_from(row)?.1)
         })
@@ -161,7 +165,7 @@ impl Db {
         .await
     }
 
-    pub async fn delete_instruction(&self, id: String) -> AppResult<()> {
+    pub async fn delete_instruction(&self, id: InstructionId) -> AppResult<()> {
         self.write(move |tx| {
             ensure_unused(
                 tx,
@@ -174,7 +178,7 @@ impl Db {
             if n == 0 {
                 return Err(AppError::NotFound {
                     what: "instruction",
-                    id,
+                    id: id.into(),
                 });
             }
             Ok(())

@@ -9,8 +9,9 @@ use super::instructions::{INSTRUCTION_COLS, instruction_from, instruction_row};
 use super::page::page;
 use super::queue::StageColumn;
 use super::scenes::{SCENE_COLS, scene_from, scene_row};
-use super::{Db, NOW, new_id, unknown_value};
+use super::{Db, NOW, unknown_value};
 use crate::error::{AppError, AppResult};
+use crate::ids::{ImageId, InstructionId, JobId};
 use crate::model::{Decision, Job, JobStatus, ReviewStatus, Scene};
 use crossinstruct_core::domain::Sketch;
 use crossinstruct_core::plan::Mode;
@@ -29,9 +30,9 @@ pub struct Snapshot {
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SnapshotInstruction {
-    pub id: String,
+    pub id: InstructionId,
     pub title: String,
-    pub image_id: String,
+    pub image_id: ImageId,
     pub sketch: Sketch,
 }
 
@@ -70,7 +71,7 @@ fn job_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, Job)> {
             started_at: r.get(14)?,
             finished_at: r.get(15)?,
             instruction_ids: ids
-                .map(|s| s.split(' ').map(str::to_string).collect())
+                .map(|s| s.split(' ').map(InstructionId::from).collect())
                 .unwrap_or_default(),
             revision: r.get(17)?,
             review_status: match r.get::<_, Option<u32>>(17)? {
@@ -173,7 +174,7 @@ impl Db {
                 }
                 let snapshot = snapshot(tx, &request)?;
                 check_job_pixels(tx, &snapshot, max_job_pixels)?;
-                let id = new_id("job");
+                let id = JobId::generate();
                 let mode = serde_json::to_value(request.mode)?;
                 tx.execute(
                     &format!(
@@ -209,7 +210,7 @@ impl Db {
         Ok(submitted)
     }
 
-    pub async fn get_job(&self, id: String) -> AppResult<Job> {
+    pub async fn get_job(&self, id: JobId) -> AppResult<Job> {
         self.call(move |c| load_job(c, &id)).await
     }
 
@@ -237,7 +238,7 @@ impl Db {
 
     pub async fn events_after(
         &self,
-        job_id: String,
+        job_id: JobId,
         after: i64,
         limit: u32,
     ) -> AppResult<Vec<Event>> {

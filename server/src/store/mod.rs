@@ -18,7 +18,7 @@ mod queue;
 mod reviews;
 mod scenes;
 
-pub use db::{Db, OpenError, new_id, now_ms};
+pub use db::{Db, OpenError, now_ms};
 pub use images::{ImageBytes, NewImage};
 pub use jobs::{Event, Snapshot, SnapshotInstruction, Submitted};
 pub use page::{DEFAULT_LIMIT, MAX_LIMIT, check_limit, decode_cursor, encode_cursor};

@@ -21,6 +21,7 @@ use rusqlite::{OptionalExtension, params};
 use super::jobs::{add_event, load_job, status_event};
 use super::{Db, NOW, Snapshot, now_ms};
 use crate::error::{AppError, AppResult};
+use crate::ids::JobId;
 use crate::model::{Job, JobStatus};
 use crossinstruct_core::plan::{Plan, Stage};
 
@@ -62,7 +63,7 @@ impl FromSql for StageColumn {
 /// Who holds a running job: the job, the lease owner and the attempt the lease was granted for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LeaseFence {
-    pub job_id: String,
+    pub job_id: JobId,
     pub worker: String,
     pub attempt: u32,
 }
@@ -91,7 +92,7 @@ const RELEASE: &str = "lease_owner = NULL, lease_expires_ms = NULL";
 impl Db {
     /// Cancels a queued job at once; asks a running one to stop. Finished jobs are a conflict,
     /// except that cancelling a cancelled job again is a no-op.
-    pub async fn cancel_job(&self, id: String) -> AppResult<Job> {
+    pub async fn cancel_job(&self, id: JobId) -> AppResult<Job> {
         let job = self
             .write(move |tx| {
                 let job = load_job(tx, &id)?;
@@ -134,10 +135,10 @@ impl Db {
     /// when called at start-up with `i64::MAX`: this process holds the data directory's lock,
     /// so no other live worker can own them. The interrupted attempt is recorded; a job that
     /// has used all its attempts fails instead of looping forever.
-    pub async fn requeue_expired(&self, expired_before_ms: i64) -> AppResult<Vec<String>> {
+    pub async fn requeue_expired(&self, expired_before_ms: i64) -> AppResult<Vec<JobId>> {
         let ids = self
             .write(move |tx| {
-                let ids: Vec<(String, u32, u32)> = {
+                let ids: Vec<(JobId, u32, u32)> = {
                     let mut stmt = tx.prepare(
                         "SELECT id, attempts, max_attempts FROM jobs WHERE status = ?2 AND coalesce(lease_expires_ms, 0) < ?1",
                     )?;
@@ -188,7 +189,7 @@ impl Db {
         let claimed = self
             .write(move |tx| {
                 let now = now_ms();
-                let row: Option<(String, u32, String)> = tx
+                let row: Option<(JobId, u32, String)> = tx
                     .query_row(
                         &format!(
                             "UPDATE jobs SET status = ?4, attempts = attempts + 1, lease_owner = ?1,
@@ -404,7 +405,7 @@ impl Db {
     /// (its row in `job_attempts` says `interrupted`), so attempt numbers never repeat.
     pub async fn release_owned(&self, owner_prefix: String) -> AppResult<usize> {
         self.write(move |tx| {
-            let ids: Vec<(String, u32)> = {
+            let ids: Vec<(JobId, u32)> = {
                 let mut stmt = tx.prepare(
                     "SELECT id, attempts FROM jobs WHERE status = ?2 AND lease_owner LIKE ?1 || '%'",
                 )?;

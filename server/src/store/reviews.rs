@@ -6,9 +6,10 @@ use rusqlite::{Connection, OptionalExtension, params};
 
 use super::jobs::load_job;
 use super::page::page;
-use super::{Db, NOW, Snapshot, new_id};
+use super::{Db, NOW, Snapshot};
 use crate::error::{AppError, AppResult};
 use crate::export::Provenance;
+use crate::ids::{JobId, ReviewId};
 use crate::model::{
     Decision, Job, JobStatus, Review, ReviewBody, ReviewStatus, RevisionBody, RevisionSummary,
 };
@@ -193,7 +194,7 @@ pub struct ExportSource {
 }
 
 impl Db {
-    pub async fn list_revisions(&self, job_id: String) -> AppResult<Vec<RevisionSummary>> {
+    pub async fn list_revisions(&self, job_id: JobId) -> AppResult<Vec<RevisionSummary>> {
         self.call(move |c| {
             let job = succeeded_job(c, &job_id)?;
             let latest = latest_revision(c, &job_id)?;
@@ -207,7 +208,7 @@ impl Db {
 
     pub async fn get_revision(
         &self,
-        job_id: String,
+        job_id: JobId,
         revision: Option<u32>,
     ) -> AppResult<(RevisionSummary, String)> {
         self.call(move |c| {
@@ -221,7 +222,7 @@ impl Db {
     /// Applies `body.edits` to the parent revision and stores the result as the next revision.
     pub async fn create_revision(
         &self,
-        job_id: String,
+        job_id: JobId,
         body: RevisionBody,
     ) -> AppResult<(RevisionSummary, String)> {
         let author = check_name("author", &body.author)?;
@@ -277,7 +278,7 @@ impl Db {
         .await
     }
 
-    pub async fn add_review(&self, job_id: String, body: ReviewBody) -> AppResult<Review> {
+    pub async fn add_review(&self, job_id: JobId, body: ReviewBody) -> AppResult<Review> {
         let reviewer = check_name("reviewer", &body.reviewer)?;
         let comment = check_comment(body.comment.as_deref())?;
         self.write(move |tx| {
@@ -288,7 +289,7 @@ impl Db {
                 }
                 other => other,
             })?;
-            let id = new_id("rvw");
+            let id = ReviewId::generate();
             tx.execute(
                 &format!(
                     "INSERT INTO reviews (id, job_id, revision, decision, reviewer, comment, created_at) \
@@ -310,7 +311,7 @@ impl Db {
     /// Every review of every revision of the job, newest first.
     pub async fn list_reviews(
         &self,
-        job_id: String,
+        job_id: JobId,
         limit: u32,
         before: Option<i64>,
     ) -> AppResult<(Vec<Review>, Option<String>)> {
@@ -333,7 +334,7 @@ impl Db {
 
     pub async fn export_source(
         &self,
-        job_id: String,
+        job_id: JobId,
         revision: Option<u32>,
     ) -> AppResult<ExportSource> {
         self.call(move |c| {
@@ -342,11 +343,11 @@ impl Db {
             let (summary, plan) = load_revision(c, &job, n)?;
             let plan: Plan = serde_json::from_str(&plan)?;
             let provenance = Provenance {
-                job_id: Some(job.id.clone()),
+                job_id: Some(job.id.to_string()),
                 revision: n,
                 parent_revision: summary.parent,
-                instruction_ids: job.instruction_ids.clone(),
-                scene_id: Some(job.scene_id.clone()),
+                instruction_ids: job.instruction_ids.iter().map(|i| i.to_string()).collect(),
+                scene_id: Some(job.scene_id.to_string()),
                 mode: job.mode,
                 backends: plan.backends.clone(),
                 review_status: summary.status.as_str().into(),

@@ -5,8 +5,9 @@ use rusqlite::{Connection, OptionalExtension, params};
 use super::images::image_size;
 use super::instructions::ensure_unused;
 use super::page::newest_first;
-use super::{Db, NOW, new_id};
+use super::{Db, NOW};
 use crate::error::{AppError, AppResult};
+use crate::ids::SceneId;
 use crate::model::{Scene, SceneBody, ViewBody};
 use crossinstruct_core::domain::Workspace;
 
@@ -14,7 +15,7 @@ use crossinstruct_core::domain::Workspace;
 
 pub(super) const SCENE_COLS: &str = "seq, id, name, views, workspace, created_at";
 
-type SceneRow = (i64, String, String, String, Option<String>, String);
+type SceneRow = (i64, SceneId, String, String, Option<String>, String);
 
 pub(super) fn scene_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<SceneRow> {
     Ok((
@@ -93,7 +94,7 @@ impl Db {
     pub async fn create_scene(&self, body: SceneBody) -> AppResult<Scene> {
         self.write(move |tx| {
             validate_scene(tx, &body)?;
-            let id = new_id("scn");
+            let id = SceneId::generate();
             let workspace = body
                 .workspace
                 .as_ref()
@@ -123,7 +124,7 @@ impl Db {
         .await
     }
 
-    pub async fn get_scene(&self, id: String) -> AppResult<Scene> {
+    pub async fn get_scene(&self, id: SceneId) -> AppResult<Scene> {
         self.call(move |c| {
             let row = c
                 .query_row(
@@ -132,7 +133,10 @@ impl Db {
                     scene_row,
                 )
                 .optional()?
-                .ok_or(AppError::NotFound { what: "scene", id })?;
+                .ok_or(AppError::NotFound {
+                    what: "scene",
+                    id: id.into(),
+                })?;
             Ok(scene_from(row)?.1)
         })
         .await
@@ -151,7 +155,7 @@ impl Db {
         .await
     }
 
-    pub async fn delete_scene(&self, id: String) -> AppResult<()> {
+    pub async fn delete_scene(&self, id: SceneId) -> AppResult<()> {
         self.write(move |tx| {
             ensure_unused(
                 tx,
@@ -161,7 +165,10 @@ impl Db {
             )?;
             let n = tx.execute("DELETE FROM scenes WHERE id = ?1", params![id])?;
             if n == 0 {
-                return Err(AppError::NotFound { what: "scene", id });
+                return Err(AppError::NotFound {
+                    what: "scene",
+                    id: id.into(),
+                });
             }
             Ok(())
         })
