@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use super::{SERIAL, count_colour, start};
+use crate::support::{SERIAL, count_colour, start};
 
 #[tokio::test]
 async fn a_fresh_server_offers_its_demo_tasks_and_plans_one_with_a_single_click() {

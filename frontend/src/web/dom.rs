@@ -1,5 +1,8 @@
 //! Small DOM helpers: typed lookups by id, event listeners that live as long as the page, element
-//! construction, and the status line.
+//! construction, timers, the browser's storage, and the status line.
+//!
+//! Where a DOM call can fail but the failure is nothing a user could see or act on, the helper
+//! here drops it and its comment says why; every other failure is shown (see [`error`]).
 
 use wasm_bindgen::JsCast;
 use wasm_bindgen::prelude::*;
@@ -27,6 +30,8 @@ pub fn on<E: JsCast + 'static>(target: &EventTarget, event: &str, f: impl FnMut(
             f(e);
         }
     });
+    // `addEventListener` throws only when `target` is not an event target, which the type rules
+    // out.
     let _ = target.add_event_listener_with_callback(event, closure.as_ref().unchecked_ref());
     closure.forget();
 }
@@ -54,7 +59,49 @@ pub fn create(tag: &str, class: &str, text: &str) -> HtmlElement {
 }
 
 pub fn append(parent: &Element, child: &Element) {
+    // Throws only when `child` is an ancestor of `parent`; children here are built fresh.
     let _ = parent.append_child(child);
+}
+
+/// Puts `child` first in `parent` (a thumbnail's picture before its caption); throws only when
+/// `child` is an ancestor of `parent`, and children here are copies made for it.
+pub fn prepend(parent: &Element, child: &web_sys::Node) {
+    let _ = parent.prepend_with_node_1(child);
+}
+
+/// Sets an attribute. `setAttribute` throws only for a name that is not an XML name, and every
+/// name here is a literal that is one.
+pub fn set_attr(el: &Element, name: &str, value: &str) {
+    let _ = el.set_attribute(name, value);
+}
+
+/// Removes an attribute (see [`set_attr`]: the names are literals, so it cannot throw).
+pub fn remove_attr(el: &Element, name: &str) {
+    let _ = el.remove_attribute(name);
+}
+
+/// Sets one CSS property inline. Throws only on a read-only declaration block, and an element's
+/// own `style` never is one.
+pub fn set_style(el: &HtmlElement, property: &str, value: &str) {
+    let _ = el.style().set_property(property, value);
+}
+
+/// Moves keyboard focus to `el`: a convenience (the user can click the field), so a browser
+/// that refuses it is not worth a message.
+pub fn focus(el: &HtmlElement) {
+    let _ = el.focus();
+}
+
+/// Sends pointer `pointer`'s later events to `el` even when it leaves it. Throws only when the
+/// pointer is no longer active (released already), when there is nothing left to capture.
+pub fn capture_pointer(el: &Element, pointer: i32) {
+    let _ = el.set_pointer_capture(pointer);
+}
+
+/// Opens a dialog of `index.html` as a modal. `showModal` throws only when the dialog is open
+/// already (then it is on screen, as asked) or not in the document (ours always are).
+pub fn open_modal(dialog: &web_sys::HtmlDialogElement) {
+    let _ = dialog.show_modal();
 }
 
 pub fn clear(el: &Element) {
@@ -75,6 +122,7 @@ pub fn set_hidden(id: &str, hidden: bool) {
 
 pub fn set_class(el: &Element, class: &str, on: bool) {
     let list = el.class_list();
+    // `classList` throws only for an empty class or one with spaces; ours are literals.
     let _ = if on {
         list.add_1(class)
     } else {
@@ -97,16 +145,48 @@ pub fn error(message: &str) {
 /// Runs `f` on the next animation frame.
 pub fn next_frame(f: impl FnOnce() + 'static) {
     let closure = Closure::once_into_js(f);
+    // Throws only when the callback is not a function, which `once_into_js` rules out.
     let _ = window().request_animation_frame(closure.unchecked_ref());
 }
 
 /// Runs `f` once, `ms` milliseconds from now.
 pub fn after_ms(ms: f64, f: impl FnOnce() + 'static) {
     let closure = Closure::once_into_js(f);
+    // As for `next_frame`: a function callback cannot be refused.
     let _ = window().set_timeout_with_callback_and_timeout_and_arguments_0(
         closure.unchecked_ref(),
         ms.ceil().clamp(0.0, f64::from(i32::MAX)) as i32,
     );
+}
+
+/// Waits `ms` milliseconds.
+pub async fn sleep(ms: i32) {
+    let promise = js_sys::Promise::new(&mut |resolve, _| {
+        // Throws only when the callback is not a function, and `resolve` is one.
+        let _ = window().set_timeout_with_callback_and_timeout_and_arguments_0(&resolve, ms);
+    });
+    // The promise only ever resolves.
+    let _ = wasm_bindgen_futures::JsFuture::from(promise).await;
+}
+
+/// The value stored under `key` in the browser's local storage, if any (none when the browser
+/// keeps no storage for the page).
+pub fn recall(key: &str) -> Option<String> {
+    window()
+        .local_storage()
+        .ok()
+        .flatten()?
+        .get_item(key)
+        .ok()
+        .flatten()
+}
+
+/// Keeps `value` under `key` for the next visit, where the browser allows it. For conveniences
+/// only (a name to prefill): a browser that keeps nothing costs a retyped field, not a feature.
+pub fn remember(key: &str, value: &str) {
+    if let Some(storage) = window().local_storage().ok().flatten() {
+        let _ = storage.set_item(key, value);
+    }
 }
 
 pub fn now_ms() -> f64 {

@@ -2,9 +2,18 @@
 //! context's current transform).
 
 use crossinstruct_core::domain::{Stroke, StrokeKind, TextLabel};
+use wasm_bindgen::JsValue;
 use web_sys::CanvasRenderingContext2d;
 
 use crate::document::{arrow_base, arrowhead};
+
+/// Drops a canvas call's error: the failure is cosmetic. A 2D context throws only on arguments
+/// no frame here passes on purpose (a negative radius, an image that is not decoded: images are
+/// kept only once loaded), and all it costs is one shape of one frame, redrawn with the next
+/// change; there is nothing a user could do about it.
+pub fn cosmetic<T>(result: Result<T, JsValue>) {
+    drop(result);
+}
 
 pub fn stroke(ctx: &CanvasRenderingContext2d, s: &Stroke, alpha: f64) {
     let Some(first) = s.points.first() else {
@@ -66,12 +75,12 @@ pub fn labels<'a>(
             size = Some(t.size);
         }
         let (x, y) = (t.at[0] + shift[0], t.at[1] + shift[1]);
-        let _ = ctx.stroke_text(&t.text, x, y);
+        cosmetic(ctx.stroke_text(&t.text, x, y));
         if color != Some(t.color) {
             ctx.set_fill_style_str(&t.color.to_string());
             color = Some(t.color);
         }
-        let _ = ctx.fill_text(&t.text, x, y);
+        cosmetic(ctx.fill_text(&t.text, x, y));
     }
     ctx.set_global_alpha(1.0);
 }

@@ -54,10 +54,28 @@ pub fn token() -> Option<String> {
         .filter(|t| !t.is_empty())
 }
 
-pub fn set_token(token: &str) {
-    if let Some(storage) = dom::window().local_storage().ok().flatten() {
-        let _ = storage.set_item(TOKEN_KEY, token.trim());
-    }
+/// Keeps `token` for every later request. Every request reads it back from the browser's
+/// storage, so a browser that refuses to keep it (storage disabled or full) leaves the API
+/// locked: the sentence to show says so.
+pub fn set_token(token: &str) -> Result<(), String> {
+    let refused = |why: String| {
+        format!("The token could not be kept in this browser ({why}), so requests still lack it.")
+    };
+    let storage = match dom::window().local_storage() {
+        Ok(Some(storage)) => storage,
+        Ok(None) => return Err(refused("it keeps no storage for this page".into())),
+        Err(e) => return Err(refused(js_message(&e))),
+    };
+    storage
+        .set_item(TOKEN_KEY, token.trim())
+        .map_err(|e| refused(js_message(&e)))
+}
+
+/// A thrown JavaScript value in words.
+fn js_message(e: &JsValue) -> String {
+    e.as_string()
+        .or_else(|| js_sys::JSON::stringify(e).ok().and_then(|s| s.as_string()))
+        .unwrap_or_else(|| "unknown error".into())
 }
 
 /// The body of a request.
@@ -205,7 +223,7 @@ pub fn ask_for_token() {
     if let Some(dialog) = dom::by_id::<web_sys::HtmlDialogElement>("token-dialog")
         && !dialog.open()
     {
-        let _ = dialog.show_modal();
+        dom::open_modal(&dialog);
     }
 }
 
@@ -231,11 +249,10 @@ pub async fn download(path: &str, fallback: &str) -> ApiResult<String> {
     a.set_href(&url);
     a.set_download(&name);
     a.click();
-    // Revoked later, not now: the browser reads the blob after the click returns.
-    let revoke = Closure::once_into_js(move || {
+    // Revoked later, not now: the browser reads the blob after the click returns. Revoking
+    // only frees memory (the page's blobs go with it anyway), so a refusal is not news.
+    dom::after_ms(60_000.0, move || {
         let _ = web_sys::Url::revoke_object_url(&url);
     });
-    let _ = dom::window()
-        .set_timeout_with_callback_and_timeout_and_arguments_0(revoke.unchecked_ref(), 60_000);
     Ok(name)
 }

@@ -66,7 +66,7 @@ async fn fill_form() {
                 "",
                 &format!("{} ({} views)", scene.name, scene.views.len()),
             );
-            let _ = option.set_attribute("value", &scene.id);
+            dom::set_attr(&option, "value", &scene.id);
             dom::append(&select, &option);
         }
         if !keep.is_empty() && page.items.iter().any(|s| s.id == keep) {
@@ -74,7 +74,7 @@ async fn fill_form() {
         }
         if page.items.is_empty() {
             let option = dom::create("option", "", "No scenes yet: create one on the Scenes page");
-            let _ = option.set_attribute("value", "");
+            dom::set_attr(&option, "value", "");
             dom::append(&select, &option);
         }
     }
@@ -142,15 +142,15 @@ pub async fn refresh_list() {
             if page.items.is_empty() {
                 let tr = dom::create("tr", "", "");
                 let td = dom::create("td", "muted", "No jobs yet.");
-                let _ = td.set_attribute("colspan", "6");
+                dom::set_attr(&td, "colspan", "6");
                 dom::append(&tr, &td);
                 dom::append(&body, &tr);
             }
             for job in page.items {
                 let tr = dom::create("tr", &format!("job-{}", job.status), "");
-                let _ = tr.set_attribute("data-job-id", &job.id);
+                dom::set_attr(&tr, "data-job-id", &job.id);
                 let link = dom::create("a", "", &job.id.chars().take(8).collect::<String>());
-                let _ = link.set_attribute("href", &format!("#/jobs/{}", job.id));
+                dom::set_attr(&link, "href", &format!("#/jobs/{}", job.id));
                 let td = dom::create("td", "", "");
                 dom::append(&td, &link);
                 dom::append(&tr, &td);
@@ -173,7 +173,7 @@ pub async fn refresh_list() {
                 };
                 let cell = dom::create("td", "review-cell", &review);
                 if let Some(status) = &job.review_status {
-                    let _ = cell.set_attribute("data-review", status);
+                    dom::set_attr(&cell, "data-review", status);
                 }
                 dom::append(&tr, &cell);
                 dom::append(&tr, &dom::create("td", "muted small", &job.created_at));

@@ -1,13 +1,15 @@
 //! The browser layer (wasm32 only): start-up, the hash router between pages, and the pages
-//! themselves. Each page module wires its elements of `static/index.html` once and draws the
-//! pure models of the crate's other modules.
+//! themselves: [`editor`] (`#/editor/{id}`), [`scenes`] (`#/scenes`), [`jobs`] (`#/jobs`) and
+//! [`job`] (`#/jobs/{id}`, the `page-review` section). Each page module wires its elements of
+//! `static/index.html` once and draws the pure models of the crate's other modules; [`dom`],
+//! [`http`] and [`draw`] are the helpers they share.
 
 mod dom;
 mod draw;
 mod editor;
 mod http;
+mod job;
 mod jobs;
-mod review;
 mod scene3d;
 mod scenes;
 
@@ -26,9 +28,11 @@ const PAGES: [&str; 4] = ["editor", "scenes", "jobs", "review"];
 
 #[wasm_bindgen(start)]
 pub fn start() {
-    editor::init();
+    if editor::init().is_none() {
+        dom::error("The editor could not start: this page has no drawing canvas for it.");
+    }
     jobs::init();
-    review::init();
+    job::init();
     scenes::init();
     wire_shell();
     route();
@@ -43,7 +47,7 @@ fn wire_shell() {
         route();
     });
     dom::on(&window, "beforeunload", |e: web_sys::BeforeUnloadEvent| {
-        if editor::with(|p| p.is_dirty()).unwrap_or(false) || review::has_pending_edits() {
+        if editor::with(|p| p.is_dirty()).unwrap_or(false) || job::has_pending_edits() {
             e.prevent_default();
             e.set_return_value("unsaved");
         }
@@ -51,7 +55,11 @@ fn wire_shell() {
     dom::on_id("token-form", "submit", |e: web_sys::Event| {
         e.prevent_default();
         if let Some(input) = dom::by_id::<web_sys::HtmlInputElement>("token-input") {
-            http::set_token(&input.value());
+            if let Err(message) = http::set_token(&input.value()) {
+                // The dialog stays open: reloading the page's data would only ask again.
+                dom::error(&message);
+                return;
+            }
             input.set_value("");
         }
         if let Some(d) = dom::by_id::<web_sys::HtmlDialogElement>("token-dialog") {
@@ -104,7 +112,7 @@ fn route() {
     // So does leaving a plan with edits not saved as a revision (another page, job or revision).
     if page_of(&previous) == "review"
         && next != previous
-        && review::has_pending_edits()
+        && job::has_pending_edits()
         && !dom::confirm("Discard your unsaved edits of this plan?")
     {
         let back = format!("#/{}", previous.join("/"));
@@ -129,12 +137,12 @@ fn route() {
         }
     }
     if page != "review" {
-        review::leave();
+        job::leave();
     }
     match page {
         "scenes" => scenes::show(),
         "jobs" => jobs::show(),
-        "review" => review::show(
+        "review" => job::show(
             next.get(1).cloned().unwrap_or_default(),
             crate::review::revision_in_route(&next),
         ),

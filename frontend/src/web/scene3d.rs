@@ -11,6 +11,7 @@ use crossinstruct_core::trajectory::Waypoint;
 use web_sys::{CanvasRenderingContext2d, HtmlCanvasElement, PointerEvent, WheelEvent};
 
 use super::dom;
+use super::draw::cosmetic;
 use crate::view3d::{Orbit, frustum, gripper_events, triad};
 
 #[derive(Default)]
@@ -55,7 +56,7 @@ impl View3d {
         let v = view.clone();
         dom::on(&canvas, "pointerdown", move |e: PointerEvent| {
             if let Ok(mut v) = v.try_borrow_mut() {
-                let _ = v.canvas.set_pointer_capture(e.pointer_id());
+                dom::capture_pointer(&v.canvas, e.pointer_id());
                 v.drag = Some((
                     e.pointer_id(),
                     f64::from(e.client_x()),
@@ -133,10 +134,29 @@ impl View3d {
     pub fn draw(&mut self) -> usize {
         let (w, h, dpr) = dom::fit_canvas(&self.canvas);
         let ctx = &self.ctx;
-        let _ = ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0);
+        cosmetic(ctx.set_transform(dpr, 0.0, 0.0, dpr, 0.0, 0.0));
         ctx.set_fill_style_str("#1d2026");
         ctx.fill_rect(0.0, 0.0, w, h);
-        let o = self.orbit;
+        self.draw_ground(w, h);
+        self.draw_workspace(w, h);
+        self.draw_cameras(w, h);
+        let drawn = self.draw_path(w, h);
+        self.draw_triads(w, h);
+        self.draw_gripper_events(w, h);
+        self.draw_keypoints(w, h);
+        self.draw_step(w, h);
+        dom::set_attr(&self.canvas, "data-drawn", &drawn.to_string());
+        dom::set_attr(
+            &self.canvas,
+            "data-cameras",
+            &self.content.cameras.len().to_string(),
+        );
+        drawn
+    }
+
+    /// The ground grid on z = 0 around the target (10 cm spacing) and the world axes.
+    fn draw_ground(&self, w: f64, h: f64) {
+        let (ctx, o) = (&self.ctx, self.orbit);
         // Ground grid on z = 0 around the target, 10 cm spacing.
         ctx.set_line_width(1.0);
         ctx.set_stroke_style_str("rgba(255,255,255,0.08)");
@@ -161,6 +181,11 @@ impl View3d {
             ctx.set_stroke_style_str(color);
             self.line([0.0; 3], axis, w, h);
         }
+    }
+
+    /// The workspace box's edges.
+    fn draw_workspace(&self, w: f64, h: f64) {
+        let ctx = &self.ctx;
         if let Some(ws) = &self.content.workspace {
             ctx.set_stroke_style_str("rgba(255,255,255,0.35)");
             ctx.set_line_width(1.0);
@@ -180,6 +205,10 @@ impl View3d {
                 }
             }
         }
+    }
+
+    fn draw_cameras(&self, w: f64, h: f64) {
+        let (ctx, o) = (&self.ctx, self.orbit);
         // Camera frusta, each in its view's colour and numbered like the view.
         let depth = (o.distance * 0.08).clamp(0.03, 0.3);
         for (i, cam) in self.content.cameras.iter().enumerate() {
@@ -195,12 +224,17 @@ impl View3d {
             if let Some(p) = o.project(f.centre, w, h) {
                 ctx.set_fill_style_str(view_color(i));
                 ctx.set_font("12px system-ui, sans-serif");
-                let _ = ctx.fill_text(&format!("view {}", i + 1), p.x + 6.0, p.y - 6.0);
+                cosmetic(ctx.fill_text(&format!("view {}", i + 1), p.x + 6.0, p.y - 6.0));
             }
             // Mark the top edge so an upside-down pose is visible.
             ctx.set_line_width(3.0);
             self.line(f.corners[0], f.corners[1], w, h);
         }
+    }
+
+    /// The waypoints' 2σ ellipses and their mean path; returns how many waypoints it drew.
+    fn draw_path(&self, w: f64, h: f64) -> usize {
+        let (ctx, o) = (&self.ctx, self.orbit);
         let wps = &self.content.waypoints;
         let mut drawn = 0;
         // 2σ ellipses (light), then the mean path.
@@ -209,7 +243,7 @@ impl View3d {
             if let Some(e) = o.ellipse(wp.mean, wp.cov, 2.0, w, h) {
                 ctx.set_stroke_style_str("rgba(255, 213, 79, 0.35)");
                 ctx.begin_path();
-                let _ = ctx.ellipse(
+                cosmetic(ctx.ellipse(
                     e.centre[0],
                     e.centre[1],
                     e.semi_major.min(2000.0),
@@ -217,7 +251,7 @@ impl View3d {
                     e.angle,
                     0.0,
                     std::f64::consts::TAU,
-                );
+                ));
                 ctx.stroke();
             }
         }
@@ -237,6 +271,12 @@ impl View3d {
             }
         }
         ctx.stroke();
+        drawn
+    }
+
+    fn draw_triads(&self, w: f64, h: f64) {
+        let (ctx, o) = (&self.ctx, self.orbit);
+        let wps = &self.content.waypoints;
         // Orientation triads every few steps (about ten along the path).
         let every = (wps.len() / 10).max(1);
         let len = (o.distance * 0.04).clamp(0.01, 0.1);
@@ -252,6 +292,11 @@ impl View3d {
                 }
             }
         }
+    }
+
+    fn draw_gripper_events(&self, w: f64, h: f64) {
+        let (ctx, o) = (&self.ctx, self.orbit);
+        let wps = &self.content.waypoints;
         // Gripper events: filled square = closes, hollow = opens.
         let gripper: Vec<f64> = wps.iter().map(|w| w.gripper).collect();
         for (step, closes) in gripper_events(&gripper) {
@@ -265,26 +310,41 @@ impl View3d {
                 ctx.stroke_rect(p.x - 6.0, p.y - 6.0, 12.0, 12.0);
                 ctx.set_fill_style_str("#ffffff");
                 ctx.set_font("12px system-ui, sans-serif");
-                let _ = ctx.fill_text(if closes { "close" } else { "open" }, p.x + 9.0, p.y + 4.0);
+                cosmetic(ctx.fill_text(
+                    if closes { "close" } else { "open" },
+                    p.x + 9.0,
+                    p.y + 4.0,
+                ));
             }
         }
+    }
+
+    /// Each keypoint's 3D position, labelled.
+    fn draw_keypoints(&self, w: f64, h: f64) {
+        let (ctx, o) = (&self.ctx, self.orbit);
         for (label, pos) in &self.content.keypoints {
             if let Some(p) = o.project(*pos, w, h) {
                 ctx.set_fill_style_str("#ff1744");
                 ctx.begin_path();
-                let _ = ctx.arc(p.x, p.y, 4.0, 0.0, std::f64::consts::TAU);
+                cosmetic(ctx.arc(p.x, p.y, 4.0, 0.0, std::f64::consts::TAU));
                 ctx.fill();
                 ctx.set_fill_style_str("#ffffff");
                 ctx.set_font("11px system-ui, sans-serif");
-                let _ = ctx.fill_text(label, p.x + 6.0, p.y + 4.0);
+                cosmetic(ctx.fill_text(label, p.x + 6.0, p.y + 4.0));
             }
         }
+    }
+
+    /// The step on the time slider: its ellipse and its mean, in white.
+    fn draw_step(&self, w: f64, h: f64) {
+        let (ctx, o) = (&self.ctx, self.orbit);
+        let wps = &self.content.waypoints;
         if let Some(wp) = self.content.step.and_then(|t| wps.get(t)) {
             if let Some(e) = o.ellipse(wp.mean, wp.cov, 2.0, w, h) {
                 ctx.set_stroke_style_str("#ffffff");
                 ctx.set_line_width(2.0);
                 ctx.begin_path();
-                let _ = ctx.ellipse(
+                cosmetic(ctx.ellipse(
                     e.centre[0],
                     e.centre[1],
                     e.semi_major.clamp(4.0, 2000.0),
@@ -292,20 +352,15 @@ impl View3d {
                     e.angle,
                     0.0,
                     std::f64::consts::TAU,
-                );
+                ));
                 ctx.stroke();
             }
             if let Some(p) = o.project(wp.mean, w, h) {
                 ctx.set_fill_style_str("#ffffff");
                 ctx.begin_path();
-                let _ = ctx.arc(p.x, p.y, 5.0, 0.0, std::f64::consts::TAU);
+                cosmetic(ctx.arc(p.x, p.y, 5.0, 0.0, std::f64::consts::TAU));
                 ctx.fill();
             }
         }
-        let _ = self.canvas.set_attribute("data-drawn", &drawn.to_string());
-        let _ = self
-            .canvas
-            .set_attribute("data-cameras", &self.content.cameras.len().to_string());
-        drawn
     }
 }

@@ -76,11 +76,18 @@ fn add_row() {
         r.len() - 1
     });
     let row = dom::create("fieldset", "view-row", "");
-    let _ = row.set_attribute("data-row", &index.to_string());
+    dom::set_attr(&row, "data-row", &index.to_string());
     dom::append(
         &row,
         &dom::create("legend", "", &format!("View {}", index + 1)),
     );
+    image_field(&row, index);
+    calibration_field(&row, index);
+    dom::append(&rows, &row);
+}
+
+/// Row `index`'s image: a file input that uploads at once, and what became of the upload.
+fn image_field(row: &HtmlElement, index: usize) {
     let image_label = dom::create("label", "", "Image ");
     let image: HtmlInputElement = dom::create("input", "", "").unchecked_into();
     image.set_type("file");
@@ -89,8 +96,8 @@ fn add_row() {
     dom::append(&image_label, &image);
     let image_state = dom::create("span", "small muted", "no image");
     image_state.set_id(&format!("scene-image-state-{index}"));
-    dom::append(&row, &image_label);
-    dom::append(&row, &image_state);
+    dom::append(row, &image_label);
+    dom::append(row, &image_state);
     dom::on(&image, "change", move |e: web_sys::Event| {
         let file = e
             .target()
@@ -117,20 +124,24 @@ fn add_row() {
             });
         }
     });
+}
+
+/// Row `index`'s calibration: pasted, or loaded from a JSON file, and checked as it changes.
+fn calibration_field(row: &HtmlElement, index: usize) {
     let cal_label = dom::create("label", "block", "Calibration (paste JSON or load a file) ");
     let file: HtmlInputElement = dom::create("input", "", "").unchecked_into();
     file.set_type("file");
     file.set_accept("application/json,.json");
     dom::append(&cal_label, &file);
-    dom::append(&row, &cal_label);
+    dom::append(row, &cal_label);
     let text: HtmlTextAreaElement = dom::create("textarea", "calibration", "").unchecked_into();
     text.set_id(&format!("scene-calibration-{index}"));
     text.set_rows(5);
     text.set_placeholder(r#"{"width":640,"height":480,"fx":…,"fy":…,"cx":…,"cy":…,"world_from_camera":[[…4×4…]],"convention":"opencv"}"#);
-    dom::append(&row, &text);
+    dom::append(row, &text);
     let check = dom::create("p", "small calibration-check", "");
     check.set_id(&format!("scene-calibration-check-{index}"));
-    dom::append(&row, &check);
+    dom::append(row, &check);
     dom::on(&text, "input", move |_: web_sys::Event| preview_form());
     let t2 = text.clone();
     dom::on(&file, "change", move |e: web_sys::Event| {
@@ -149,7 +160,6 @@ fn add_row() {
             });
         }
     });
-    dom::append(&rows, &row);
 }
 
 /// Checks each pasted calibration and shows the cameras parsed so far in the overview.
@@ -304,7 +314,7 @@ async fn refresh_list() {
                     "link",
                     &format!("{} · {} views", scene.name, scene.views.len()),
                 );
-                let _ = button.set_attribute("type", "button");
+                dom::set_attr(&button, "type", "button");
                 dom::on(&button, "click", move |_: web_sys::Event| {
                     show_scene(&scene)
                 });
@@ -334,9 +344,7 @@ fn show_scene(scene: &Scene) {
     for (i, v) in scene.views.iter().enumerate() {
         let figure = dom::create("figure", "thumb", "");
         let caption = dom::create("figcaption", "", &format!("View {}", i + 1));
-        let _ = caption
-            .style()
-            .set_property("border-color", super::scene3d::view_color(i));
+        dom::set_style(&caption, "border-color", super::scene3d::view_color(i));
         dom::append(&strip, &figure);
         let (f2, id) = (figure.clone(), v.image_id.clone());
         dom::append(&figure, &caption);
@@ -344,7 +352,7 @@ fn show_scene(scene: &Scene) {
             if let Ok(img) = http::image(&id).await
                 && let Ok(copy) = img.clone_node()
             {
-                let _ = f2.prepend_with_node_1(&copy);
+                dom::prepend(&f2, &copy);
             }
         });
     }
