@@ -169,38 +169,38 @@ pub struct Review {
     pub created_at: String,
 }
 
-/// One change a reviewer makes to a plan (issue 7's `Edit`, tagged by `kind`). Steps and views
-/// are 0-based indices, as the API counts them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Edit {
-    /// Moves keypoint `keypoint`'s pixel in view `view`.
-    Keypoint {
-        keypoint: usize,
-        view: usize,
-        uv: [f64; 2],
-    },
-    /// Moves step `step` of view `view`'s 2D trajectory; steps within `spread` follow.
-    TrajectoryPoint {
-        view: usize,
-        step: usize,
-        uv: [f64; 2],
-        #[serde(default, skip_serializing_if = "is_zero")]
-        spread: usize,
-    },
-    /// Sets the gripper (0 open, 1 closed) on steps `from_step..=to_step`.
-    Gripper {
-        from_step: usize,
-        to_step: usize,
-        gripper: f64,
-    },
-    /// A kind this page does not know (from a newer server): listed, never sent.
-    #[serde(other)]
-    Unknown,
+/// One change a reviewer makes to a plan: core's type, the one the server applies.
+pub use crossinstruct_core::edit::Edit;
+
+/// An edit as a revision lists it: one this page knows, or one of a kind from a newer server
+/// (listed, never sent), so a new kind never breaks the revision list.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum ListedEdit {
+    Known(Edit),
+    Unknown(serde::de::IgnoredAny),
 }
 
-fn is_zero(n: &usize) -> bool {
-    *n == 0
+impl PartialEq<Edit> for ListedEdit {
+    fn eq(&self, other: &Edit) -> bool {
+        matches!(self, ListedEdit::Known(e) if e == other)
+    }
+}
+
+/// A revision body states only what the reviewer set: a spread of 0 is the contract's default.
+fn edits_as_set<S: serde::Serializer>(edits: &[Edit], serializer: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::{Error, SerializeSeq};
+    let mut seq = serializer.serialize_seq(Some(edits.len()))?;
+    for edit in edits {
+        let mut value = serde_json::to_value(edit).map_err(S::Error::custom)?;
+        if let Some(fields) = value.as_object_mut()
+            && fields.get("spread").and_then(serde_json::Value::as_u64) == Some(0)
+        {
+            fields.remove("spread");
+        }
+        seq.serialize_element(&value)?;
+    }
+    seq.end()
 }
 
 /// A revision of a job's plan without the plan itself (the revision list's items).
@@ -214,7 +214,7 @@ pub struct RevisionSummary {
     #[serde(default)]
     pub comment: Option<String>,
     #[serde(default)]
-    pub edits: Vec<Edit>,
+    pub edits: Vec<ListedEdit>,
     /// pending, approved or rejected: the decision of its latest review.
     #[serde(default = "pending")]
     pub status: String,
@@ -250,6 +250,7 @@ pub struct RevisionBody {
     pub author: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub comment: Option<String>,
+    #[serde(serialize_with = "edits_as_set")]
     pub edits: Vec<Edit>,
 }
 
@@ -349,7 +350,7 @@ mod tests {
         );
         assert_eq!(
             r2.edits[3],
-            Edit::Unknown,
+            ListedEdit::Unknown(serde::de::IgnoredAny),
             "a newer kind does not break the list"
         );
         assert_eq!(

@@ -5,7 +5,7 @@
 use crossinstruct_core::plan::{Keypoint, Plan, Stage, TranscriptEntry};
 
 use crate::api::{Job, Review, RevisionSummary, StageState, stage_states};
-use crate::review::{Edits, ExportLink, describe, export_links, steps, when};
+use crate::review::{Edits, ExportLink, describe_listed, export_links, steps, when};
 
 use super::JobPageModel;
 
@@ -149,7 +149,7 @@ pub fn revision_note(r: &RevisionSummary) -> String {
         note.push(when(&r.created_at));
     }
     if !r.edits.is_empty() {
-        let edits: Vec<String> = r.edits.iter().map(|e| describe(e, None)).collect();
+        let edits: Vec<String> = r.edits.iter().map(describe_listed).collect();
         note.push(format!("edits: {}", edits.join("; ")));
     }
     if let Some(c) = r.comment.as_deref().filter(|c| !c.is_empty()) {

@@ -236,7 +236,14 @@ pub fn describe(edit: &Edit, plan: Option<&Plan>) -> String {
             };
             format!("gripper {state} on {steps}")
         }
-        Edit::Unknown => "an edit of a kind this page does not show".into(),
+    }
+}
+
+/// A listed edit in words (revision notes): one of a kind this page does not know says so.
+pub fn describe_listed(edit: &crate::api::ListedEdit) -> String {
+    match edit {
+        crate::api::ListedEdit::Known(edit) => describe(edit, None),
+        crate::api::ListedEdit::Unknown(_) => "an edit of a kind this page does not show".into(),
     }
 }
 

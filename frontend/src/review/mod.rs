@@ -8,7 +8,7 @@ pub mod edits;
 pub mod markers;
 pub mod panel;
 
-pub use edits::{Edits, MAX_EDITS, describe, gripper_edit, steps};
+pub use edits::{Edits, MAX_EDITS, describe, describe_listed, gripper_edit, steps};
 pub use markers::{Fit, HIT_RADIUS_PX, Target, hit_test};
 pub use panel::{
     ExportLink, ExportOptions, attachment_name, edit_blocked, encode, export_links, history,
