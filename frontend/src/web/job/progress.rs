@@ -158,19 +158,23 @@ pub(super) async fn finish(job: Job, wanted: Option<u32>, generation: u32) {
         }
     };
     let mut images = Vec::new();
+    let mut missing = Vec::new();
     for (i, v) in scene.views.iter().enumerate() {
         match http::image(&v.image_id).await {
             Ok(image) => images.push(Some(image)),
             Err(e) => {
-                // The view is still drawn (its markers over a dark canvas), so say why it is
-                // bare.
-                dom::error(&format!("View {}'s image could not be loaded: {e}", i + 1));
+                missing.push(format!("View {}'s image could not be loaded: {e}", i + 1));
                 images.push(None);
             }
         }
     }
     if !current(generation) {
         return;
+    }
+    // The view is still drawn (its markers over a dark canvas), so say why it is bare; on this
+    // page's own error line, which leaving the page clears.
+    if !missing.is_empty() {
+        dom::set_text("review-error", &missing.join(" "));
     }
     show_scene(scene, images);
     if let Err(e) = revisions::load().await {
