@@ -264,15 +264,22 @@ pub fn correspond(
 
 /// One step of p(τ): position Gaussian, orientation, gripper.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Waypoint {
     /// Step index.
+    #[cfg_attr(feature = "openapi", schema(value_type = u32))]
     pub t: usize,
+    /// World position (m).
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<f64>, min_items = 3, max_items = 3))]
     pub mean: [f64; 3],
-    /// 3×3 covariance, row-major, m².
+    /// 3×3 position covariance, row-major (m²).
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<Vec<f64>>, min_items = 3, max_items = 3))]
     pub cov: [[f64; 3]; 3],
     /// Unit quaternion `[x, y, z, w]`.
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<f64>, min_items = 4, max_items = 4))]
     pub orientation: Quaternion,
     /// 0 open, 1 closed.
+    #[cfg_attr(feature = "openapi", schema(value_type = f64, minimum = 0.0, maximum = 1.0))]
     pub gripper: Gripper,
 }
 

@@ -9,7 +9,7 @@
 
 use crossinstruct_core::camera::CameraCalibration;
 use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
-use crossinstruct_core::plan::{Mode, Stage};
+use crossinstruct_core::plan::{Mode, Plan, Stage};
 use crossinstruct_pipeline::PlanOptions;
 use serde::{Deserialize, Serialize};
 
@@ -323,7 +323,7 @@ pub struct RevisionPage {
 pub struct RevisionDetail {
     #[serde(flatten)]
     pub summary: RevisionSummary,
-    #[schema(value_type = PlanSchema)]
+    #[schema(value_type = Plan)]
     pub plan: serde_json::Value,
 }
 
@@ -366,92 +366,6 @@ pub struct PlanOptionsSchema {
     use_cache: Option<bool>,
 }
 
-/// The planner's result (see `crossinstruct_core::plan::Plan`): `mode`, `horizon`, `keypoints`
-/// (label, per-view pixel), `trajectories_2d` (per view), `waypoints`
-/// (`{t, mean, cov, orientation, gripper}`), `transcript`, `backends`.
-#[derive(ToSchema)]
-#[schema(as = Plan)]
-pub struct PlanSchema {
-    #[schema(value_type = Mode)]
-    mode: String,
-    /// Steps per trajectory (H).
-    horizon: u32,
-    keypoints: Vec<KeypointSchema>,
-    /// One 2D trajectory per view, each of `horizon` pixels `[u, v]`.
-    #[schema(value_type = Vec<Vec<Vec<f64>>>)]
-    trajectories_2d: Vec<()>,
-    /// p(τ): one Gaussian, orientation and gripper state per step.
-    waypoints: Vec<WaypointSchema>,
-    transcript: Vec<TranscriptEntrySchema>,
-    backends: BackendsSchema,
-}
-
-#[derive(ToSchema)]
-#[schema(as = Keypoint)]
-pub struct KeypointSchema {
-    /// A short description the pointer can find, e.g. "the red button".
-    label: String,
-    #[schema(value_type = Object)]
-    metadata: (),
-    /// One entry per view: the pixel, or `null` where the keypoint is not visible.
-    pixels: Vec<Option<PointedPixelSchema>>,
-    /// The lifted world position (m), when seen in two or more views.
-    #[schema(min_items = 3, max_items = 3)]
-    position: Option<Vec<f64>>,
-}
-
-#[derive(ToSchema)]
-#[schema(as = PointedPixel)]
-pub struct PointedPixelSchema {
-    /// Pixel `[u, v]` (DESIGN §3: origin at the top-left corner of the top-left pixel).
-    #[schema(min_items = 2, max_items = 2)]
-    uv: Vec<f64>,
-    /// 0..1, how sure the pointer is.
-    #[schema(minimum = 0.0, maximum = 1.0)]
-    confidence: f64,
-}
-
-#[derive(ToSchema)]
-#[schema(as = Waypoint)]
-pub struct WaypointSchema {
-    /// Step index.
-    #[schema(minimum = 0)]
-    t: u32,
-    /// World position (m).
-    #[schema(min_items = 3, max_items = 3)]
-    mean: Vec<f64>,
-    /// 3×3 position covariance, row-major (m²).
-    #[schema(value_type = Vec<Vec<f64>>, min_items = 3, max_items = 3)]
-    cov: Vec<()>,
-    /// Unit quaternion `[x, y, z, w]`.
-    #[schema(min_items = 4, max_items = 4)]
-    orientation: Vec<f64>,
-    /// 0 open, 1 closed.
-    #[schema(minimum = 0.0, maximum = 1.0)]
-    gripper: f64,
-}
-
-#[derive(ToSchema)]
-#[schema(as = TranscriptEntry)]
-pub struct TranscriptEntrySchema {
-    /// `reasoning`, `pointing`, `drawing`, `lifting` or `orienting`.
-    stage: String,
-    backend: String,
-    #[schema(value_type = Object)]
-    request: (),
-    #[schema(value_type = Object)]
-    response: (),
-    duration_ms: f64,
-    cached: bool,
-}
-
-#[derive(ToSchema)]
-#[schema(as = Backends)]
-pub struct BackendsSchema {
-    reasoner: String,
-    pointer: String,
-}
-
 /// The `json` export: the plan of one revision with where it came from.
 #[derive(ToSchema)]
 #[schema(as = PlanExport)]
@@ -461,5 +375,5 @@ pub struct PlanExportSchema {
     /// 1 for this layout.
     format_version: u32,
     provenance: crate::export::Provenance,
-    plan: PlanSchema,
+    plan: Plan,
 }

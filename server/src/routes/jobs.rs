@@ -163,7 +163,7 @@ struct PlanParams {
 #[utoipa::path(get, path = "/api/jobs/{id}/plan", tag = "jobs",
     params(("id" = String, Path), PlanParams),
     responses(
-        (status = 200, body = crate::model::PlanSchema),
+        (status = 200, body = crossinstruct_core::plan::Plan),
         (status = 404, body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "the job has not succeeded (yet)", body = Problem, content_type = "application/problem+json"),
     ))]
