@@ -7,12 +7,12 @@ use super::page::newest_first;
 use super::{Db, NOW};
 use crate::error::{AppError, AppResult};
 use crate::ids::{ImageId, InstructionId};
-use crate::model::{Instruction, InstructionBody};
+use crate::model::{Instruction, InstructionBody, JobStatus};
 use crossinstruct_core::domain::Sketch;
 
 // ---- instructions ------------------------------------------------------------------------------
 
-pub(super) fn instruction_row(
+fn instruction_row(
     r: &rusqlite::Row<'_>,
 ) -> rusqlite::Result<(i64, InstructionId, String, ImageId, String, String, String)> {
     Ok((
@@ -26,7 +26,7 @@ pub(super) fn instruction_row(
     ))
 }
 
-pub(super) fn instruction_from(
+fn instruction_from(
     row: (i64, InstructionId, String, ImageId, String, String, String),
 ) -> AppResult<(i64, Instruction)> {
     let (seq, id, title, image_id, sketch, created_at, updated_at) = row;
@@ -45,8 +45,7 @@ pub(super) fn instruction_from(
     ))
 }
 
-pub(super) const INSTRUCTION_COLS: &str =
-    "seq, id, title, image_id, sketch, created_at, updated_at";
+const INSTRUCTION_COLS: &str = "seq, id, title, image_id, sketch, created_at, updated_at";
 
 /// Checks an instruction against its image (inside the transaction that writes it).
 fn validate_instruction(tx: &Connection, body: &InstructionBody) -> AppResult<Sketch> {
@@ -69,9 +68,31 @@ fn validate_instruction(tx: &Connection, body: &InstructionBody) -> AppResult<Sk
     Ok(sketch)
 }
 
-/// Refuses to delete something a queued or running job still needs.
+/// The instruction `id`, if there is one (the API's reads and a job's snapshot both ask here).
+pub(super) fn find_instruction(
+    c: &Connection,
+    id: &InstructionId,
+) -> AppResult<Option<Instruction>> {
+    c.query_row(
+        &format!("SELECT {INSTRUCTION_COLS} FROM instructions WHERE id = ?1"),
+        params![id],
+        instruction_row,
+    )
+    .optional()?
+    .map(|row| Ok(instruction_from(row)?.1))
+    .transpose()
+}
+
+/// Refuses to delete something a queued or running job still needs: `sql` selects such a job's
+/// id for the thing `?1`, with the unfinished statuses bound as `?2` and `?3`.
 pub(super) fn ensure_unused(tx: &Connection, sql: &str, id: &str, what: &str) -> AppResult<()> {
-    let job: Option<String> = tx.query_row(sql, params![id], |r| r.get(0)).optional()?;
+    let job: Option<String> = tx
+        .query_row(
+            sql,
+            params![id, JobStatus::Queued, JobStatus::Running],
+            |r| r.get(0),
+        )
+        .optional()?;
     match job {
         Some(job) => Err(AppError::Conflict(format!(
             "{what} {id} is used by job {job}, which has not finished; cancel the job or wait for it"
@@ -130,18 +151,10 @@ impl Db {
 
     pub async fn get_instruction(&self, id: InstructionId) -> AppResult<Instruction> {
         self.call(move |c| {
-            let row = c
-                .query_row(
-                    &format!("SELECT {INSTRUCTION_COLS} FROM instructions WHERE id = ?1"),
-                    params![id],
-                    instruction_row,
-                )
-                .optional()?
-                .ok_or(AppError::NotFound {
-                    what: "instruction",
-                    id: id.into(),
-                })?;
-            Ok(instruction_from(row)?.1)
+            find_instruction(c, &id)?.ok_or(AppError::NotFound {
+                what: "instruction",
+                id: id.into(),
+            })
         })
         .await
     }
@@ -170,7 +183,7 @@ impl Db {
             ensure_unused(
                 tx,
                 "SELECT j.id FROM job_instructions ji JOIN jobs j ON j.id = ji.job_id
-                 WHERE ji.instruction_id = ?1 AND j.status IN ('queued', 'running') LIMIT 1",
+                 WHERE ji.instruction_id = ?1 AND j.status IN (?2, ?3) LIMIT 1",
                 &id,
                 "instruction",
             )?;

@@ -5,10 +5,10 @@
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::{Deserialize, Serialize};
 
-use super::instructions::{INSTRUCTION_COLS, instruction_from, instruction_row};
+use super::instructions::find_instruction;
 use super::page::page;
 use super::queue::StageColumn;
-use super::scenes::{SCENE_COLS, scene_from, scene_row};
+use super::scenes::find_scene;
 use super::{Db, NOW, unknown_value};
 use crate::error::{AppError, AppResult};
 use crate::ids::{ImageId, InstructionId, JobId};
@@ -319,20 +319,12 @@ fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Sn
         .map_err(|(field, detail)| AppError::validation(field, detail))?;
     let mut instructions = Vec::new();
     for (i, id) in request.instruction_ids.iter().enumerate() {
-        let row = tx
-            .query_row(
-                &format!("SELECT {INSTRUCTION_COLS} FROM instructions WHERE id = ?1"),
-                params![id],
-                instruction_row,
+        let ins = find_instruction(tx, id)?.ok_or_else(|| {
+            AppError::validation(
+                format!("instruction_ids[{i}]"),
+                format!("no instruction with id {id:?}"),
             )
-            .optional()?
-            .ok_or_else(|| {
-                AppError::validation(
-                    format!("instruction_ids[{i}]"),
-                    format!("no instruction with id {id:?}"),
-                )
-            })?;
-        let (_, ins) = instruction_from(row)?;
+        })?;
         instructions.push(SnapshotInstruction {
             id: ins.id,
             title: ins.title,
@@ -343,20 +335,12 @@ fn snapshot(tx: &Connection, request: &crate::model::JobRequest) -> AppResult<Sn
             },
         });
     }
-    let row = tx
-        .query_row(
-            &format!("SELECT {SCENE_COLS} FROM scenes WHERE id = ?1"),
-            params![request.scene_id],
-            scene_row,
+    let scene = find_scene(tx, &request.scene_id)?.ok_or_else(|| {
+        AppError::validation(
+            "scene_id",
+            format!("no scene with id {:?}", request.scene_id),
         )
-        .optional()?
-        .ok_or_else(|| {
-            AppError::validation(
-                "scene_id",
-                format!("no scene with id {:?}", request.scene_id),
-            )
-        })?;
-    let (_, scene) = scene_from(row)?;
+    })?;
     Ok(Snapshot {
         instructions,
         scene,

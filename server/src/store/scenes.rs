@@ -13,11 +13,11 @@ use crossinstruct_core::domain::Workspace;
 
 // ---- scenes ------------------------------------------------------------------------------------
 
-pub(super) const SCENE_COLS: &str = "seq, id, name, views, workspace, created_at";
+const SCENE_COLS: &str = "seq, id, name, views, workspace, created_at";
 
 type SceneRow = (i64, SceneId, String, String, Option<String>, String);
 
-pub(super) fn scene_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<SceneRow> {
+fn scene_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<SceneRow> {
     Ok((
         r.get(0)?,
         r.get(1)?,
@@ -28,7 +28,7 @@ pub(super) fn scene_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<SceneRow> {
     ))
 }
 
-pub(super) fn scene_from(row: SceneRow) -> AppResult<(i64, Scene)> {
+fn scene_from(row: SceneRow) -> AppResult<(i64, Scene)> {
     let (seq, id, name, views, workspace, created_at) = row;
     let views: Vec<ViewBody> = serde_json::from_str(&views)?;
     let workspace: Option<Workspace> = match workspace {
@@ -45,6 +45,18 @@ pub(super) fn scene_from(row: SceneRow) -> AppResult<(i64, Scene)> {
             created_at,
         },
     ))
+}
+
+/// The scene `id`, if there is one (the API's reads and a job's snapshot both ask here).
+pub(super) fn find_scene(c: &Connection, id: &SceneId) -> AppResult<Option<Scene>> {
+    c.query_row(
+        &format!("SELECT {SCENE_COLS} FROM scenes WHERE id = ?1"),
+        params![id],
+        scene_row,
+    )
+    .optional()?
+    .map(|row| Ok(scene_from(row)?.1))
+    .transpose()
 }
 
 pub const MAX_VIEWS: usize = 16;
@@ -126,18 +138,10 @@ impl Db {
 
     pub async fn get_scene(&self, id: SceneId) -> AppResult<Scene> {
         self.call(move |c| {
-            let row = c
-                .query_row(
-                    &format!("SELECT {SCENE_COLS} FROM scenes WHERE id = ?1"),
-                    params![id],
-                    scene_row,
-                )
-                .optional()?
-                .ok_or(AppError::NotFound {
-                    what: "scene",
-                    id: id.into(),
-                })?;
-            Ok(scene_from(row)?.1)
+            find_scene(c, &id)?.ok_or(AppError::NotFound {
+                what: "scene",
+                id: id.into(),
+            })
         })
         .await
     }
@@ -159,7 +163,7 @@ impl Db {
         self.write(move |tx| {
             ensure_unused(
                 tx,
-                "SELECT id FROM jobs WHERE scene_id = ?1 AND status IN ('queued', 'running') LIMIT 1",
+                "SELECT id FROM jobs WHERE scene_id = ?1 AND status IN (?2, ?3) LIMIT 1",
                 &id,
                 "scene",
             )?;
