@@ -43,6 +43,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Write a plan on disk in a robot or dataset format (as `GET /api/jobs/{id}/export`).
     Export(ExportArgs),
+    /// Meta-World scenes and plan execution in the simulator (against a running server).
+    Sim(crate::sim_cli::SimArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -211,6 +213,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Plan(args)) => plan(args),
         Some(Command::Eval(args)) => eval(args),
         Some(Command::Export(args)) => export(args),
+        Some(Command::Sim(args)) => crate::sim_cli::sim(args),
     }
 }
 

@@ -14,6 +14,7 @@ pub mod revise;
 pub mod routes;
 pub mod security;
 pub mod serve;
+pub mod sim_cli;
 pub mod startup;
 pub mod state;
 pub mod store;

@@ -16,3 +16,4 @@ mod misc;
 mod restart;
 mod reviews;
 mod scenes;
+mod sim;

@@ -1,7 +1,8 @@
 //! Project automation, so that a fresh machine needs nothing installed by hand:
 //!
 //! - `cargo xtask test [ARGS]`: installs what the tests need (the wasm32 target, Debian's
-//!   `chromium` and `chromium-driver`, Python with NumPy, PyYAML and jsonschema), checks formatting and lints, builds the core for wasm32,
+//!   `chromium` and `chromium-driver`, Python with NumPy, PyYAML and jsonschema, the EGL libraries
+//!   and venv module the simulator sidecar needs), checks formatting and lints, builds the core for wasm32,
 //!   then runs `cargo test --workspace [ARGS]`.
 //! - `cargo xtask run [ARGS]`: builds the WASM bundle and everything else in release mode and
 //!   starts the application (`crossinstruct serve [ARGS]`).
@@ -146,10 +147,33 @@ fn ensure_python_readers() -> Result {
     ])
 }
 
+/// The simulator sidecar (`sim/`) renders with MuJoCo through EGL on Mesa's software
+/// rasteriser, and its Python environment is made with the venv module. (The environment itself
+/// is made on first use by `crossinstruct_refine::venv`, so the product and the tests share it.)
+fn ensure_simulator_libraries() -> Result {
+    const PACKAGES: [&str; 5] = [
+        "python3-venv",
+        "libegl1",
+        "libegl-mesa0",
+        "libgl1-mesa-dri",
+        "libgles2",
+    ];
+    let installed = |package: &str| {
+        output_of(Command::new("dpkg-query").args(["-W", "-f=${Status}", package]))
+            .is_some_and(|status| status.trim() == "install ok installed")
+    };
+    let missing: Vec<&str> = PACKAGES.into_iter().filter(|p| !installed(p)).collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    apt_install(&missing)
+}
+
 fn setup() -> Result {
     ensure_wasm_target()?;
     ensure_chromium()?;
-    ensure_python_readers()
+    ensure_python_readers()?;
+    ensure_simulator_libraries()
 }
 
 fn test(extra: &[String]) -> Result {

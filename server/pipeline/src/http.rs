@@ -142,7 +142,8 @@ pub struct ChatClient {
     role: &'static str,
 }
 
-fn install_tls_provider() {
+/// Installs the process's TLS crypto provider (once; later calls do nothing).
+pub fn install_tls_provider() {
     // reqwest is built with `rustls-no-provider`; the process needs one provider installed.
     // Installing twice is harmless (the second call reports an error we ignore).
     // `ring` is deprecated by rustls only for lacking post-quantum key exchange; it avoids the
