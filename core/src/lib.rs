@@ -6,6 +6,7 @@ pub mod domain;
 pub mod edit;
 pub mod lift;
 pub mod lift_request;
+pub mod npy;
 pub mod plan;
 pub mod trajectory;
 

@@ -45,6 +45,8 @@ pub enum Command {
     Export(ExportArgs),
     /// Meta-World scenes and plan execution in the simulator (against a running server).
     Sim(crate::sim_cli::SimArgs),
+    /// Refine a task's plans by reinforcement learning (TD3+BC seeded by p(τ)), with baselines.
+    Refine(crate::refine_cli::RefineArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -214,6 +216,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Some(Command::Eval(args)) => eval(args),
         Some(Command::Export(args)) => export(args),
         Some(Command::Sim(args)) => crate::sim_cli::sim(args),
+        Some(Command::Refine(args)) => crate::refine_cli::refine(args),
     }
 }
 

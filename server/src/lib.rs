@@ -9,6 +9,7 @@ pub mod export;
 pub mod extract;
 pub mod ids;
 pub mod model;
+pub mod refine_cli;
 pub mod review_policy;
 pub mod revise;
 pub mod routes;

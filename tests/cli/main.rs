@@ -528,3 +528,93 @@ fn exports_a_plan_on_disk(plan_path: &std::path::Path, plan: &Value) {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--samples"));
     let _ = std::fs::remove_file(json_path);
 }
+
+#[test]
+fn refine_runs_the_experiment_on_meta_world_and_writes_its_report_curve_policy_and_dataset() {
+    let out = tempfile::tempdir().expect("temp dir");
+    let dir = out.path().join("run");
+    let json_path = out.path().join("report.json");
+    let (dir_arg, json_arg) = (
+        dir.to_str().expect("utf-8"),
+        json_path.to_str().expect("utf-8"),
+    );
+    // A tiny budget: what is measured here is the plumbing (the committed instruction planned by
+    // the built-in backends on the simulator's renders, demonstrations, BC, TD3+BC, TD3, the
+    // evaluation), not what it learns.
+    let result = run(
+        &[
+            "refine",
+            "--task",
+            "shelf-place-v3",
+            "--seeds",
+            "101",
+            "--eval-seeds",
+            "201",
+            "--steps",
+            "60",
+            "--samples",
+            "1",
+            "--bc-steps",
+            "5",
+            "--offline-steps",
+            "5",
+            "--eval-every",
+            "60",
+            "--hidden",
+            "16",
+            "--out",
+            dir_arg,
+            "--json",
+            json_arg,
+        ],
+        "",
+    );
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(result.status.success(), "{stderr}");
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    for name in ["open_loop", "bc", "td3", "td3_bc"] {
+        assert!(stdout.contains(&format!("  {name} ")), "{stdout}");
+    }
+    let report = read_json(json_path);
+    assert_eq!(report, read_json(dir.join("report.json")));
+    assert_eq!(report["task"], "shelf-place-v3");
+    for name in ["open_loop", "bc", "td3", "td3_bc"] {
+        let rate = report[name].as_f64().unwrap_or(-1.0);
+        assert!((0.0..=1.0).contains(&rate), "{name}: {report}");
+    }
+    // One held-back layout, planned: the open loop either solves it or not.
+    assert!(
+        report["unplanned"].as_array().is_some_and(Vec::is_empty),
+        "{report}"
+    );
+    assert_eq!(report["dataset"]["episodes"], 2);
+    let csv = std::fs::read_to_string(dir.join("curve.csv")).expect("curve.csv");
+    assert!(
+        csv.starts_with("method,env_steps,updates,success_rate\n"),
+        "{csv}"
+    );
+    for file in ["curve.png", "policy.safetensors", "dataset.npz"] {
+        let meta = std::fs::metadata(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(meta.len() > 100, "{file} is empty");
+    }
+}
+
+#[test]
+fn refine_without_an_instruction_for_the_task_says_how_to_sketch_one() {
+    let out = tempfile::tempdir().expect("temp dir");
+    let dir = out.path().to_str().expect("utf-8");
+    let result = run(&["refine", "--task", "door-open-v3", "--out", dir], "");
+    assert!(!result.status.success());
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(
+        stderr.contains("no committed instruction for door-open-v3"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("crossinstruct sim scene --task door-open-v3 --seed 0"),
+        "{stderr}"
+    );
+    let bad = run(&["refine", "--seeds", "9-3", "--out", dir], "");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("9-3"));
+}

@@ -70,19 +70,50 @@ fn read(path: &Path) -> Result<Vec<u8>, PlanFilesError> {
 fn image_at(json_path: &Path, name: &str) -> Result<ImageInput, PlanFilesError> {
     let dir = json_path.parent().unwrap_or(Path::new("."));
     let path: PathBuf = dir.join(name);
-    let bytes = read(&path)?;
+    image_input(read(&path)?).ok_or_else(|| {
+        PlanFilesError::Input(format!("{}: not a PNG or JPEG image", path.display()))
+    })
+}
+
+/// An image for the pipeline from PNG or JPEG bytes (`None` when they are neither).
+pub fn image_input(bytes: Vec<u8>) -> Option<ImageInput> {
     let dims = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()
         .ok()
-        .and_then(|r| r.into_dimensions().ok())
-        .ok_or_else(|| {
-            PlanFilesError::Input(format!("{}: not a PNG or JPEG image", path.display()))
-        })?;
-    Ok(ImageInput {
+        .and_then(|r| r.into_dimensions().ok())?;
+    Some(ImageInput {
         sha256: sha256_hex(&bytes),
         bytes: Arc::new(bytes),
         width: dims.0,
         height: dims.1,
+    })
+}
+
+/// An instruction from its JSON (the body of `POST /api/instructions` with `"image"` naming
+/// a file in place of `image_id`) and a way to read the image it names.
+pub fn instruction_input(
+    json: &[u8],
+    what: &str,
+    image: impl FnOnce(&str) -> Option<Vec<u8>>,
+) -> Result<InstructionInput, PlanFilesError> {
+    let f: InstructionFile =
+        serde_json::from_slice(json).map_err(|e| PlanFilesError::Input(format!("{what}: {e}")))?;
+    let bytes = image(&f.image).ok_or_else(|| {
+        PlanFilesError::Input(format!("{what}: cannot read its image {}", f.image))
+    })?;
+    let image = image_input(bytes).ok_or_else(|| {
+        PlanFilesError::Input(format!(
+            "{what}: its image {} is not a PNG or JPEG",
+            f.image
+        ))
+    })?;
+    Ok(InstructionInput {
+        title: f.title,
+        image,
+        sketch: crossinstruct_core::domain::Sketch {
+            strokes: f.strokes,
+            texts: f.texts,
+        },
     })
 }
 
@@ -95,16 +126,13 @@ pub fn load_job_input(
 ) -> Result<JobInput, PlanFilesError> {
     let mut ins = Vec::new();
     for path in instructions {
-        let f: InstructionFile = serde_json::from_slice(&read(path)?)
-            .map_err(|e| PlanFilesError::Input(format!("{}: {e}", path.display())))?;
-        ins.push(InstructionInput {
-            title: f.title,
-            image: image_at(path, &f.image)?,
-            sketch: crossinstruct_core::domain::Sketch {
-                strokes: f.strokes,
-                texts: f.texts,
-            },
-        });
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let json = read(path)?;
+        ins.push(instruction_input(
+            &json,
+            &path.display().to_string(),
+            |name| std::fs::read(dir.join(name)).ok(),
+        )?);
     }
     let s: SceneFile = serde_json::from_slice(&read(scene)?)
         .map_err(|e| PlanFilesError::Input(format!("{}: {e}", scene.display())))?;
@@ -130,7 +158,7 @@ pub fn load_job_input(
 }
 
 /// Prints nothing and is never cancelled: the command line's progress sink.
-struct Quiet;
+pub struct Quiet;
 impl ProgressSink for Quiet {
     fn report(&self, p: Progress) {
         tracing::info!(

@@ -128,6 +128,19 @@ impl Tracker {
         self.index.min(self.targets.len().saturating_sub(1))
     }
 
+    /// The waypoint being tracked (the last one once the trajectory is done).
+    pub fn target(&self) -> Option<Target> {
+        self.targets.get(self.waypoint()).copied()
+    }
+
+    /// How far along the trajectory the tracker is, from 0 to 1.
+    pub fn progress(&self) -> f64 {
+        match self.phase {
+            Phase::Done | Phase::Settling(_) => 1.0,
+            _ => self.index as f64 / self.targets.len().max(1) as f64,
+        }
+    }
+
     /// The next action `[dx, dy, dz, grip]` for the hand at `tcp`, or `None` once the trajectory
     /// is done.
     pub fn act(&mut self, tcp: [f64; 3]) -> Option<[f64; 4]> {

@@ -10,5 +10,8 @@
 
 pub mod controller;
 pub mod episode;
+pub mod output;
+pub mod refine;
 pub mod sidecar;
+pub mod td3bc;
 pub mod venv;
