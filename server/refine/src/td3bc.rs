@@ -283,6 +283,11 @@ impl Agent {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let h = config.hidden;
         let actor = Mlp::new(&[state_dim, h, h, action_dim], true, &mut rng, &device)?;
+        // The actor starts at zero output: for a residual policy, exactly the plan.
+        if let Some((w, b)) = actor.layers.last() {
+            w.set(&w.zeros_like()?)?;
+            b.set(&b.zeros_like()?)?;
+        }
         let critics = [
             Mlp::new(&[state_dim + action_dim, h, h, 1], false, &mut rng, &device)?,
             Mlp::new(&[state_dim + action_dim, h, h, 1], false, &mut rng, &device)?,
@@ -356,19 +361,50 @@ impl Agent {
         })
     }
 
-    /// One behaviour-cloning step of the actor on the replay's actions (pretraining).
+    /// One behaviour-cloning step of the actor on the replay's actions (pretraining). The
+    /// critics learn the value of the cloned policy meanwhile, so that when the Q term of TD3+BC
+    /// starts to steer the actor it is not an untrained critic that steers it.
     pub fn bc_update(&mut self, replay: &Replay) -> Result<f32> {
         let batch = self.sample(replay)?;
         let loss = (self.actor.forward(&batch.states)? - &batch.actions)?
             .sqr()?
             .mean_all()?;
         self.actor_optimiser.backward_step(&loss)?;
+        self.critic_step(&batch)?;
+        self.soft_update_targets()?;
         loss.to_scalar()
+    }
+
+    fn soft_update_targets(&mut self) -> Result<()> {
+        let tau = self.config.tau;
+        self.actor_target.soft_update_from(&self.actor, tau)?;
+        for k in 0..2 {
+            self.critic_targets[k].soft_update_from(&self.critics[k], tau)?;
+        }
+        Ok(())
     }
 
     /// One TD3(+BC) update from a minibatch of `replay`.
     pub fn update(&mut self, replay: &Replay) -> Result<UpdateStats> {
         let batch = self.sample(replay)?;
+        let critic_loss = self.critic_step(&batch)?;
+        self.updates += 1;
+        let mut stats = UpdateStats {
+            critic_loss,
+            actor_loss: None,
+        };
+        if self
+            .updates
+            .is_multiple_of(u64::from(self.config.policy_delay.max(1)))
+        {
+            stats.actor_loss = Some(self.actor_step(&batch)?);
+            self.soft_update_targets()?;
+        }
+        Ok(stats)
+    }
+
+    /// The twin critics' step towards the clipped double-Q target.
+    fn critic_step(&mut self, batch: &Batch) -> Result<f32> {
         let cfg = self.config;
         let n = cfg.batch_size;
         // Target policy smoothing: a' = clip(π'(s') + clip(ε, −c, c), −1, 1).
@@ -393,36 +429,27 @@ impl Agent {
         let critic_loss =
             ((&q1 - &target)?.sqr()?.mean_all()? + (&q2 - &target)?.sqr()?.mean_all()?)?;
         self.critic_optimiser.backward_step(&critic_loss)?;
-        self.updates += 1;
+        critic_loss.to_scalar()
+    }
 
-        let mut stats = UpdateStats {
-            critic_loss: critic_loss.to_scalar()?,
-            actor_loss: None,
-        };
-        if self
-            .updates
-            .is_multiple_of(u64::from(cfg.policy_delay.max(1)))
-        {
-            let pi = self.actor.forward(&batch.states)?;
-            let q = self.critics[0].forward(&Tensor::cat(&[&batch.states, &pi], D::Minus1)?)?;
-            let actor_loss = match cfg.alpha {
-                Some(alpha) => {
-                    // λ normalises the Q term to the scale of the BC term; it is not trained.
-                    let scale: f32 = q.abs()?.mean_all()?.to_scalar()?;
-                    let lambda = alpha / f64::from(scale.max(1e-6));
-                    let bc = (&pi - &batch.actions)?.sqr()?.mean_all()?;
-                    ((q.mean_all()? * -lambda)? + bc)?
-                }
-                None => q.mean_all()?.neg()?,
-            };
-            self.actor_optimiser.backward_step(&actor_loss)?;
-            self.actor_target.soft_update_from(&self.actor, cfg.tau)?;
-            for k in 0..2 {
-                self.critic_targets[k].soft_update_from(&self.critics[k], cfg.tau)?;
+    /// The actor's step: up the first critic, held near the data by the BC term (TD3+BC), or
+    /// up the critic alone (TD3).
+    fn actor_step(&mut self, batch: &Batch) -> Result<f32> {
+        let cfg = self.config;
+        let pi = self.actor.forward(&batch.states)?;
+        let q = self.critics[0].forward(&Tensor::cat(&[&batch.states, &pi], D::Minus1)?)?;
+        let actor_loss = match cfg.alpha {
+            Some(alpha) => {
+                // λ normalises the Q term to the scale of the BC term; it is not trained.
+                let scale: f32 = q.abs()?.mean_all()?.to_scalar()?;
+                let lambda = alpha / f64::from(scale.max(1e-6));
+                let bc = (&pi - &batch.actions)?.sqr()?.mean_all()?;
+                ((q.mean_all()? * -lambda)? + bc)?
             }
-            stats.actor_loss = Some(actor_loss.to_scalar()?);
-        }
-        Ok(stats)
+            None => q.mean_all()?.neg()?,
+        };
+        self.actor_optimiser.backward_step(&actor_loss)?;
+        actor_loss.to_scalar()
     }
 
     /// The policy as safetensors: the actor's layers (`actor.{i}.weight|bias`) and the state
