@@ -59,7 +59,17 @@ pub fn default_dir() -> PathBuf {
 /// Makes sure the environment in `dir` exists with the compiled-in pins and script. `progress`
 /// hears about the slow steps (creating the environment, installing packages: a minute or two the
 /// first time). Concurrent callers, in this process or another, wait for each other.
-pub fn ensure(dir: &Path, mut progress: impl FnMut(&str)) -> Result<SimEnvironment, VenvError> {
+pub fn ensure(dir: &Path, progress: impl FnMut(&str)) -> Result<SimEnvironment, VenvError> {
+    let base = std::env::var("CROSSINSTRUCT_SIM_PYTHON").unwrap_or_else(|_| "python3".into());
+    ensure_with(dir, &base, progress)
+}
+
+/// [`ensure`] with the Python that creates the environment named.
+pub fn ensure_with(
+    dir: &Path,
+    base: &str,
+    mut progress: impl FnMut(&str),
+) -> Result<SimEnvironment, VenvError> {
     let io = |what: &'static str| {
         let dir = dir.to_path_buf();
         move |source| VenvError::Io { what, dir, source }
@@ -70,24 +80,14 @@ pub fn ensure(dir: &Path, mut progress: impl FnMut(&str)) -> Result<SimEnvironme
 
     let python = dir.join("bin").join("python");
     if !python.exists() {
-        let base = std::env::var("CROSSINSTRUCT_SIM_PYTHON").unwrap_or_else(|_| "python3".into());
         progress(&format!(
             "creating the simulator's Python environment in {}",
             dir.display()
         ));
-        let out = Command::new(&base)
-            .args(["-m", "venv"])
-            .arg(dir)
-            .stdin(Stdio::null())
-            .output();
-        let failed = match &out {
-            Ok(o) if o.status.success() => None,
-            Ok(o) => Some(tail(&String::from_utf8_lossy(&o.stderr), 400)),
-            Err(e) => Some(e.to_string()),
-        };
+        let failed = failure(Command::new(base).args(["-m", "venv"]).arg(dir));
         if let Some(detail) = failed {
             return Err(VenvError::NoVenv {
-                python: base,
+                python: base.to_string(),
                 dir: dir.to_path_buf(),
                 detail,
             });
@@ -99,23 +99,15 @@ pub fn ensure(dir: &Path, mut progress: impl FnMut(&str)) -> Result<SimEnvironme
         progress("installing the simulator's packages (MuJoCo, Meta-World; once)");
         let requirements = dir.join("requirements.txt");
         fs::write(&requirements, REQUIREMENTS).map_err(io("writing requirements.txt"))?;
-        let out = Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--disable-pip-version-check",
-                "-q",
-                "-r",
-            ])
-            .arg(&requirements)
-            .stdin(Stdio::null())
-            .output();
-        let failed = match &out {
-            Ok(o) if o.status.success() => None,
-            Ok(o) => Some(tail(&String::from_utf8_lossy(&o.stderr), 600)),
-            Err(e) => Some(e.to_string()),
-        };
+        let pip = [
+            "-m",
+            "pip",
+            "install",
+            "--disable-pip-version-check",
+            "-q",
+            "-r",
+        ];
+        let failed = failure(Command::new(&python).args(pip).arg(&requirements));
         if let Some(detail) = failed {
             return Err(VenvError::Pip {
                 dir: dir.to_path_buf(),
@@ -135,6 +127,16 @@ pub fn ensure(dir: &Path, mut progress: impl FnMut(&str)) -> Result<SimEnvironme
         fs::rename(&partial, &script).map_err(io("installing the sidecar script"))?;
     }
     Ok(SimEnvironment { python, script })
+}
+
+/// Runs `command` to the end; `None` when it succeeded, else what went wrong (the end of its
+/// stderr, or why it could not start).
+fn failure(command: &mut Command) -> Option<String> {
+    match command.stdin(Stdio::null()).output() {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(tail(&String::from_utf8_lossy(&o.stderr), 600)),
+        Err(e) => Some(e.to_string()),
+    }
 }
 
 /// The last `max` bytes of `text` (at a character boundary), for error messages.

@@ -164,3 +164,20 @@ fn a_missing_program_is_a_start_error_naming_it() {
         "{err}"
     );
 }
+
+#[test]
+fn an_environment_that_cannot_be_made_says_which_python_failed_and_what_to_install() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let err = crossinstruct_refine::venv::ensure_with(
+        &dir.path().join("venv"),
+        "/nonexistent/python3-for-crossinstruct",
+        |_| {},
+    )
+    .expect_err("no such Python");
+    let text = err.to_string();
+    assert!(
+        text.contains("/nonexistent/python3-for-crossinstruct -m venv"),
+        "{text}"
+    );
+    assert!(text.contains("CROSSINSTRUCT_SIM_PYTHON"), "{text}");
+}
