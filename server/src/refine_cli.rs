@@ -119,15 +119,11 @@ impl Planner for PipelinePlanner {
                 })
             })
             .collect::<Result<Vec<_>, String>>()?;
-        let workspace = crossinstruct_core::domain::Workspace {
-            min: layout.workspace.min,
-            max: layout.workspace.max,
-        };
         let input = JobInput {
             instructions: vec![self.instruction.clone()],
             scene: SceneInput {
                 views,
-                workspace: Some(workspace),
+                workspace: Some(layout.workspace),
             },
             mode: Mode::Crossinstruct,
             options: PlanOptions::default(),

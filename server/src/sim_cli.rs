@@ -17,6 +17,8 @@ use crossinstruct_refine::sidecar::{Limits, Sidecar, SidecarCommand};
 use crossinstruct_refine::venv;
 use serde_json::{Value, json};
 
+use crate::model::{SceneBody, ViewBody};
+
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
     #[command(subcommand)]
@@ -116,15 +118,20 @@ async fn scene(args: SimSceneArgs) -> anyhow::Result<()> {
     sidecar.close()?;
     let mut views = Vec::new();
     for view in reset.views {
-        let image = api.post_image(view.png).await?;
-        views.push(json!({"image_id": image, "camera": view.calibration}));
+        let image_id = api.post_image(view.png).await?.into();
+        views.push(ViewBody {
+            image_id,
+            camera: view.calibration,
+        });
     }
-    let body = json!({
-        "name": scene_name(&args.task, args.seed),
-        "views": views,
-        "workspace": {"min": reset.workspace.min, "max": reset.workspace.max},
-    });
-    let scene = api.post_json("/api/scenes", &body).await?;
+    let body = SceneBody {
+        name: scene_name(&args.task, args.seed),
+        views,
+        workspace: Some(reset.workspace),
+    };
+    let scene = api
+        .post_json("/api/scenes", &serde_json::to_value(&body)?)
+        .await?;
     let id = scene["id"]
         .as_str()
         .context("the server's scene has no id")?;

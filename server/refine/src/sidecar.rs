@@ -189,20 +189,14 @@ pub struct RenderedView {
     pub png: Vec<u8>,
 }
 
-/// The reachable box of the tool centre point, world frame (m).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
-pub struct Workspace {
-    pub min: [f64; 3],
-    pub max: [f64; 3],
-}
-
 /// `reset`'s answer.
 #[derive(Debug, Clone, Deserialize)]
 pub struct ResetAnswer {
     pub observation: Observation,
     #[serde(default)]
     pub views: Vec<RenderedView>,
-    pub workspace: Workspace,
+    /// The reachable box of the tool centre point, world frame (m).
+    pub workspace: crossinstruct_core::domain::Workspace,
     pub max_steps: u32,
 }
 
