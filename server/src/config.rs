@@ -153,10 +153,50 @@ pub struct ServeArgs {
     /// Do not load the demo tasks' instructions and scenes into an empty data directory.
     #[arg(long, env = "CROSSINSTRUCT_NO_DEMO")]
     pub no_demo: bool,
+    /// Refinements run one at a time; 0 leaves them queued.
+    #[arg(long, env = "CROSSINSTRUCT_REFINE_RUNNERS", default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=1))]
+    pub refine_runners: u8,
+    /// A program speaking the simulator protocol (`sim/PROTOCOL.md`), with its arguments split
+    /// at spaces, instead of Meta-World in the managed environment.
+    #[arg(long, env = "CROSSINSTRUCT_SIM_SIDECAR")]
+    pub sim_sidecar: Option<String>,
+    /// Bound on every simulator call, seconds (default: 120 to start or reset, 10 per step).
+    #[arg(long, env = "CROSSINSTRUCT_SIM_TIMEOUT_SECS")]
+    pub sim_timeout_secs: Option<u64>,
 }
 
 impl ServeArgs {
     pub fn lease(&self) -> Duration {
         Duration::from_secs(self.lease_secs.max(1))
+    }
+
+    /// The simulator refinements talk to, and the bounds on its calls.
+    pub fn simulator(
+        &self,
+    ) -> (
+        crate::refinement::SidecarSource,
+        crossinstruct_refine::sidecar::Limits,
+    ) {
+        use crossinstruct_refine::sidecar::{Limits, SidecarCommand};
+        let words: Vec<&str> = self
+            .sim_sidecar
+            .as_deref()
+            .map(|c| c.split_whitespace().collect())
+            .unwrap_or_default();
+        let source = match words.split_first() {
+            Some((program, args)) => crate::refinement::SidecarSource::Command(
+                args.iter()
+                    .fold(SidecarCommand::new(program), |c, a| c.arg(a)),
+            ),
+            None => crate::refinement::SidecarSource::MetaWorld {
+                venv_dir: crossinstruct_refine::venv::default_dir(),
+            },
+        };
+        let mut limits = Limits::default();
+        if let Some(secs) = self.sim_timeout_secs {
+            let bound = Duration::from_secs(secs.max(1));
+            (limits.start, limits.reset, limits.step) = (bound, bound, bound);
+        }
+        (source, limits)
     }
 }

@@ -10,6 +10,7 @@ pub mod extract;
 pub mod ids;
 pub mod model;
 pub mod refine_cli;
+pub mod refinement;
 pub mod review_policy;
 pub mod revise;
 pub mod routes;

@@ -377,3 +377,101 @@ pub struct PlanExportSchema {
     provenance: crate::export::Provenance,
     plan: Plan,
 }
+
+// ---- refinements -------------------------------------------------------------------------------
+
+/// `POST /api/jobs/{id}/refinements`: every field has a default (`crossinstruct refine`'s).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RefinementRequest {
+    /// The Meta-World v3 task; default: the task of a scene made by `crossinstruct sim scene`.
+    pub task: Option<String>,
+    /// Training layouts (simulator seeds), planned and sampled for the dataset (default 101–110).
+    pub seeds: Option<Vec<u64>>,
+    /// Held-back layouts every method is evaluated on (default 201–220); none may be a
+    /// training layout.
+    pub eval_seeds: Option<Vec<u64>>,
+    /// Online simulator steps, for TD3+BC and for TD3 from scratch alike (default 20000).
+    pub steps: Option<u64>,
+    /// Trajectories drawn from p(τ) per training layout, besides the mean (default 10).
+    pub samples: Option<usize>,
+    /// TD3+BC's α, the normaliser of the BC weight λ (default 2.5).
+    pub lambda: Option<f64>,
+    /// Behaviour-cloning updates before anything else (default 3000).
+    pub bc_steps: Option<u64>,
+    /// Offline TD3+BC updates on the dataset before going online (default 3000).
+    pub offline_steps: Option<u64>,
+    /// Online steps between evaluations on the held-back layouts (default 5000).
+    pub eval_every: Option<u64>,
+    /// Width of both hidden layers of every network (default 256).
+    pub hidden: Option<usize>,
+    /// Seed of the networks' initialisation, sampling and exploration (default 0).
+    pub seed: Option<u64>,
+}
+
+/// A refinement's request with every default filled in: what the run uses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RefinementSettings {
+    pub task: String,
+    pub seeds: Vec<u64>,
+    pub eval_seeds: Vec<u64>,
+    pub steps: u64,
+    pub samples: usize,
+    pub lambda: f64,
+    pub bc_steps: u64,
+    pub offline_steps: u64,
+    pub eval_every: u64,
+    pub hidden: usize,
+    pub seed: u64,
+}
+
+/// One evaluation on the held-back layouts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RefinementCurvePoint {
+    /// `td3_bc` or `td3`.
+    pub method: String,
+    /// Online simulator steps so far.
+    pub env_steps: u64,
+    pub updates: u64,
+    pub success_rate: f64,
+}
+
+/// A refinement of a job: TD3+BC seeded by the plans of the job's instructions, with its
+/// baselines, run in the simulator in the background.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Refinement {
+    #[schema(value_type = String)]
+    pub job_id: JobId,
+    /// 1, 2, … per job, in submission order.
+    pub n: u32,
+    pub status: JobStatus,
+    /// Overall fraction done, 0..1.
+    pub progress: f64,
+    /// What the run is doing now (planning a layout, collecting, training, evaluating).
+    pub message: Option<String>,
+    pub error: Option<String>,
+    pub settings: RefinementSettings,
+    /// Every evaluation so far; grows while the run goes on.
+    pub curve: Vec<RefinementCurvePoint>,
+    /// Once succeeded: success rates on the held-back layouts (`open_loop`, `bc`, `td3`,
+    /// `td3_bc`), the curve, the dataset's size, the layouts that could not be planned.
+    #[schema(value_type = Option<Object>)]
+    pub report: Option<serde_json::Value>,
+    /// Once succeeded: where the policy (safetensors) and the dataset (D4RL-style npz) download.
+    pub policy_url: Option<String>,
+    pub dataset_url: Option<String>,
+    pub attempts: u32,
+    pub max_attempts: u32,
+    pub cancel_requested: bool,
+    pub created_at: String,
+    pub updated_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct RefinementPage {
+    pub items: Vec<Refinement>,
+    pub next_cursor: Option<String>,
+}

@@ -5,17 +5,19 @@
 
 use std::path::PathBuf;
 
+use std::sync::Arc;
+
 use anyhow::Context;
 use crossinstruct_core::plan::Mode;
-use crossinstruct_core::trajectory::Waypoint;
-use crossinstruct_pipeline::files::{Quiet, image_input, instruction_input};
-use crossinstruct_pipeline::{
-    InstructionInput, JobInput, Pipeline, PipelineConfig, PlanOptions, SceneInput, ViewInput,
-};
+use crossinstruct_pipeline::files::instruction_input;
+use crossinstruct_pipeline::{InstructionInput, Pipeline, PipelineConfig, PlanOptions};
 use crossinstruct_refine::output;
-use crossinstruct_refine::refine::{self, CurvePoint, Hooks, Planner, Setup};
-use crossinstruct_refine::sidecar::{Limits, ResetAnswer, Sidecar, SidecarCommand};
+use crossinstruct_refine::refine::{self, CurvePoint, Hooks};
+use crossinstruct_refine::sidecar::{Limits, Sidecar, SidecarCommand};
 use crossinstruct_refine::venv;
+
+use crate::model::RefinementRequest;
+use crate::refinement::{self, PipelinePlanner};
 
 /// The committed instructions: (task, instruction JSON, its image).
 const INSTRUCTIONS: [(&str, &str, &[u8]); 2] = [
@@ -99,43 +101,6 @@ fn parse_seeds(text: &str) -> Result<SeedList, String> {
     Ok(SeedList(seeds))
 }
 
-/// Plans a layout with the pipeline, from the layout's renders.
-struct PipelinePlanner {
-    pipeline: Pipeline,
-    instruction: InstructionInput,
-    runtime: tokio::runtime::Runtime,
-}
-
-impl Planner for PipelinePlanner {
-    fn plan(&mut self, _seed: u64, layout: &ResetAnswer) -> Result<Vec<Waypoint>, String> {
-        let views = layout
-            .views
-            .iter()
-            .map(|v| {
-                Ok(ViewInput {
-                    image: image_input(v.png.clone())
-                        .ok_or("the simulator's render is not a PNG")?,
-                    camera: v.calibration.clone(),
-                })
-            })
-            .collect::<Result<Vec<_>, String>>()?;
-        let input = JobInput {
-            instructions: vec![self.instruction.clone()],
-            scene: SceneInput {
-                views,
-                workspace: Some(layout.workspace),
-            },
-            mode: Mode::Crossinstruct,
-            options: PlanOptions::default(),
-        };
-        let plan = self
-            .runtime
-            .block_on(self.pipeline.run(&input, &Quiet))
-            .map_err(|e| e.to_string())?;
-        Ok(plan.waypoints)
-    }
-}
-
 /// Progress on stderr, a line per tenth and per curve point.
 struct Printed {
     last: f64,
@@ -190,45 +155,39 @@ fn instruction(args: &RefineArgs) -> anyhow::Result<InstructionInput> {
 }
 
 pub fn refine(args: RefineArgs) -> anyhow::Result<()> {
-    let mut setup = Setup::for_task(&args.task);
-    setup.train_seeds = args.seeds.0.clone();
-    setup.eval_seeds = args.eval_seeds.0.clone();
-    if let Some(v) = args.steps {
-        setup.online_steps = v;
-    }
-    if let Some(v) = args.samples {
-        setup.samples = v;
-    }
-    if let Some(v) = args.lambda {
-        setup.config.alpha = Some(v);
-    }
-    if let Some(v) = args.bc_steps {
-        setup.bc_steps = v;
-    }
-    if let Some(v) = args.offline_steps {
-        setup.offline_steps = v;
-    }
-    if let Some(v) = args.eval_every {
-        setup.eval_every = v;
-    }
-    if let Some(v) = args.hidden {
-        setup.config.hidden = v;
-    }
-    setup.config.seed = args.seed;
+    let request = RefinementRequest {
+        task: Some(args.task.clone()),
+        seeds: Some(args.seeds.0.clone()),
+        eval_seeds: Some(args.eval_seeds.0.clone()),
+        steps: args.steps,
+        samples: args.samples,
+        lambda: args.lambda,
+        bc_steps: args.bc_steps,
+        offline_steps: args.offline_steps,
+        eval_every: args.eval_every,
+        hidden: args.hidden,
+        seed: Some(args.seed),
+    };
+    let settings = refinement::resolve(request, None).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let setup = refinement::setup(&settings);
     let instruction = instruction(&args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
 
     let config = PipelineConfig::from_env()?;
     let pipeline = Pipeline::new(config)?;
-    let runtime = tokio::runtime::Builder::new_current_thread()
+    // The pipeline's backend calls are driven by this runtime's thread while planning blocks.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
         .enable_all()
         .build()
         .context("starting the planner's runtime")?;
     let mut planner = PipelinePlanner {
-        pipeline,
-        instruction,
-        runtime,
+        pipeline: Arc::new(pipeline),
+        instructions: vec![instruction],
+        mode: Mode::Crossinstruct,
+        options: PlanOptions::default(),
+        runtime: runtime.handle().clone(),
     };
     let env = venv::ensure(&venv::default_dir(), |step| eprintln!("{step} …"))?;
     let (mut sidecar, _) = Sidecar::spawn(&SidecarCommand::meta_world(&env), Limits::default())?;

@@ -99,7 +99,7 @@ pub fn scene_name(task: &str, seed: u64) -> String {
     format!("meta-world {task} seed {seed}")
 }
 
-fn parse_scene_name(name: &str) -> Option<(String, u64)> {
+pub(crate) fn parse_scene_name(name: &str) -> Option<(String, u64)> {
     let rest = name.strip_prefix("meta-world ")?;
     let (task, seed) = rest.split_once(" seed ")?;
     Some((task.to_string(), seed.parse().ok()?))

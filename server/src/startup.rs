@@ -23,6 +23,7 @@ use tower_http::trace::TraceLayer;
 
 use crate::config::ServeArgs;
 use crate::error::AppError;
+use crate::refinement::{RefinementRunner, RunnerSettings};
 use crate::security;
 use crate::state::{AppState, Limits, Slots};
 use crate::store::Db;
@@ -35,6 +36,7 @@ pub struct Application {
     db: Db,
     pipeline: Arc<crossinstruct_pipeline::Pipeline>,
     settings: WorkerSettings,
+    refiner: RunnerSettings,
     shutdown: watch::Sender<bool>,
     /// Held for the life of the process: one server per data directory.
     _lock: File,
@@ -85,6 +87,13 @@ impl Application {
         if !requeued.is_empty() {
             tracing::info!(jobs = requeued.len(), "queued interrupted jobs again");
         }
+        let refinements = db
+            .requeue_refinements()
+            .await
+            .map_err(|e| anyhow::anyhow!("re-queueing interrupted refinements: {e}"))?;
+        if refinements > 0 {
+            tracing::info!(refinements, "queued interrupted refinements again");
+        }
 
         if !args.no_demo {
             let loaded = crate::demo::load_if_empty(&db).await?;
@@ -121,6 +130,7 @@ impl Application {
             backends: Arc::new(backends),
         };
         let router = router(&args, state);
+        let instance = format!("srv-{}", uuid::Uuid::new_v4().simple());
         let listener = TcpListener::bind(args.addr)
             .await
             .with_context(|| format!("binding {}", args.addr))?;
@@ -135,10 +145,19 @@ impl Application {
             router,
             db,
             pipeline: Arc::new(pipeline),
+            refiner: {
+                let (sidecar, limits) = args.simulator();
+                RunnerSettings {
+                    runners: usize::from(args.refine_runners),
+                    instance: instance.clone(),
+                    sidecar,
+                    limits,
+                }
+            },
             settings: WorkerSettings {
                 workers: args.workers,
                 lease: args.lease(),
-                instance: format!("srv-{}", uuid::Uuid::new_v4().simple()),
+                instance,
             },
             shutdown,
             _lock: lock,
@@ -153,6 +172,8 @@ impl Application {
         let addr = self.listener.local_addr()?;
         let workers = WorkerPool::start(self.db.clone(), self.pipeline.clone(), self.settings)
             .context("starting the job workers")?;
+        let refiner = RefinementRunner::start(self.db.clone(), self.pipeline.clone(), self.refiner)
+            .context("starting the refinement runner")?;
         {
             use std::io::Write;
             let mut out = std::io::stdout().lock();
@@ -175,6 +196,7 @@ impl Application {
         .await
         .context("serving HTTP")?;
         workers.stop().await;
+        refiner.stop().await;
         tracing::info!("stopped");
         Ok(())
     }

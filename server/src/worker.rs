@@ -170,7 +170,7 @@ impl ProgressSink for Sink {
 }
 
 /// Loads the images a snapshot names.
-async fn build_input(db: &Db, snapshot: &Snapshot) -> Result<JobInput, String> {
+pub(crate) async fn build_input(db: &Db, snapshot: &Snapshot) -> Result<JobInput, String> {
     let mut cache: HashMap<String, ImageInput> = HashMap::new();
     let mut ids: Vec<&str> = snapshot
         .instructions

@@ -13,6 +13,7 @@ mod instructions;
 mod jobs;
 mod limits;
 mod misc;
+mod refinements;
 mod restart;
 mod reviews;
 mod scenes;

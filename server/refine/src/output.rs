@@ -13,8 +13,12 @@ use crate::td3bc::Replay;
 /// `terminals` (success: the episode ended and does not bootstrap) and `timeouts` (the episode
 /// ran out of steps), both bool.
 pub fn write_dataset(path: &Path, replay: &Replay) -> std::io::Result<()> {
-    let file = std::fs::File::create(path)?;
-    let mut zip = zip::ZipWriter::new(std::io::BufWriter::new(file));
+    std::fs::write(path, dataset_npz(replay)?)
+}
+
+/// [`write_dataset`]'s file, in memory.
+pub fn dataset_npz(replay: &Replay) -> std::io::Result<Vec<u8>> {
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     let options = zip::write::SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Stored)
         .large_file(true);
@@ -54,7 +58,7 @@ pub fn write_dataset(path: &Path, replay: &Replay) -> std::io::Result<()> {
     entry("terminals", "|b1", &[n], &terminals)?;
     let timeouts: Vec<u8> = replay.timeouts.iter().map(|t| u8::from(*t)).collect();
     entry("timeouts", "|b1", &[n], &timeouts)?;
-    zip.finish().map_err(std::io::Error::other)?.flush()
+    Ok(zip.finish().map_err(std::io::Error::other)?.into_inner())
 }
 
 /// `method,env_steps,updates,success_rate`, one row per evaluation, then the fixed rates

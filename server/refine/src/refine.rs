@@ -134,6 +134,9 @@ pub enum RefineError {
     Learning(#[from] candle_core::Error),
     #[error("no training layout could be planned ({0})")]
     NothingPlanned(String),
+    /// Preparing the simulator or writing the result failed.
+    #[error("{0}")]
+    Environment(String),
     #[error("cancelled")]
     Cancelled,
 }
@@ -326,6 +329,22 @@ fn plan_layouts(
     Ok(layouts)
 }
 
+/// Runs `n` learning updates, asking between every hundred whether to stop (a hundred updates
+/// take a few seconds at most).
+fn repeat(
+    n: u64,
+    hooks: &mut dyn Hooks,
+    mut update: impl FnMut() -> candle_core::Result<()>,
+) -> Result<(), RefineError> {
+    for i in 0..n {
+        if i % 100 == 0 && i > 0 && hooks.cancelled() {
+            return Err(RefineError::Cancelled);
+        }
+        update()?;
+    }
+    Ok(())
+}
+
 /// Success rate of a policy on the evaluation layouts (deterministic actions).
 fn evaluate(
     sidecar: &mut Sidecar,
@@ -481,9 +500,9 @@ pub fn run(
     let normaliser = Normaliser::fit(&dataset.states, PLAN_STATE_DIM);
     let mut agent = Agent::new(PLAN_STATE_DIM, ACTION_DIM, normaliser.clone(), setup.config)?;
     hooks.progress(0.25, "behaviour cloning on the demonstrations");
-    for _ in 0..setup.bc_steps {
-        agent.bc_update(&dataset)?;
-    }
+    repeat(setup.bc_steps, hooks, || {
+        agent.bc_update(&dataset).map(drop)
+    })?;
     let bc = evaluate(sidecar, setup, &agent, &eval_plans, true, hooks)?;
     hooks.progress(
         0.3,
@@ -492,9 +511,9 @@ pub fn run(
             bc * 100.0
         ),
     );
-    for _ in 0..setup.offline_steps {
-        agent.update(&dataset)?;
-    }
+    repeat(setup.offline_steps, hooks, || {
+        agent.update(&dataset).map(drop)
+    })?;
     let mut curve = Vec::new();
     let mut point =
         |method: &'static str, env_steps: u64, updates: u64, rate: f64, hooks: &mut dyn Hooks| {
@@ -647,10 +666,8 @@ fn online(
         steps += run.steps;
         // One update per simulator step, after the episode (the policy is fixed within one).
         if steps >= warmup && replay.len() >= setup.config.batch_size {
-            for _ in 0..run.steps {
-                agent.update(replay)?;
-                updates += 1;
-            }
+            repeat(run.steps, hooks, || agent.update(replay).map(drop))?;
+            updates += run.steps;
         }
         hooks.progress(
             from + (to - from)

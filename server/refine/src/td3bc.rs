@@ -455,6 +455,11 @@ impl Agent {
     /// The policy as safetensors: the actor's layers (`actor.{i}.weight|bias`) and the state
     /// normalisation (`state_mean`, `state_std`); `sim/load_policy.py` reads it.
     pub fn save_policy(&self, path: &Path) -> Result<()> {
+        std::fs::write(path, self.policy_bytes()?).map_err(candle_core::Error::wrap)
+    }
+
+    /// [`Agent::save_policy`]'s file, in memory (the server stores it with the refinement).
+    pub fn policy_bytes(&self) -> Result<Vec<u8>> {
         let mut tensors = BTreeMap::new();
         self.actor.named("actor", &mut tensors);
         let dim = self.state_dim;
@@ -466,7 +471,7 @@ impl Agent {
             "state_std".to_string(),
             Tensor::from_vec(self.normaliser.std.clone(), dim, &self.device)?,
         );
-        candle_core::safetensors::save(&tensors.into_iter().collect(), path)
+        safetensors::serialize(&tensors, None).map_err(candle_core::Error::wrap)
     }
 }
 

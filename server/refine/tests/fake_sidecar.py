@@ -4,6 +4,7 @@ good     a point hand that moves 1 cm per unit of action; success within 2 cm of
 garbage  answers hello, then writes a line that is not JSON
 noanswer answers hello, then a JSON line without "ok"
 hang     answers hello and reset, then never answers step
+stall    answers hello, then never answers reset (and exits when its stdin closes)
 crash    answers hello, then dies on reset with a message on stderr
 long     answers hello, then writes a line of 2 MB
 version  answers hello with protocol 99
@@ -40,6 +41,9 @@ for line in sys.stdin:
         sys.stdout.flush()
     elif mode == "noanswer":
         say({"observation": None})
+    elif mode == "stall":
+        sys.stdin.read()  # until the client kills us or goes away
+        break
     elif mode == "crash":
         sys.stderr.write("Traceback (most recent call last):\nRuntimeError: boom in the simulator\n")
         sys.stderr.flush()

@@ -3,7 +3,7 @@
 //! it renders with).
 
 use crossinstruct_core::camera::Camera;
-use crossinstruct_refine::sidecar::{Limits, Sidecar, SidecarCommand};
+use crossinstruct_refine::sidecar::{Limits, META_WORLD_TASKS, Sidecar, SidecarCommand};
 use crossinstruct_refine::venv;
 use nalgebra::Point3;
 
@@ -12,11 +12,9 @@ fn meta_world() -> Sidecar {
         .unwrap_or_else(|e| panic!("the simulator's environment: {e}"));
     let (sidecar, hello) = Sidecar::spawn(&SidecarCommand::meta_world(&env), Limits::default())
         .unwrap_or_else(|e| panic!("the sidecar should start: {e}"));
-    assert!(
-        hello.tasks.iter().any(|t| t == "shelf-place-v3"),
-        "{:?}",
-        hello.tasks
-    );
+    let mut tasks = hello.tasks.clone();
+    tasks.sort();
+    assert_eq!(tasks, META_WORLD_TASKS, "the sidecar's tasks");
     assert_eq!(
         hello.engine.get("metaworld"),
         Some(&Some("3.1.1".to_string()))

@@ -1,16 +1,11 @@
 //! Jobs: submit planning work, watch it (poll or Server-Sent Events), cancel it, fetch its plan.
 
-use std::convert::Infallible;
-use std::time::Duration;
-
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
-use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
-use tokio_stream::wrappers::ReceiverStream;
 use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
@@ -19,8 +14,8 @@ use crate::error::{AppError, AppResult, Problem};
 use crate::extract::{ApiJson, ApiQuery};
 use crate::ids::JobId;
 use crate::model::{Job, JobPage, JobRequest, JobStatus};
+use crate::routes::stream::{self, EventParams, Log};
 use crate::state::AppState;
-use crate::store::Db;
 
 fn with_location(status: StatusCode, job: &Job) -> Response {
     let mut response = (status, Json(job)).into_response();
@@ -183,108 +178,6 @@ async fn plan(
         .into_response())
 }
 
-#[derive(Debug, Deserialize, IntoParams)]
-#[serde(deny_unknown_fields)]
-#[into_params(parameter_in = Query)]
-struct EventParams {
-    /// Resume after this event id (same as the `Last-Event-ID` header, for clients that cannot set headers).
-    last_event_id: Option<i64>,
-}
-
-fn ends_stream(kind: &str, data: &str) -> bool {
-    kind == "status"
-        && serde_json::from_str::<serde_json::Value>(data)
-            .ok()
-            .and_then(|v| {
-                v.get("status")
-                    .and_then(|s| s.as_str())
-                    .and_then(JobStatus::parse)
-            })
-            .is_some_and(JobStatus::is_terminal)
-}
-
-/// Waits until `job_id`'s log may have grown (or a short while has passed, as a fallback).
-async fn wait_for(
-    rx: &mut tokio::sync::broadcast::Receiver<String>,
-    job_id: &str,
-    shutdown: &mut tokio::sync::watch::Receiver<bool>,
-) -> bool {
-    let deadline = tokio::time::sleep(Duration::from_secs(2));
-    tokio::pin!(deadline);
-    loop {
-        tokio::select! {
-            r = rx.recv() => match r {
-                Ok(id) if id == job_id => return true,
-                Ok(_) => {}
-                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => return true,
-                Err(tokio::sync::broadcast::error::RecvError::Closed) => return false,
-            },
-            _ = &mut deadline => return true,
-            _ = shutdown.changed() => return false,
-        }
-    }
-}
-
-async fn pump(
-    db: Db,
-    job_id: JobId,
-    mut last: i64,
-    tx: tokio::sync::mpsc::Sender<Result<Event, Infallible>>,
-    mut shutdown: tokio::sync::watch::Receiver<bool>,
-) {
-    let mut rx = db.subscribe();
-    let mut job_ended = false;
-    loop {
-        if *shutdown.borrow() {
-            return;
-        }
-        let events = match db.events_after(job_id.clone(), last, 200).await {
-            Ok(e) => e,
-            Err(e) => {
-                tracing::warn!(%job_id, error = %e, "event stream stopped");
-                return;
-            }
-        };
-        if events.is_empty() {
-            if job_ended {
-                return;
-            }
-            // Nothing after `last`: a job that has ended will say nothing more (a client may
-            // resume from an id past this job's last event), so the stream ends with it, after
-            // one more read for what it said as it ended.
-            match db.get_job(job_id.clone()).await {
-                Ok(job) if job.status.is_terminal() => {
-                    job_ended = true;
-                    continue;
-                }
-                Ok(_) => {}
-                Err(e) => {
-                    tracing::warn!(%job_id, error = %e, "event stream stopped");
-                    return;
-                }
-            }
-            if !wait_for(&mut rx, &job_id, &mut shutdown).await {
-                return;
-            }
-            continue;
-        }
-        for e in events {
-            last = e.id;
-            let end = ends_stream(&e.kind, &e.data);
-            let event = Event::default()
-                .id(e.id.to_string())
-                .event(e.kind)
-                .data(e.data);
-            if tx.send(Ok(event)).await.is_err() {
-                return; // the client went away
-            }
-            if end {
-                return;
-            }
-        }
-    }
-}
-
 #[utoipa::path(get, path = "/api/jobs/{id}/events", tag = "jobs",
     params(("id" = String, Path), EventParams,
            ("Last-Event-ID" = Option<String>, Header, description = "resume after this event id")),
@@ -299,31 +192,7 @@ async fn events(
     headers: HeaderMap,
     ApiQuery(params): ApiQuery<EventParams>,
 ) -> AppResult<Response> {
-    let from_header = match headers.get("last-event-id") {
-        Some(v) => Some(
-            v.to_str()
-                .ok()
-                .and_then(|s| s.trim().parse::<i64>().ok())
-                .ok_or_else(|| {
-                    AppError::bad_request(
-                        Some("Last-Event-ID".into()),
-                        "Last-Event-ID must be an event id this server sent",
-                    )
-                })?,
-        ),
-        None => None,
-    };
-    let last = from_header.or(params.last_event_id).unwrap_or(0);
-    let job = state.db.get_job(id.clone()).await?;
-    if job.status.is_terminal() && state.db.events_after(id.clone(), last, 1).await?.is_empty() {
-        // 204 tells an EventSource not to reconnect: there is nothing more to say.
-        return Ok(StatusCode::NO_CONTENT.into_response());
-    }
-    let (tx, rx) = tokio::sync::mpsc::channel(64);
-    tokio::spawn(pump(state.db.clone(), id, last, tx, state.shutdown.clone()));
-    Ok(Sse::new(ReceiverStream::new(rx))
-        .keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
-        .into_response())
+    stream::respond(&state, Log::Job(id), &headers, params).await
 }
 
 pub fn router() -> OpenApiRouter<AppState> {

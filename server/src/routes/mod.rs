@@ -6,9 +6,11 @@ pub mod health;
 pub mod images;
 pub mod instructions;
 pub mod jobs;
+pub mod refinements;
 pub mod reviews;
 pub mod revisions;
 pub mod scenes;
+pub mod stream;
 
 use axum::Json;
 use axum::extract::State;
@@ -56,6 +58,7 @@ pub fn api() -> (axum::Router<AppState>, OpenApi) {
         .merge(reviews::router())
         .merge(revisions::router())
         .merge(exports::router())
+        .merge(refinements::router())
         .split_for_parts();
     openapi.info.title = "CrossInstruct".into();
     // utoipa fills these from the package that expands its macro; they must be ours.

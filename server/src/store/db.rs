@@ -19,6 +19,7 @@ pub(super) const NOW: &str = "strftime('%Y-%m-%dT%H:%M:%fZ','now')";
 const MIGRATIONS: &[M<'static>] = &[
     M::up(include_str!("../../../migrations/0001_initial.sql")),
     M::up(include_str!("../../../migrations/0002_reviews.sql")),
+    M::up(include_str!("../../../migrations/0003_refinements.sql")),
 ];
 
 #[derive(Debug, thiserror::Error)]

@@ -6,6 +6,7 @@
 //! - `db.rs`: the connection pool, the write turn, the migrations;
 //! - `page.rs`: newest-first pagination with opaque cursors;
 //! - `images.rs`, `instructions.rs`, `scenes.rs`, `jobs.rs`, `reviews.rs`: one resource each;
+//! - `refinements.rs`: refinement runs, for the API and for their runner;
 //! - `queue.rs`: the job state machine as the worker drives it (claim, heartbeat, progress,
 //!   finish, requeue, release), every call fenced by a [`LeaseFence`].
 
@@ -15,6 +16,7 @@ mod instructions;
 mod jobs;
 mod page;
 mod queue;
+mod refinements;
 mod reviews;
 mod scenes;
 
@@ -23,6 +25,7 @@ pub use images::{ImageBytes, NewImage};
 pub use jobs::{Event, Snapshot, SnapshotInstruction, Submitted};
 pub use page::{DEFAULT_LIMIT, MAX_LIMIT, check_limit, decode_cursor, encode_cursor};
 pub use queue::{Claimed, LeaseFence, Outcome};
+pub use refinements::{Artifact, ClaimedRefinement, RunKey, RunOutcome, topic as refinement_topic};
 pub use reviews::ExportSource;
 pub use scenes::MAX_VIEWS;
 
