@@ -416,3 +416,59 @@ mod tests {
         assert_eq!(job.revision, None);
     }
 }
+
+/// A refinement of a job (`/api/jobs/{id}/refinements/{n}`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Refinement {
+    pub job_id: String,
+    pub n: u32,
+    pub status: String,
+    #[serde(default)]
+    pub progress: f64,
+    #[serde(default)]
+    pub message: Option<String>,
+    #[serde(default)]
+    pub error: Option<String>,
+    pub settings: RefinementSettings,
+    #[serde(default)]
+    pub curve: Vec<CurvePoint>,
+    #[serde(default)]
+    pub report: Option<RefinementReport>,
+    #[serde(default)]
+    pub policy_url: Option<String>,
+    #[serde(default)]
+    pub dataset_url: Option<String>,
+}
+
+impl Refinement {
+    pub fn is_finished(&self) -> bool {
+        matches!(self.status.as_str(), "succeeded" | "failed" | "cancelled")
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct RefinementSettings {
+    pub task: String,
+    pub steps: u64,
+    #[serde(default)]
+    pub seeds: Vec<u64>,
+    #[serde(default)]
+    pub eval_seeds: Vec<u64>,
+}
+
+/// One evaluation on the held-back layouts.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct CurvePoint {
+    pub method: String,
+    pub env_steps: u64,
+    pub success_rate: f64,
+}
+
+/// The success rates of a finished refinement.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct RefinementReport {
+    pub open_loop: f64,
+    pub bc: f64,
+    pub td3: f64,
+    pub td3_bc: f64,
+}

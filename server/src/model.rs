@@ -429,7 +429,7 @@ pub struct RefinementSettings {
 /// One evaluation on the held-back layouts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RefinementCurvePoint {
-    /// `td3_bc` or `td3`.
+    /// `open_loop` and `bc` (measured once, at step 0), `td3_bc` or `td3`.
     pub method: String,
     /// Online simulator steps so far.
     pub env_steps: u64,
@@ -452,7 +452,8 @@ pub struct Refinement {
     pub message: Option<String>,
     pub error: Option<String>,
     pub settings: RefinementSettings,
-    /// Every evaluation so far; grows while the run goes on.
+    /// Every evaluation so far, in the order measured: the open-loop plan and BC (at step 0),
+    /// then TD3+BC and TD3 from scratch at every `eval_every` online steps.
     pub curve: Vec<RefinementCurvePoint>,
     /// Once succeeded: success rates on the held-back layouts (`open_loop`, `bc`, `td3`,
     /// `td3_bc`), the curve, the dataset's size, the layouts that could not be planned.

@@ -145,8 +145,17 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
         .filter(|(_, k, _)| k == "curve")
         .map(|(_, _, d)| d)
         .collect();
-    // After the offline phase and at 100 steps for TD3+BC, at 100 steps for TD3.
-    assert_eq!(streamed.len(), 3, "{streamed:?}");
+    // The open loop and BC, then TD3+BC after the offline phase and at 100 steps, and TD3 at
+    // 100 steps.
+    let methods: Vec<&str> = streamed
+        .iter()
+        .filter_map(|p| p["method"].as_str())
+        .collect();
+    assert_eq!(
+        methods,
+        ["open_loop", "bc", "td3_bc", "td3_bc", "td3"],
+        "{streamed:?}"
+    );
     assert!(events.windows(2).all(|w| w[0].0 < w[1].0), "ids increase");
 
     let r = app.get_json(&path).await;
@@ -154,10 +163,11 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
     assert_eq!(r["progress"], 1.0);
     let curve = r["curve"].as_array().expect("curve");
     assert_eq!(curve.len(), streamed.len());
-    assert_eq!(curve[0], *streamed[0]);
-    assert_eq!(curve[0]["method"], "td3_bc");
-    assert_eq!(curve[2]["method"], "td3");
+    assert!(curve.iter().zip(&streamed).all(|(a, b)| a == *b));
     let report = &r["report"];
+    assert_eq!(curve[0]["success_rate"], report["open_loop"]);
+    assert_eq!(curve[1]["success_rate"], report["bc"]);
+    assert_eq!(curve[4]["success_rate"], report["td3"]);
     for rate in ["open_loop", "bc", "td3", "td3_bc"] {
         let v = report[rate].as_f64().unwrap_or(-1.0);
         assert!((0.0..=1.0).contains(&v), "{rate}: {report}");

@@ -7,12 +7,14 @@
 //! and `/usr/bin/chromium` + `/usr/bin/chromedriver` (`cargo xtask setup` installs them).
 //!
 //! One module per page: [`editor`], [`scenes`], [`jobs`] (submitting a job and following it on
-//! its page), [`job_page`] (reviewing, editing and exporting a plan) and [`demo`] (a fresh
+//! its page), [`job_page`] (reviewing, editing and exporting a plan), [`refinement`] (runs in
+//! the simulator on the job page) and [`demo`] (a fresh
 //! server's first minute); [`support`] starts the server and the browser and drives them.
 
 mod demo;
 mod editor;
 mod job_page;
 mod jobs;
+mod refinement;
 mod scenes;
 mod support;

@@ -9,6 +9,7 @@
 //! them and draws the model. The wording and rows it draws come from [`wording`]; hit-testing,
 //! the edits themselves and the export links from [`crate::review`].
 
+pub mod refinement;
 pub mod wording;
 
 use crossinstruct_core::plan::Plan;

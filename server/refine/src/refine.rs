@@ -145,6 +145,8 @@ pub enum RefineError {
 pub trait Hooks {
     fn progress(&mut self, _fraction: f64, _message: &str) {}
     fn curve_point(&mut self, _point: &CurvePoint) {}
+    /// A rate measured once, before any online step (`open_loop`, `bc`), as soon as it is known.
+    fn baseline(&mut self, _method: &'static str, _rate: f64) {}
     fn cancelled(&mut self) -> bool {
         false
     }
@@ -453,6 +455,7 @@ pub fn run(
         }
     }
     let open_loop = open_successes as f64 / eval_plans.len().max(1) as f64;
+    hooks.baseline("open_loop", open_loop);
 
     // The dataset from p(τ).
     let mut dataset = Replay::new(PLAN_STATE_DIM, ACTION_DIM);
@@ -504,6 +507,7 @@ pub fn run(
         agent.bc_update(&dataset).map(drop)
     })?;
     let bc = evaluate(sidecar, setup, &agent, &eval_plans, true, hooks)?;
+    hooks.baseline("bc", bc);
     hooks.progress(
         0.3,
         &format!(

@@ -55,6 +55,7 @@ impl Planner for StraightLine {
 struct Recorded {
     fractions: Vec<f64>,
     points: Vec<CurvePoint>,
+    baselines: Vec<(&'static str, f64)>,
     cancel_after: Option<usize>,
 }
 
@@ -64,6 +65,9 @@ impl Hooks for Recorded {
     }
     fn curve_point(&mut self, point: &CurvePoint) {
         self.points.push(point.clone());
+    }
+    fn baseline(&mut self, method: &'static str, rate: f64) {
+        self.baselines.push((method, rate));
     }
     fn cancelled(&mut self) -> bool {
         self.cancel_after.is_some_and(|n| self.fractions.len() >= n)
@@ -114,6 +118,10 @@ fn a_refinement_reports_every_rate_and_its_curve_and_writes_what_readers_can_loa
     // The curve: TD3+BC after its offline phase, then every 60 online steps for both methods,
     // ending at the budget; the hooks heard every point; progress only goes forward to 1.
     assert_eq!(report.curve, hooks.points);
+    assert_eq!(
+        hooks.baselines,
+        [("open_loop", report.open_loop), ("bc", report.bc)]
+    );
     for method in ["td3_bc", "td3"] {
         let points: Vec<_> = report.curve.iter().filter(|p| p.method == method).collect();
         assert!(points.len() >= 2, "{method}: {points:?}");

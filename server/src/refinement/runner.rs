@@ -149,6 +149,15 @@ impl Hooks for ChannelHooks {
     fn curve_point(&mut self, point: &CurvePoint) {
         let _ = self.tx.send(Message::Curve(point.clone()));
     }
+    fn baseline(&mut self, method: &'static str, rate: f64) {
+        // On the curve at step 0, so a client sees the plan's own rate beside the learning.
+        let _ = self.tx.send(Message::Curve(CurvePoint {
+            method,
+            env_steps: 0,
+            updates: 0,
+            success_rate: rate,
+        }));
+    }
     fn cancelled(&mut self) -> bool {
         self.stop.load(Ordering::Relaxed)
     }

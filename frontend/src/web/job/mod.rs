@@ -2,7 +2,8 @@
 //! ([`progress`]), and once the plan exists its review: every view with keypoints and 2D
 //! trajectory, the 3D view and one time slider for all of them ([`plan_view`]), the revision
 //! picker ([`revisions`]), edit mode with its draggable markers ([`editing`]), the approve/reject
-//! form with the history of every revision ([`reviews`]) and the export links ([`exports`]).
+//! form with the history of every revision ([`reviews`]), the export links ([`exports`]) and the
+//! refinement panel: runs in the simulator with their learning curves ([`refinement`]).
 //!
 //! The page's state and every decision about it live in the pure
 //! [`JobPageModel`](crate::job_page::JobPageModel): these modules hold only DOM handles (the
@@ -13,6 +14,7 @@ mod editing;
 mod exports;
 mod plan_view;
 mod progress;
+mod refinement;
 mod reviews;
 mod revisions;
 
@@ -93,6 +95,7 @@ pub fn init() {
     revisions::init();
     editing::init();
     exports::init();
+    refinement::init();
 }
 
 /// Leaving the page: stop listening; unsaved edits go (the router asked first).
@@ -131,6 +134,7 @@ pub fn show(job_id: String, revision: Option<u32>) {
     if let Some(c) = dom::by_id::<HtmlInputElement>("export-anyway") {
         c.set_checked(false);
     }
+    refinement::reset();
     spawn_local(async move {
         match http::get::<Job>(&format!("/api/jobs/{}", encode(&job_id))).await {
             Ok(job) => {

@@ -176,6 +176,7 @@ pub(super) async fn finish(job: Job, wanted: Option<u32>, generation: u32) {
     if !missing.is_empty() {
         dom::set_text("review-error", &missing.join(" "));
     }
+    let scene_name = scene.name.clone();
     show_scene(scene, images);
     if let Err(e) = revisions::load().await {
         dom::set_text(
@@ -197,6 +198,7 @@ pub(super) async fn finish(job: Job, wanted: Option<u32>, generation: u32) {
         return;
     }
     reviews::refresh().await;
+    super::refinement::load(&scene_name, generation).await;
 }
 
 /// The plan's scene: its cameras (and workspace) in the 3D view, a canvas per view, and each
