@@ -20,7 +20,12 @@ use crate::model::RefinementRequest;
 use crate::refinement::{self, PipelinePlanner};
 
 /// The committed instructions: (task, instruction JSON, its image).
-const INSTRUCTIONS: [(&str, &str, &[u8]); 2] = [
+const INSTRUCTIONS: [(&str, &str, &[u8]); 3] = [
+    (
+        "handle-press-v3",
+        include_str!("../../fixtures/sim/handle-press-v3/instruction.json"),
+        include_bytes!("../../fixtures/sim/handle-press-v3/instruction.png"),
+    ),
     (
         "shelf-place-v3",
         include_str!("../../fixtures/sim/shelf-place-v3/instruction.json"),
@@ -112,6 +117,9 @@ impl Hooks for Printed {
             eprintln!("[{:>3.0} %] {message}", fraction * 100.0);
             self.last = fraction;
         }
+    }
+    fn baseline(&mut self, method: &'static str, rate: f64) {
+        eprintln!("        {method}: {:.0} % success", rate * 100.0);
     }
     fn curve_point(&mut self, p: &CurvePoint) {
         eprintln!(

@@ -12,8 +12,12 @@
 //! waypoint (xyz), its gripper state and the fraction of the plan done (a [`Tracker`] runs beside
 //! the policy and advances as the hand reaches waypoints). TD3 from scratch sees the observation
 //! only: it has no plan. **Action:** Meta-World's `[dx, dy, dz, grip]` in [−1, 1] (a hand motion of
-//! 1 cm per unit and the gripper). **Reward:** Meta-World's dense reward / 10; an episode ends at
-//! its first success (a terminal: no bootstrap) or after 500 steps (a time-out: bootstrapped).
+//! 1 cm per unit and the gripper). **Reward:** Meta-World's dense reward / 10 (so at most 1 a
+//! step); an episode ends at its first success (a terminal: no bootstrap) or after 500 steps (a
+//! time-out: bootstrapped). The success step earns what staying successful would have earned,
+//! `1 / (1 − γ)`: Meta-World's episodes do not stop at success, and a terminal worth one step's
+//! reward would make hovering near success worth more than reaching it, so the critic would
+//! teach the actor to avoid success.
 //!
 //! **Schedule.** (1) dataset: per training layout the plan's mean and `samples` trajectories
 //! drawn from p(τ) with temporally correlated noise, tracked by the controller; (2) BC: the actor
@@ -41,6 +45,12 @@ pub const OBSERVATION_DIM: usize = 39;
 pub const PLAN_STATE_DIM: usize = OBSERVATION_DIM + 5;
 pub const ACTION_DIM: usize = 4;
 const REWARD_SCALE: f32 = 0.1;
+
+/// The reward of the step that succeeds: the discounted value of the best reward (1 after
+/// scaling) forever, i.e. of the absorbing success state the episode stands for.
+fn success_reward(discount: f64) -> f32 {
+    (1.0 / (1.0 - discount.clamp(0.0, 0.999))) as f32
+}
 
 /// Plans one layout from its renders (the server plugs the planning pipeline in here).
 pub trait Planner {
@@ -223,14 +233,14 @@ fn base_action(reference: &mut Tracker, tcp: [f64; 3]) -> [f64; 4] {
 /// plan's action into the demonstration's. Without a plan (TD3 from scratch) `r` is the action.
 fn rollout(
     sidecar: &mut Sidecar,
-    task: &str,
+    setup: &Setup,
     seed: u64,
     plan: Option<&[Waypoint]>,
     mut driver: Driver<'_>,
     mut record: Option<&mut Replay>,
     budget: u64,
 ) -> Result<Rollout, RefineError> {
-    let reset = sidecar.reset(task, seed, &[], 64)?;
+    let reset = sidecar.reset(&setup.task, seed, &[], 64)?;
     let limit = u64::from(reset.max_steps).min(budget);
     let mut observation = reset.observation;
     let mut reference = plan.map(|p| Tracker::new(Target::from_plan(p), Gains::default()));
@@ -263,10 +273,15 @@ fn rollout(
         steps += 1;
         let next = features(&answer.observation, reference.as_ref());
         if let Some(replay) = record.as_deref_mut() {
+            let reward = if answer.success {
+                success_reward(setup.config.discount)
+            } else {
+                answer.reward as f32 * REWARD_SCALE
+            };
             replay.push(
                 &state,
                 &residual.map(|v| v as f32),
-                answer.reward as f32 * REWARD_SCALE,
+                reward,
                 &next,
                 answer.success,
             );
@@ -375,7 +390,7 @@ fn evaluate(
             noise: 0.0,
             rng: &mut rng,
         };
-        if rollout(sidecar, &setup.task, *seed, plan, driver, None, u64::MAX)?.success {
+        if rollout(sidecar, setup, *seed, plan, driver, None, u64::MAX)?.success {
             successes += 1;
         }
     }
@@ -444,7 +459,7 @@ pub fn run(
         if let Some(plan) = plan {
             let run = rollout(
                 sidecar,
-                &setup.task,
+                setup,
                 *seed,
                 Some(plan),
                 Driver::Track(Target::from_plan(plan)),
@@ -486,7 +501,7 @@ pub fn run(
             let targets = Target::from_sample(trajectory, plan);
             let run = rollout(
                 sidecar,
-                &setup.task,
+                setup,
                 *seed,
                 Some(plan),
                 Driver::Track(targets),
@@ -657,15 +672,7 @@ fn online(
         // Episodes are cut at the next evaluation and at the budget (a time-out, bootstrapped),
         // so every method gets exactly the same steps and the curve its points where asked.
         let left = setup.online_steps.min(next_eval) - steps;
-        let run = rollout(
-            sidecar,
-            &setup.task,
-            *seed,
-            plan,
-            driver,
-            Some(replay),
-            left,
-        )?;
+        let run = rollout(sidecar, setup, *seed, plan, driver, Some(replay), left)?;
         debug_assert_eq!(replay.len() - before, run.steps as usize);
         steps += run.steps;
         // One update per simulator step, after the episode (the policy is fixed within one).

@@ -148,11 +148,17 @@ fn a_refinement_reports_every_rate_and_its_curve_and_writes_what_readers_can_loa
          assert d['next_observations'].shape == (n, {dim}) and d['actions'].shape == (n, 4)\n\
          assert d['rewards'].shape == (n,) and d['terminals'].dtype == np.bool_\n\
          assert (d['terminals'] | d['timeouts']).sum() == {episodes}, 'every episode ends once'\n\
-         assert (np.abs(d['actions']) <= 1).all()\n",
+         assert (np.abs(d['actions']) <= 1).all()\n\
+         assert d['terminals'].sum() == {successes}\n\
+         # The success step is worth the absorbing success state, 1 / (1 - 0.99); the others\n\
+         # are the fake's -distance / 10.\n\
+         assert np.allclose(d['rewards'][d['terminals']], 100.0)\n\
+         assert (d['rewards'][~d['terminals']] <= 0).all()\n",
         npz = npz.display().to_string(),
         n = outcome.dataset.len(),
         dim = PLAN_STATE_DIM,
         episodes = report.dataset.episodes,
+        successes = report.dataset.successful_episodes,
     );
     let numpy = Command::new("/usr/bin/python3")
         .args(["-c", &check])
