@@ -394,7 +394,12 @@ pub async fn fixture_scene(app: &TestApp, task: &str, seed: &str) -> String {
 
 /// Posts a fixture's demo instruction and returns its id.
 pub async fn fixture_instruction(app: &TestApp, task: &str) -> String {
-    let dir = fixtures().join(task).join("demo");
+    post_instruction_dir(app, &fixtures().join(task).join("demo")).await
+}
+
+/// Posts the instruction in `dir` (`instruction.json`, whose `"image"` names a PNG beside it;
+/// the directory's name is the title when it has none) and returns its id.
+pub async fn post_instruction_dir(app: &TestApp, dir: &Path) -> String {
     let mut body: Value = serde_json::from_slice(
         &std::fs::read(dir.join("instruction.json")).expect("instruction.json"),
     )
@@ -403,9 +408,14 @@ pub async fn fixture_instruction(app: &TestApp, task: &str) -> String {
     let id = app
         .upload_png(std::fs::read(dir.join(&file)).expect("instruction png"))
         .await;
+    let title = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let obj = body.as_object_mut().expect("body");
     obj.remove("image");
     obj.insert("image_id".into(), Value::String(id));
+    obj.entry("title").or_insert(Value::String(title));
     let r = app.post_json("/api/instructions", &body).await;
     assert_eq!(r.status(), 201);
     let v: Value = r.json().await.expect("json");

@@ -219,19 +219,7 @@ async fn an_event_stream_resumed_past_the_last_event_ends_when_the_job_does() {
 async fn large_job(app: &TestApp, factor: f64) -> Value {
     let dir =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/tasks/push-button");
-    let mut body: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("instruction.json")).expect("instruction"))
-            .expect("json");
-    let image = app
-        .upload_png(std::fs::read(dir.join("instruction.png")).expect("png"))
-        .await;
-    let obj = body.as_object_mut().expect("object");
-    obj.remove("image");
-    obj.insert("image_id".into(), Value::String(image));
-    obj.entry("title").or_insert(json!("push the button"));
-    let r = app.post_json("/api/instructions", &body).await;
-    assert_eq!(r.status(), 201, "{:?}", r.text().await);
-    let instruction: Value = r.json().await.expect("json");
+    let instruction = post_instruction_dir(app, &dir).await;
 
     let mut scene: Value =
         serde_json::from_slice(&std::fs::read(dir.join("scene/scene.json")).expect("scene"))
@@ -265,7 +253,7 @@ async fn large_job(app: &TestApp, factor: f64) -> Value {
     let r = app.post_json("/api/scenes", &scene).await;
     assert_eq!(r.status(), 201, "{:?}", r.text().await);
     let scene: Value = r.json().await.expect("json");
-    json!({"instruction_ids": [instruction["id"]], "scene_id": scene["id"]})
+    json!({"instruction_ids": [instruction], "scene_id": scene["id"]})
 }
 
 /// Polls a job until `until` holds for it; returns the job and when that was seen.

@@ -43,19 +43,7 @@ fn terminal(status: &str) -> bool {
 async fn sweep_instruction(app: &TestApp) -> String {
     let dir =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/sim/sweep-into-v3");
-    let mut body: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("instruction.json")).expect("json"))
-            .expect("instruction json");
-    let image = app
-        .upload_png(std::fs::read(dir.join("instruction.png")).expect("png"))
-        .await;
-    let obj = body.as_object_mut().expect("object");
-    obj.remove("image");
-    obj.insert("image_id".into(), Value::String(image));
-    let r = app.post_json("/api/instructions", &body).await;
-    assert_eq!(r.status(), 201);
-    let v: Value = r.json().await.expect("json");
-    v["id"].as_str().expect("id").to_string()
+    post_instruction_dir(app, &dir).await
 }
 
 /// A succeeded job on one of our own small scenes (not a simulator scene).
@@ -72,6 +60,20 @@ async fn small_job(app: &TestApp) -> String {
     let done = app.wait_for_job(&id, Duration::from_secs(60)).await;
     assert_eq!(done["status"], "succeeded", "{done}");
     id
+}
+
+/// A refinement of a small job (task reach-v3, one layout each): its collection's path.
+async fn submit_small_run(app: &TestApp) -> String {
+    let job = small_job(app).await;
+    let path = format!("/api/jobs/{job}/refinements");
+    let r = app
+        .post_json(
+            &path,
+            &json!({"task": "reach-v3", "seeds": [1], "eval_seeds": [2]}),
+        )
+        .await;
+    assert_eq!(r.status(), 202);
+    path
 }
 
 #[tokio::test]
@@ -362,15 +364,7 @@ async fn a_sidecar_that_crashes_stalls_or_prints_garbage_fails_its_run_and_the_s
             ..Options::default()
         })
         .await;
-        let job = small_job(&app).await;
-        let path = format!("/api/jobs/{job}/refinements");
-        let r = app
-            .post_json(
-                &path,
-                &json!({"task": "reach-v3", "seeds": [1], "eval_seeds": [2]}),
-            )
-            .await;
-        assert_eq!(r.status(), 202);
+        let path = submit_small_run(&app).await;
         let ended = wait_for_refinement(
             &app,
             &format!("{path}/1"),
@@ -399,15 +393,7 @@ async fn a_refinement_the_server_was_killed_under_is_queued_again() {
         ..Options::default()
     })
     .await;
-    let job = small_job(&app).await;
-    let path = format!("/api/jobs/{job}/refinements");
-    let r = app
-        .post_json(
-            &path,
-            &json!({"task": "reach-v3", "seeds": [1], "eval_seeds": [2]}),
-        )
-        .await;
-    assert_eq!(r.status(), 202);
+    let path = submit_small_run(&app).await;
     wait_for_refinement(&app, &format!("{path}/1"), Duration::from_secs(30), |s| {
         s == "running"
     })
