@@ -119,9 +119,14 @@ pub struct Job {
     pub review_status: Option<String>,
 }
 
+/// Whether a job's or refinement's status is final.
+pub fn is_final(status: &str) -> bool {
+    matches!(status, "succeeded" | "failed" | "cancelled")
+}
+
 impl Job {
     pub fn is_finished(&self) -> bool {
-        matches!(self.status.as_str(), "succeeded" | "failed" | "cancelled")
+        is_final(&self.status)
     }
 }
 
@@ -442,7 +447,7 @@ pub struct Refinement {
 
 impl Refinement {
     pub fn is_finished(&self) -> bool {
-        matches!(self.status.as_str(), "succeeded" | "failed" | "cancelled")
+        is_final(&self.status)
     }
 }
 

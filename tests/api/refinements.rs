@@ -46,9 +46,8 @@ async fn sweep_instruction(app: &TestApp) -> String {
     post_instruction_dir(app, &dir).await
 }
 
-/// A succeeded job on one of our own small scenes (not a simulator scene).
-async fn small_job(app: &TestApp) -> String {
-    let (instruction, scene) = small_setup(app).await;
+/// Plans `instruction` on `scene` and waits until the job has succeeded; returns its id.
+async fn succeeded_job(app: &TestApp, instruction: &str, scene: &str) -> String {
     let r = app
         .post_json(
             "/api/jobs",
@@ -57,9 +56,15 @@ async fn small_job(app: &TestApp) -> String {
         .await;
     let job: Value = r.json().await.expect("job");
     let id = job["id"].as_str().expect("id").to_string();
-    let done = app.wait_for_job(&id, Duration::from_secs(60)).await;
+    let done = app.wait_for_job(&id, Duration::from_secs(120)).await;
     assert_eq!(done["status"], "succeeded", "{done}");
     id
+}
+
+/// A succeeded job on one of our own small scenes (not a simulator scene).
+async fn small_job(app: &TestApp) -> String {
+    let (instruction, scene) = small_setup(app).await;
+    succeeded_job(app, &instruction, &scene).await
 }
 
 /// A refinement of a small job (task reach-v3, one layout each): its collection's path.
@@ -92,16 +97,7 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
         String::from_utf8_lossy(&made.stderr)
     );
     let scene = String::from_utf8_lossy(&made.stdout).trim().to_string();
-    let r = app
-        .post_json(
-            "/api/jobs",
-            &json!({"instruction_ids": [instruction], "scene_id": scene}),
-        )
-        .await;
-    let job: Value = r.json().await.expect("job");
-    let job_id = job["id"].as_str().expect("id").to_string();
-    let done = app.wait_for_job(&job_id, Duration::from_secs(120)).await;
-    assert_eq!(done["status"], "succeeded", "{done}");
+    let job_id = succeeded_job(&app, &instruction, &scene).await;
 
     // The task comes from the scene's name; the budget is tiny.
     let r = app
