@@ -13,8 +13,6 @@ use crossinstruct_pipeline::files::instruction_input;
 use crossinstruct_pipeline::{InstructionInput, Pipeline, PipelineConfig, PlanOptions};
 use crossinstruct_refine::output;
 use crossinstruct_refine::refine::{self, CurvePoint, Hooks};
-use crossinstruct_refine::sidecar::{Limits, Sidecar, SidecarCommand};
-use crossinstruct_refine::venv;
 
 use crate::model::RefinementRequest;
 use crate::refinement::{self, PipelinePlanner};
@@ -197,8 +195,7 @@ pub fn refine(args: RefineArgs) -> anyhow::Result<()> {
         options: PlanOptions::default(),
         runtime: runtime.handle().clone(),
     };
-    let env = venv::ensure(&venv::default_dir(), |step| eprintln!("{step} …"))?;
-    let (mut sidecar, _) = Sidecar::spawn(&SidecarCommand::meta_world(&env), Limits::default())?;
+    let mut sidecar = crate::sim_cli::start_simulator()?;
     let outcome = refine::run(
         &mut sidecar,
         &mut planner,

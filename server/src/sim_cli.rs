@@ -18,6 +18,7 @@ use crossinstruct_refine::venv;
 use serde_json::{Value, json};
 
 use crate::model::{SceneBody, ViewBody};
+use crate::refinement::{parse_scene_name, scene_name};
 
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
@@ -94,18 +95,8 @@ pub fn sim(args: SimArgs) -> anyhow::Result<()> {
     }
 }
 
-/// The name `sim scene` gives a scene, which `sim run` reads back.
-pub fn scene_name(task: &str, seed: u64) -> String {
-    format!("meta-world {task} seed {seed}")
-}
-
-pub(crate) fn parse_scene_name(name: &str) -> Option<(String, u64)> {
-    let rest = name.strip_prefix("meta-world ")?;
-    let (task, seed) = rest.split_once(" seed ")?;
-    Some((task.to_string(), seed.parse().ok()?))
-}
-
-fn start_simulator() -> anyhow::Result<Sidecar> {
+/// The managed Meta-World sidecar, its environment made first when missing (steps on stderr).
+pub(crate) fn start_simulator() -> anyhow::Result<Sidecar> {
     let env = venv::ensure(&venv::default_dir(), |step| eprintln!("{step} …"))?;
     let (sidecar, _hello) = Sidecar::spawn(&SidecarCommand::meta_world(&env), Limits::default())?;
     Ok(sidecar)

@@ -13,3 +13,16 @@ mod settings;
 pub use planner::PipelinePlanner;
 pub use runner::{RefinementRunner, RunnerSettings, SidecarSource};
 pub use settings::{resolve, setup};
+
+/// The name `crossinstruct sim scene` gives a simulator scene: `sim run` reads the layout back
+/// from it, and a refinement its default task.
+pub fn scene_name(task: &str, seed: u64) -> String {
+    format!("meta-world {task} seed {seed}")
+}
+
+/// The task and seed of a scene named by [`scene_name`].
+pub fn parse_scene_name(name: &str) -> Option<(String, u64)> {
+    let rest = name.strip_prefix("meta-world ")?;
+    let (task, seed) = rest.split_once(" seed ")?;
+    Some((task.to_string(), seed.parse().ok()?))
+}

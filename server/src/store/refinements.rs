@@ -232,7 +232,7 @@ impl Db {
                 )?;
                 let snapshot: Snapshot = serde_json::from_str(&snapshot)?;
                 let scene_task =
-                    crate::sim_cli::parse_scene_name(&snapshot.scene.name).map(|(task, _)| task);
+                    crate::refinement::parse_scene_name(&snapshot.scene.name).map(|(task, _)| task);
                 let settings = crate::refinement::resolve(request, scene_task.as_deref())?;
                 let n: u32 = tx.query_row(
                     "SELECT COALESCE(MAX(n), 0) + 1 FROM refinements WHERE job_id = ?1",
@@ -542,47 +542,39 @@ impl Db {
                     return Ok(false);
                 }
                 let (job_id, n) = (&key.job_id, key.n);
-                match outcome {
+                // Status, message (None keeps the last), error, and the result's three columns.
+                let (status, message, error, result) = match outcome {
                     RunOutcome::Succeeded {
                         report,
                         policy,
                         dataset,
-                    } => {
-                        tx.execute(
-                            &format!(
-                                "UPDATE refinements SET status = 'succeeded', progress = 1, message = 'done',
-                                   report = ?3, policy = ?4, dataset = ?5, runner = NULL,
-                                   finished_at = {NOW}, updated_at = {NOW}
-                                 WHERE job_id = ?1 AND n = ?2"
-                            ),
-                            params![job_id, n, report.to_string(), policy, dataset],
-                        )?;
-                    }
-                    RunOutcome::Failed(error) => {
-                        tx.execute(
-                            &format!(
-                                "UPDATE refinements SET status = 'failed', error = ?3, runner = NULL,
-                                   finished_at = {NOW}, updated_at = {NOW}
-                                 WHERE job_id = ?1 AND n = ?2"
-                            ),
-                            params![job_id, n, error],
-                        )?;
-                    }
-                    RunOutcome::Cancelled => {
-                        tx.execute(
-                            &format!(
-                                "UPDATE refinements SET status = 'cancelled', message = 'cancelled while it ran',
-                                   runner = NULL, finished_at = {NOW}, updated_at = {NOW}
-                                 WHERE job_id = ?1 AND n = ?2"
-                            ),
-                            params![job_id, n],
-                        )?;
-                    }
+                    } => (
+                        "succeeded",
+                        Some("done"),
+                        None,
+                        Some((report.to_string(), policy, dataset)),
+                    ),
+                    RunOutcome::Failed(error) => ("failed", None, Some(error), None),
+                    RunOutcome::Cancelled => ("cancelled", Some("cancelled while it ran"), None, None),
                     RunOutcome::Interrupted => {
                         requeue(tx, job_id, n)?;
                         return Ok(true);
                     }
-                }
+                };
+                let (report, policy, dataset) = match result {
+                    Some((r, p, d)) => (Some(r), Some(p), Some(d)),
+                    None => (None, None, None),
+                };
+                tx.execute(
+                    &format!(
+                        "UPDATE refinements SET status = ?3, message = COALESCE(?4, message), error = ?5,
+                           report = ?6, policy = ?7, dataset = ?8,
+                           progress = CASE WHEN ?3 = 'succeeded' THEN 1 ELSE progress END,
+                           runner = NULL, finished_at = {NOW}, updated_at = {NOW}
+                         WHERE job_id = ?1 AND n = ?2"
+                    ),
+                    params![job_id, n, status, message, error, report, policy, dataset],
+                )?;
                 status_event(tx, job_id, n)?;
                 Ok(true)
             })
