@@ -395,6 +395,9 @@ pub struct RefinementRequest {
     pub steps: Option<u64>,
     /// Trajectories drawn from p(τ) per training layout, besides the mean (default 10).
     pub samples: Option<usize>,
+    /// The draws' spread relative to p(τ) as lifted: each waypoint's σ is multiplied by it
+    /// (default 1; at most 10).
+    pub spread: Option<f64>,
     /// TD3+BC's α, the normaliser of the BC weight λ (default 2.5).
     pub lambda: Option<f64>,
     /// Behaviour-cloning updates before anything else (default 3000).
@@ -418,12 +421,19 @@ pub struct RefinementSettings {
     pub eval_seeds: Vec<u64>,
     pub steps: u64,
     pub samples: usize,
+    /// Runs stored before the spread existed drew from p(τ) as lifted.
+    #[serde(default = "unit_spread")]
+    pub spread: f64,
     pub lambda: f64,
     pub bc_steps: u64,
     pub offline_steps: u64,
     pub eval_every: u64,
     pub hidden: usize,
     pub seed: u64,
+}
+
+fn unit_spread() -> f64 {
+    1.0
 }
 
 /// One evaluation on the held-back layouts.

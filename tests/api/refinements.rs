@@ -121,6 +121,7 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
     assert_eq!(queued["n"], 1);
     assert_eq!(queued["settings"]["task"], "sweep-into-v3");
     assert_eq!(queued["settings"]["lambda"], 2.5);
+    assert_eq!(queued["settings"]["spread"], 1.0);
     assert!(queued["policy_url"].is_null());
 
     // Followed over SSE from the start: progress, the curve as it grows, the final status.
@@ -285,6 +286,10 @@ async fn refinement_requests_that_cannot_run_are_refused_with_what_to_fix() {
         )
         .await;
     assert_problem(r, 422, Some("eval_seeds")).await;
+    let r = app
+        .post_json(&path, &json!({"task": "reach-v3", "spread": 0}))
+        .await;
+    assert_problem(r, 422, Some("spread")).await;
     let r = app
         .post_json(&path, &json!({"task": "reach-v3", "speed": 3}))
         .await;

@@ -65,21 +65,6 @@ impl Target {
             })
             .collect()
     }
-
-    /// A trajectory drawn from p(τ), with the plan's gripper states.
-    pub fn from_sample(
-        sample: &[[f64; 3]],
-        waypoints: &[crossinstruct_core::trajectory::Waypoint],
-    ) -> Vec<Target> {
-        sample
-            .iter()
-            .zip(waypoints)
-            .map(|(xyz, w)| Target {
-                xyz: *xyz,
-                closed: w.gripper >= 0.5,
-            })
-            .collect()
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]

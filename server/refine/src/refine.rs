@@ -4,8 +4,8 @@
 //! plan, BC alone, and TD3 from scratch on the same budget of simulator steps.
 //!
 //! **Residual actions.** The plan-seeded policy's action is a correction added to the plan's own
-//! action (the tracking controller on the plan's mean), so a policy that outputs zero *is* the
-//! open-loop plan (see [`rollout`]).
+//! action (the tracking controller on the plan the episode is given: the mean when evaluated),
+//! so a policy that outputs zero *is* the open-loop plan (see [`rollout`]).
 //!
 //! **State.** A plan-seeded policy sees what the simulator observes (Meta-World's 39-number
 //! observation: hand position, gripper opening, objects, goal) and where the plan is: the tracked
@@ -20,7 +20,13 @@
 //! teach the actor to avoid success.
 //!
 //! **Schedule.** (1) dataset: per training layout the plan's mean and `samples` trajectories
-//! drawn from p(τ) with temporally correlated noise, tracked by the controller; (2) BC: the actor
+//! drawn from p(τ) with temporally correlated noise (their σ scaled by `spread`), each executed
+//! as the plan of its episode: the state shows the draw's waypoints, the controller tracks
+//! them, the recorded residual is zero. (Recording a draw as a residual against the *mean*
+//! would teach the policy to keep whatever offset the hand has from the plan, since a draw's
+//! offset is visible in the state — cloned, the policy undoes the controller's correction.)
+//! What varies across demonstrations is the plan relative to the scene, and the outcome: the
+//! critic learns which plans succeed where; (2) BC: the actor
 //! is pretrained on the dataset's actions (`bc_steps`) and evaluated: that is the `bc` rate;
 //! (3) the same agent is trained offline with TD3+BC (`offline_steps`), then (4) online for
 //! `online_steps` simulator steps (one update per step, Gaussian exploration noise), with the
@@ -67,6 +73,9 @@ pub struct Setup {
     pub samples: usize,
     /// Length scale (plan steps) of the correlated sampling noise.
     pub length_scale: f64,
+    /// The draws' spread relative to p(τ): every waypoint's covariance is scaled by its square
+    /// (1: p(τ) as lifted).
+    pub spread: f64,
     pub bc_steps: u64,
     pub offline_steps: u64,
     pub online_steps: u64,
@@ -89,6 +98,7 @@ impl Setup {
             eval_seeds: (201..=220).collect(),
             samples: 10,
             length_scale: 5.0,
+            spread: 1.0,
             bc_steps: 3000,
             offline_steps: 3000,
             online_steps: 20_000,
@@ -113,6 +123,8 @@ pub struct CurvePoint {
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct DatasetSummary {
+    /// The draws' mean positional σ (mm, per axis, over waypoints and layouts).
+    pub sigma_mm: f64,
     pub episodes: usize,
     pub transitions: usize,
     pub successful_episodes: usize,
@@ -174,8 +186,9 @@ pub struct Outcome {
 }
 
 enum Driver<'a> {
-    /// The tracking controller on these targets (a trajectory drawn from p(τ), or the mean).
-    Track(Vec<Target>),
+    /// The tracking controller on the plan the episode is given (the mean, or a trajectory
+    /// drawn from p(τ)): the residual is zero throughout.
+    Plan,
     Policy {
         agent: &'a Agent,
         noise: f64,
@@ -229,8 +242,9 @@ fn base_action(reference: &mut Tracker, tcp: [f64; 3]) -> [f64; 4] {
 /// With a `plan` the learned action is a *residual* on the plan's own action (the tracker on its
 /// mean): the simulator gets `clip(base + r, −1, 1)` and the dataset records `r`. A policy that
 /// outputs zero is the open-loop plan, which is where TD3+BC starts from and what its BC term
-/// holds it near; a demonstration drawn from p(τ) is recorded as the residual that turns the
-/// plan's action into the demonstration's. Without a plan (TD3 from scratch) `r` is the action.
+/// holds it near. A demonstration drawn from p(τ) is given the draw as its plan and follows it:
+/// its residuals are zero, and what varies across demonstrations is the plan the state shows
+/// and the outcome (see [`run`]). Without a plan (TD3 from scratch) `r` is the action.
 fn rollout(
     sidecar: &mut Sidecar,
     setup: &Setup,
@@ -244,21 +258,23 @@ fn rollout(
     let limit = u64::from(reset.max_steps).min(budget);
     let mut observation = reset.observation;
     let mut reference = plan.map(|p| Tracker::new(Target::from_plan(p), Gains::default()));
-    let mut driving = match &driver {
-        Driver::Track(targets) => Some(Tracker::new(targets.clone(), Gains::default())),
-        _ => None,
-    };
     let mut steps = 0u64;
     while steps < limit {
         let state = features(&observation, reference.as_ref());
-        let base = reference
-            .as_mut()
-            .map_or([0.0; 4], |r| base_action(r, observation.tcp));
-        let action: [f64; 4] = match &mut driver {
-            Driver::Track(_) => match driving.as_mut().and_then(|t| t.act(observation.tcp)) {
-                Some(a) => a,
+        // The plan's own action; following the plan is exactly that action (residual zero),
+        // and a plan followed to its end ends the episode.
+        let following = matches!(driver, Driver::Plan);
+        let base = match reference.as_mut() {
+            Some(r) if following => match r.act(observation.tcp) {
+                Some(action) => action,
                 None => break,
             },
+            Some(r) => base_action(r, observation.tcp),
+            None if following => break,
+            None => [0.0; 4],
+        };
+        let action: [f64; 4] = match &mut driver {
+            Driver::Plan => base,
             Driver::Policy { agent, noise, rng } => {
                 let r = agent.act(&state)?;
                 std::array::from_fn(|k| {
@@ -462,7 +478,7 @@ pub fn run(
                 setup,
                 *seed,
                 Some(plan),
-                Driver::Track(Target::from_plan(plan)),
+                Driver::Plan,
                 None,
                 u64::MAX,
             )?;
@@ -475,15 +491,35 @@ pub fn run(
     // The dataset from p(τ).
     let mut dataset = Replay::new(PLAN_STATE_DIM, ACTION_DIM);
     let mut summary = DatasetSummary {
+        sigma_mm: 0.0,
         episodes: 0,
         transitions: 0,
         successful_episodes: 0,
     };
     let total = train.plans.len() * (setup.samples + 1);
+    let (mut sigma_sum, mut sigma_count) = (0.0, 0usize);
     for (i, (seed, plan)) in train.plans.iter().enumerate() {
+        let spread2 = setup.spread * setup.spread;
         let distribution = TrajectoryDistribution {
-            waypoints: plan.clone(),
+            waypoints: plan
+                .iter()
+                .map(|w| Waypoint {
+                    cov: w.cov.map(|row| row.map(|c| c * spread2)),
+                    ..*w
+                })
+                .collect(),
         };
+        sigma_sum += distribution
+            .waypoints
+            .iter()
+            .map(|w| {
+                ((w.cov[0][0] + w.cov[1][1] + w.cov[2][2]) / 3.0)
+                    .max(0.0)
+                    .sqrt()
+            })
+            .sum::<f64>()
+            * 1000.0;
+        sigma_count += distribution.waypoints.len();
         let noise = SampleNoise::Correlated {
             length_scale: setup.length_scale,
         };
@@ -498,13 +534,19 @@ pub fn run(
                 0.1 + 0.15 * done as f64 / total as f64,
                 &format!("demonstrations from p(τ): {done} of {total} episodes"),
             );
-            let targets = Target::from_sample(trajectory, plan);
+            // The draw is the plan this episode is given: its waypoints (with the plan's
+            // gripper states) are what the state shows and what the controller tracks.
+            let drawn: Vec<Waypoint> = plan
+                .iter()
+                .zip(trajectory)
+                .map(|(w, xyz)| Waypoint { mean: *xyz, ..*w })
+                .collect();
             let run = rollout(
                 sidecar,
                 setup,
                 *seed,
-                Some(plan),
-                Driver::Track(targets),
+                Some(&drawn),
+                Driver::Plan,
                 Some(&mut dataset),
                 u64::MAX,
             )?;
@@ -513,6 +555,7 @@ pub fn run(
         }
     }
     summary.transitions = dataset.len();
+    summary.sigma_mm = sigma_sum / sigma_count.max(1) as f64;
 
     // BC, then TD3+BC offline, then online.
     let normaliser = Normaliser::fit(&dataset.states, PLAN_STATE_DIM);

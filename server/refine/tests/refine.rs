@@ -114,6 +114,8 @@ fn a_refinement_reports_every_rate_and_its_curve_and_writes_what_readers_can_loa
     // Demonstrations: per training layout the mean and 2 samples, all recorded.
     assert_eq!(report.dataset.episodes, 2 * 3);
     assert_eq!(report.dataset.transitions, outcome.dataset.len());
+    // The planner's σ is 1 cm per axis at every waypoint, drawn at spread 1.
+    assert!((report.dataset.sigma_mm - 10.0).abs() < 1e-9);
     assert_eq!(outcome.dataset.state_dim, PLAN_STATE_DIM);
     // The curve: TD3+BC after its offline phase, then every 60 online steps for both methods,
     // ending at the budget; the hooks heard every point; progress only goes forward to 1.
@@ -148,7 +150,10 @@ fn a_refinement_reports_every_rate_and_its_curve_and_writes_what_readers_can_loa
          assert d['next_observations'].shape == (n, {dim}) and d['actions'].shape == (n, 4)\n\
          assert d['rewards'].shape == (n,) and d['terminals'].dtype == np.bool_\n\
          assert (d['terminals'] | d['timeouts']).sum() == {episodes}, 'every episode ends once'\n\
-         assert (np.abs(d['actions']) <= 1).all()\n\
+         # Each demonstration follows the draw it is given as its plan: its residuals are zero,\n\
+         # and the draws differ in the waypoint the state shows (columns 39-41).\n\
+         assert (d['actions'] == 0).all()\n\
+         assert len({{tuple(r) for r in d['observations'][:, 39:42].round(6)}}) > 1\n\
          assert d['terminals'].sum() == {successes}\n\
          # The success step is worth the absorbing success state, 1 / (1 - 0.99); the others\n\
          # are the fake's -distance / 10.\n\

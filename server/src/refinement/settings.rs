@@ -11,6 +11,7 @@ use crate::model::{RefinementRequest, RefinementSettings};
 const MAX_SEEDS: usize = 200;
 const MAX_STEPS: u64 = 2_000_000;
 const MAX_SAMPLES: usize = 100;
+const MAX_SPREAD: f64 = 10.0;
 const HIDDEN: std::ops::RangeInclusive<usize> = 4..=1024;
 
 fn bad(field: &str, detail: String) -> AppError {
@@ -106,6 +107,13 @@ pub fn resolve(
             format!("`samples` must be at most {MAX_SAMPLES}, got {samples}"),
         ));
     }
+    let spread = request.spread.unwrap_or(defaults.spread);
+    if !(spread.is_finite() && spread > 0.0 && spread <= MAX_SPREAD) {
+        return Err(bad(
+            "spread",
+            format!("`spread` must be in (0, {MAX_SPREAD}], got {spread}"),
+        ));
+    }
     let lambda = request
         .lambda
         .unwrap_or(defaults.config.alpha.unwrap_or(2.5));
@@ -132,6 +140,7 @@ pub fn resolve(
         eval_seeds,
         steps,
         samples,
+        spread,
         lambda,
         bc_steps,
         offline_steps,
@@ -148,6 +157,7 @@ pub fn setup(settings: &RefinementSettings) -> Setup {
     setup.eval_seeds = settings.eval_seeds.clone();
     setup.online_steps = settings.steps;
     setup.samples = settings.samples;
+    setup.spread = settings.spread;
     setup.config.alpha = Some(settings.lambda);
     setup.bc_steps = settings.bc_steps;
     setup.offline_steps = settings.offline_steps;
@@ -207,6 +217,13 @@ mod tests {
             ..RefinementRequest::default()
         };
         assert_eq!(field(nan, Some("reach-v3")).as_deref(), Some("lambda"));
+        for spread in [0.0, -1.0, 11.0, f64::INFINITY] {
+            let wide = RefinementRequest {
+                spread: Some(spread),
+                ..RefinementRequest::default()
+            };
+            assert_eq!(field(wide, Some("reach-v3")).as_deref(), Some("spread"));
+        }
         let never = RefinementRequest {
             eval_every: Some(0),
             ..RefinementRequest::default()
