@@ -18,11 +18,16 @@ use crate::model::RefinementRequest;
 use crate::refinement::{self, PipelinePlanner};
 
 /// The committed instructions: (task, instruction JSON, its image).
-const INSTRUCTIONS: [(&str, &str, &[u8]); 3] = [
+const INSTRUCTIONS: [(&str, &str, &[u8]); 4] = [
     (
         "handle-press-v3",
         include_str!("../../fixtures/sim/handle-press-v3/instruction.json"),
         include_bytes!("../../fixtures/sim/handle-press-v3/instruction.png"),
+    ),
+    (
+        "plate-slide-v3",
+        include_str!("../../fixtures/sim/plate-slide-v3/instruction.json"),
+        include_bytes!("../../fixtures/sim/plate-slide-v3/instruction.png"),
     ),
     (
         "shelf-place-v3",
@@ -57,6 +62,9 @@ pub struct RefineArgs {
     /// Trajectories drawn from p(τ) per training layout.
     #[arg(long)]
     pub samples: Option<usize>,
+    /// The draws' spread relative to p(τ) as lifted (each waypoint's σ times this).
+    #[arg(long)]
+    pub spread: Option<f64>,
     /// TD3+BC's α (the BC weight's normaliser).
     #[arg(long)]
     pub lambda: Option<f64>,
@@ -167,6 +175,7 @@ pub fn refine(args: RefineArgs) -> anyhow::Result<()> {
         eval_seeds: Some(args.eval_seeds.0.clone()),
         steps: args.steps,
         samples: args.samples,
+        spread: args.spread,
         lambda: args.lambda,
         bc_steps: args.bc_steps,
         offline_steps: args.offline_steps,
