@@ -232,7 +232,7 @@ impl TestApp {
         loop {
             let job = self.get_json(&format!("/api/jobs/{id}")).await;
             let status = job["status"].as_str().unwrap_or("");
-            if ["succeeded", "failed", "cancelled"].contains(&status) {
+            if is_final(status) {
                 return job;
             }
             assert!(
@@ -249,6 +249,11 @@ impl TestApp {
 }
 
 /// Checks a problem response: status, content type, the RFC 9457 members, and the field.
+/// Whether a job's or a refinement's status is final.
+pub fn is_final(status: &str) -> bool {
+    matches!(status, "succeeded" | "failed" | "cancelled")
+}
+
 pub async fn assert_problem(r: reqwest::Response, status: u16, field: Option<&str>) -> Value {
     assert_eq!(r.status().as_u16(), status, "status of {}", r.url());
     let ct = r

@@ -35,10 +35,6 @@ async fn wait_for_refinement(
     }
 }
 
-fn terminal(status: &str) -> bool {
-    matches!(status, "succeeded" | "failed" | "cancelled")
-}
-
 /// The committed sweep-into instruction (`fixtures/sim`), posted.
 async fn sweep_instruction(app: &TestApp) -> String {
     let dir =
@@ -240,7 +236,7 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
         .await
         .expect("cancel");
     assert_eq!(r.status(), 202);
-    let ended = wait_for_refinement(&app, &second, Duration::from_secs(60), terminal).await;
+    let ended = wait_for_refinement(&app, &second, Duration::from_secs(60), is_final).await;
     assert_eq!(ended["status"], "cancelled", "{ended}");
     assert!(ended["report"].is_null() && ended["policy_url"].is_null());
     let r = app
@@ -370,7 +366,7 @@ async fn a_sidecar_that_crashes_stalls_or_prints_garbage_fails_its_run_and_the_s
             &app,
             &format!("{path}/1"),
             Duration::from_secs(60),
-            terminal,
+            is_final,
         )
         .await;
         assert_eq!(ended["status"], "failed", "{mode}: {ended}");

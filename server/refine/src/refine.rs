@@ -58,6 +58,24 @@ fn success_reward(discount: f64) -> f32 {
     (1.0 / (1.0 - discount.clamp(0.0, 0.999))) as f32
 }
 
+/// The plan with every waypoint's σ times `spread` (its covariance times `spread²`).
+fn widened(plan: &[Waypoint], spread: f64) -> Vec<Waypoint> {
+    let scale = spread * spread;
+    plan.iter()
+        .map(|w| Waypoint {
+            cov: w.cov.map(|row| row.map(|c| c * scale)),
+            ..*w
+        })
+        .collect()
+}
+
+/// A waypoint's positional σ per axis (m): the root of its covariance's mean diagonal.
+fn axis_sigma(w: &Waypoint) -> f64 {
+    ((w.cov[0][0] + w.cov[1][1] + w.cov[2][2]) / 3.0)
+        .max(0.0)
+        .sqrt()
+}
+
 /// Plans one layout from its renders (the server plugs the planning pipeline in here).
 pub trait Planner {
     fn plan(&mut self, seed: u64, layout: &ResetAnswer) -> Result<Vec<Waypoint>, String>;
@@ -497,29 +515,12 @@ pub fn run(
         successful_episodes: 0,
     };
     let total = train.plans.len() * (setup.samples + 1);
-    let (mut sigma_sum, mut sigma_count) = (0.0, 0usize);
+    let mut sigmas = Vec::new();
     for (i, (seed, plan)) in train.plans.iter().enumerate() {
-        let spread2 = setup.spread * setup.spread;
         let distribution = TrajectoryDistribution {
-            waypoints: plan
-                .iter()
-                .map(|w| Waypoint {
-                    cov: w.cov.map(|row| row.map(|c| c * spread2)),
-                    ..*w
-                })
-                .collect(),
+            waypoints: widened(plan, setup.spread),
         };
-        sigma_sum += distribution
-            .waypoints
-            .iter()
-            .map(|w| {
-                ((w.cov[0][0] + w.cov[1][1] + w.cov[2][2]) / 3.0)
-                    .max(0.0)
-                    .sqrt()
-            })
-            .sum::<f64>()
-            * 1000.0;
-        sigma_count += distribution.waypoints.len();
+        sigmas.extend(distribution.waypoints.iter().map(axis_sigma));
         let noise = SampleNoise::Correlated {
             length_scale: setup.length_scale,
         };
@@ -555,7 +556,7 @@ pub fn run(
         }
     }
     summary.transitions = dataset.len();
-    summary.sigma_mm = sigma_sum / sigma_count.max(1) as f64;
+    summary.sigma_mm = 1000.0 * sigmas.iter().sum::<f64>() / sigmas.len().max(1) as f64;
 
     // BC, then TD3+BC offline, then online.
     let normaliser = Normaliser::fit(&dataset.states, PLAN_STATE_DIM);

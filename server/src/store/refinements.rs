@@ -543,7 +543,15 @@ impl Db {
                 }
                 let (job_id, n) = (&key.job_id, key.n);
                 // Status, message (None keeps the last), error, and the result's three columns.
-                let (status, message, error, result) = match outcome {
+                type Finish = (
+                    &'static str,
+                    Option<&'static str>,
+                    Option<String>,
+                    Option<String>,
+                    Option<Vec<u8>>,
+                    Option<Vec<u8>>,
+                );
+                let (status, message, error, report, policy, dataset): Finish = match outcome {
                     RunOutcome::Succeeded {
                         report,
                         policy,
@@ -552,18 +560,23 @@ impl Db {
                         "succeeded",
                         Some("done"),
                         None,
-                        Some((report.to_string(), policy, dataset)),
+                        Some(report.to_string()),
+                        Some(policy),
+                        Some(dataset),
                     ),
-                    RunOutcome::Failed(error) => ("failed", None, Some(error), None),
-                    RunOutcome::Cancelled => ("cancelled", Some("cancelled while it ran"), None, None),
+                    RunOutcome::Failed(error) => ("failed", None, Some(error), None, None, None),
+                    RunOutcome::Cancelled => (
+                        "cancelled",
+                        Some("cancelled while it ran"),
+                        None,
+                        None,
+                        None,
+                        None,
+                    ),
                     RunOutcome::Interrupted => {
                         requeue(tx, job_id, n)?;
                         return Ok(true);
                     }
-                };
-                let (report, policy, dataset) = match result {
-                    Some((r, p, d)) => (Some(r), Some(p), Some(d)),
-                    None => (None, None, None),
                 };
                 tx.execute(
                     &format!(
