@@ -243,6 +243,45 @@ async fn window_close_moves_the_handle_along_minus_x_until_it_stops() {
     }
 }
 
+/// The keypoint of the thing circled in the instruction.
+fn circled(plan: &Plan) -> [f64; 3] {
+    plan.keypoints
+        .iter()
+        .find(|k| k.label.starts_with("the thing circled"))
+        .and_then(|k| k.position)
+        .expect("the circled thing is placed")
+}
+
+/// The red end of the lever stands just below the gripper, and the red arm runs along the
+/// epipolar line of the lever in the second view: the arm, far larger than the lever's end, is
+/// not it. The end is about 4 cm long, its truth is its top centre and the keypoint its centroid:
+/// within 3 cm.
+#[tokio::test]
+async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
+    let (task, seed) = ("handle-press-v3", "seed107");
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let plan = p.run(&sim_job(task, seed), &Sink::default()).await.unwrap();
+    let handle = sim_truth_point(task, seed, "handle");
+    let found = circled(&plan);
+    assert!(
+        dist(found, handle) <= 0.03,
+        "lever at {found:?}, truth {handle:?}"
+    );
+    // And the press comes down over it, to the depth it must be pressed to.
+    let goal = sim_truth_point(task, seed, "goal");
+    let lowest = plan
+        .waypoints
+        .iter()
+        .filter(|w| dist2(xy(w.mean), xy(handle)) <= 0.03)
+        .min_by(|a, b| a.mean[2].total_cmp(&b.mean[2]))
+        .expect("reaches the lever");
+    assert!(
+        lowest.mean[2] <= goal[2] + 0.02,
+        "lowest over the lever {:?}, goal {goal:?}",
+        lowest.mean
+    );
+}
+
 #[tokio::test]
 async fn vlm_only_skips_pointing_and_still_plans() {
     let p = Pipeline::new(PipelineConfig::default()).unwrap();

@@ -10,7 +10,8 @@
 //!    its support, at about the thing's height (a "destination" far above or below is the floor
 //!    or a wall seen past the arrow's end); for the free hand, at a depth in the instruction's
 //!    scene near the path's other anchors (a corner drawn in the air, where the pointer can only
-//!    find the background behind it, is not).
+//!    find the background behind it, is not); and an end drawn within two loop radii of a
+//!    circled thing only where that thing's move takes it (a press's end just below a lever).
 //! 3. **Transfer** ([`transfer`]): the path through 3D, carried with its anchors.
 //! 4. **Motion** ([`motion`]): the words' events along the carried geometry; densified to the
 //!    plan's steps and projected into every view, so every view draws the same 3D path.
@@ -22,11 +23,12 @@ pub mod transfer;
 use std::time::Instant;
 
 use crossinstruct_core::plan::{Keypoint, PointedPixel, Stage};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use serde_json::{Value, json};
 
 use crate::PipelineError;
 use crate::backend::{Context, DrawInput, DrawingOut, KeypointSpec, Motion as MotionHints};
+use crate::reasoning::sketch::dist;
 use crate::reasoning::{Action, PathPlan, Program, StopKind};
 use camera::{InstructionCamera, MatchedAnchor};
 use motion::{Carried, Motion, densify};
@@ -41,6 +43,8 @@ const UNMOVED_PX: f64 = 5.0;
 /// How much nearer or further (metres) from the instruction's camera than the path's other
 /// anchors an end that no circle holds may lie on a free motion.
 const FREE_DEPTH_SLACK: f64 = 0.35;
+/// Loop radii within which an end drawn beside a circled thing goes with it.
+const BESIDE_LOOPS: f64 = 2.0;
 /// Pixels within which a path that starts where the previous one ended goes on from it (a pen
 /// lifted and put down again).
 const CONTINUES_PX: f64 = 40.0;
@@ -156,8 +160,7 @@ pub fn draw_builtin(
                 carried_ends.last(),
                 n.checked_sub(1).map(|p| &program.paths[p]),
             )
-            && crate::reasoning::sketch::dist(prev.points[prev.points.len() - 1], path.points[0])
-                < CONTINUES_PX
+            && dist(prev.points[prev.points.len() - 1], path.points[0]) < CONTINUES_PX
         {
             anchors.push(Anchored {
                 at: 0,
@@ -324,6 +327,8 @@ fn accept_anchors(
     let mut fixed = Vec::new();
     let mut notes = Vec::new();
     let mut pending = Vec::new();
+    // Trusted circled anchors and their loops' radii (instruction pixels).
+    let mut circles: Vec<(Anchored, f64)> = Vec::new();
     for s in &path.stops {
         let Some(k) = s.anchor else { continue };
         // Where the motion starts, in a picture registered to a view where it is seen where it
@@ -362,6 +367,9 @@ fn accept_anchors(
             scene,
         };
         if circled(k) || (first_path && s.kind == StopKind::Tail) {
+            if let Some(e) = specs[k].hints.exemplar.as_ref().filter(|_| circled(k)) {
+                circles.push((a, e.radius_px));
+            }
             trusted.push(a);
             notes.push(AnchorNote {
                 keypoint: k,
@@ -382,10 +390,31 @@ fn accept_anchors(
         .and_then(|r| metres_per_pixel(camera, &trusted).map(|m| r * m))
         .unwrap_or(0.0)
         .max(SUPPORT_HEIGHT_SLACK);
+    // A point drawn within a loop's size of a circled thing is part of that thing's
+    // neighbourhood (a press's end just below the handle): whatever moved the thing moved it
+    // too, by about as much — the loop's radius covers a turn of the thing. How far it is from
+    // there, and how far from the loop in the sketch.
+    let beside_circle = |a: &Anchored| -> Option<(f64, f64)> {
+        let moved = |a: &Anchored| {
+            in_sketch_scene(camera, a.instruction_uv, a.scene)
+                .map(|p| Vector3::from(a.scene) - Vector3::from(p))
+        };
+        let mine = moved(a)?;
+        circles
+            .iter()
+            .filter(|(c, r)| dist(c.instruction_uv, a.instruction_uv) <= BESIDE_LOOPS * r)
+            .filter_map(|(c, _)| {
+                Some((
+                    (moved(c)? - mine).norm(),
+                    dist(c.instruction_uv, a.instruction_uv),
+                ))
+            })
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+    };
     for (k, kind, a) in pending {
-        let (used, why) = match (surface, trusted.first()) {
-            (_, None) => (true, "the path's only anchor".to_string()),
-            (Surface::Support, Some(thing)) => {
+        let (used, why) = match (surface, trusted.first(), beside_circle(&a)) {
+            (_, None, _) => (true, "the path's only anchor".to_string()),
+            (Surface::Support, Some(thing), _) => {
                 let dz = (a.scene[2] - thing.scene[2]).abs();
                 if dz <= slack {
                     (
@@ -402,7 +431,26 @@ fn accept_anchors(
                     )
                 }
             }
-            (Surface::Free, Some(_)) => {
+            (Surface::Free, Some(_), Some((off, by))) => {
+                if off <= slack {
+                    (
+                        true,
+                        format!(
+                            "moved with the circled thing beside it ({:.0} mm apart)",
+                            off * 1e3
+                        ),
+                    )
+                } else {
+                    (
+                        false,
+                        format!(
+                            "drawn {by:.0} px from a circled thing, but found {:.0} mm from where that thing's move takes it: something else seen there",
+                            off * 1e3
+                        ),
+                    )
+                }
+            }
+            (Surface::Free, Some(_), None) => {
                 let depth = |a: &Anchored| {
                     let origin = camera.ray(a.instruction_uv).map(|r| r.origin)?;
                     let p = in_sketch_scene(camera, a.instruction_uv, a.scene)?;

@@ -12,8 +12,12 @@ use nalgebra::{Point2, Point3};
 
 use super::exemplar::{Candidate, Exemplar, PATTERN_WEIGHT, Prepared};
 
-/// How much room (metres) the search leaves around the workspace box for calibration error.
+/// How much room (metres) the search leaves around the workspace box: the box bounds where the
+/// hand can go, and what it acts on may stand a little beyond (a shelf's back, the hand's own
+/// wrist above it), or be matched a little off its place before it is centred on its region
+/// (a goal marker on the table matched a few centimetres below it).
 const WORKSPACE_MARGIN: f64 = 0.1;
+
 /// Pixels between samples along an epipolar segment.
 const LINE_STEP: f64 = 3.0;
 /// Pixels either side of the epipolar line searched (calibration error, a primary pixel off
@@ -28,8 +32,12 @@ const SIDEWAYS: f64 = 0.26;
 const PLATEAU_DROP: f64 = 0.08;
 /// A stretch longer than this many times the thing's size (plus 4 px) is something larger.
 const PLATEAU_FACTOR: f64 = 3.0;
-/// What such a stretch costs a match.
+/// What such a stretch costs a match; and what a find costs whose colour runs on far beyond
+/// the thing's size (part of something larger of its colour: the arm behind a red handle).
 const PLATEAU_PENALTY: f64 = 0.25;
+/// Peaks along an epipolar segment kept for the choice: the best may be part of something
+/// larger, which only the whole choice can tell.
+const LINE_PEAKS: usize = 3;
 
 /// Where a ray is inside the box `[min − margin, max + margin]`: its parameter range.
 fn clip(
@@ -57,8 +65,9 @@ fn clip(
     (t0 < t1).then_some((t0, t1))
 }
 
-/// The best match of the exemplar in view `v` along the epipolar segment of primary candidate
-/// `c` (seen by `primary`), scored by `score(view, uv, scale)`.
+/// The best matches of the exemplar in view `v` along the epipolar segment of primary
+/// candidate `c` (seen by `primary`), best first: the [`LINE_PEAKS`] highest peaks, each at its
+/// exact place and size.
 #[allow(clippy::too_many_arguments)]
 pub fn along_line(
     exemplar: &Exemplar,
@@ -69,12 +78,17 @@ pub fn along_line(
     v: usize,
     workspace: Option<&Workspace>,
     bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
-) -> Option<Candidate> {
+) -> Vec<Candidate> {
     let (cp, cv) = (&cameras[primary], &cameras[v]);
-    let ray = cp.unproject(Point2::new(c.uv[0], c.uv[1]))?;
+    let Some(ray) = cp.unproject(Point2::new(c.uv[0], c.uv[1])) else {
+        return Vec::new();
+    };
     let dir = ray.direction.into_inner();
     let (t0, t1) = match workspace {
-        Some(ws) => clip(ray.origin, dir, ws, WORKSPACE_MARGIN)?,
+        Some(ws) => match clip(ray.origin, dir, ws, WORKSPACE_MARGIN) {
+            Some(range) => range,
+            None => return Vec::new(),
+        },
         None => (0.1, 5.0),
     };
     let a = cv.project(&ray.at(t0));
@@ -142,7 +156,7 @@ pub fn along_line(
     // longer than the thing over which the match hardly drops is part of something larger of
     // its colours (the arm behind a red button).
     let score = |i: usize| samples[i].map_or(f64::NEG_INFINITY, |c| c.0.score);
-    let mut found: Option<(f64, Candidate, f64)> = None;
+    let mut peaks: Vec<(f64, Candidate, f64)> = Vec::new();
     for i in 0..samples.len() {
         let Some((peak, weight)) = samples[i] else {
             continue;
@@ -166,28 +180,33 @@ pub fn along_line(
         } else {
             peak.score
         };
-        if found.as_ref().is_none_or(|f| value > f.0) {
-            found = Some((value, peak, weight));
-        }
+        peaks.push((value, peak, weight));
     }
-    let (value, found, weight) = found?;
-    let penalty = found.score - value;
-    // Exact place and size: the best within two pixels.
-    let (uv, score, scale) = exemplar.refine_with(views[v], found.uv, found.scale, 2, weight)?;
-    let score = score + bonus(v, uv, exemplar.radius * scale) - penalty;
-    Some(if score > value {
-        Candidate {
-            uv,
-            score,
-            scale,
-            unmoved: c.unmoved,
-        }
-    } else {
-        Candidate {
-            score: value,
-            ..found
-        }
-    })
+    peaks.sort_by(|a, b| b.0.total_cmp(&a.0));
+    peaks
+        .into_iter()
+        .take(LINE_PEAKS)
+        .map(|(value, found, weight)| {
+            let penalty = found.score - value;
+            // Exact place and size: the best within two pixels.
+            match exemplar.refine_with(views[v], found.uv, found.scale, 2, weight) {
+                Some((uv, score, scale))
+                    if score + bonus(v, uv, exemplar.radius * scale) - penalty > value =>
+                {
+                    Candidate {
+                        uv,
+                        score: score + bonus(v, uv, exemplar.radius * scale) - penalty,
+                        scale,
+                        unmoved: c.unmoved,
+                    }
+                }
+                _ => Candidate {
+                    score: value,
+                    ..found
+                },
+            }
+        })
+        .collect()
 }
 
 /// Pixels (beyond the pixel noise) a view's candidate may lie off the primary candidate's
@@ -259,8 +278,19 @@ pub fn choose(
     workspace: Option<&Workspace>,
     per_primary: usize,
     bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
+    larger: &dyn Fn(usize, &Candidate) -> bool,
     allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
 ) -> Vec<Option<Candidate>> {
+    let judged = |v: usize, c: &Candidate| {
+        if larger(v, c) {
+            Candidate {
+                score: c.score - PLATEAU_PENALTY,
+                ..*c
+            }
+        } else {
+            *c
+        }
+    };
     let m = cameras.len();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
     for &p in primaries {
@@ -288,9 +318,18 @@ pub fn choose(
                 // The view's own find, when one lies on the line, is trusted over what the line
                 // search turns up: it was the best of its view on its own, not merely the best
                 // along a line that may cross a larger thing of the same colours.
-                let best = match (own, on_line) {
-                    (Some(o), _) if o.score >= SEEN => Some(o),
-                    (o, l) => l.or(o),
+                // Along the line, the highest peak that is not part of something larger.
+                let line = on_line
+                    .iter()
+                    .find(|l| !larger(v, l))
+                    .or(on_line.first())
+                    .map(|l| judged(v, l));
+                let best = match own {
+                    Some(o) if o.score >= SEEN && !larger(v, &o) => Some(o),
+                    o => line
+                        .into_iter()
+                        .chain(o.map(|o| judged(v, &o)))
+                        .max_by(|a, b| a.score.total_cmp(&b.score)),
                 };
                 if let Some(found) = best
                     && found.score >= SEEN

@@ -11,7 +11,9 @@
 //!    word in the label adds the share of that colour under a candidate ([`colour`]).
 //! 3. **Joint choice** ([`choice`]): each candidate of the primary view (the registered one,
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
-//!    the other views, at the size its depth predicts; the best total wins.
+//!    the other views, at the size its depth predicts; the best total wins. A find whose colour
+//!    runs on far beyond the size of the thing's own region is part of something larger of that
+//!    colour (the red arm, for a red lever) and loses to the next peak on the line.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot, the less sure one takes its next candidate.
 
@@ -43,6 +45,10 @@ const PER_PRIMARY: usize = 4;
 /// Share of changed pixels under a candidate in a registered view for it to be something that
 /// moved there.
 const MOVED: f64 = 0.15;
+/// How far (times the square root of its area) the region of a thing's colour may run from a
+/// find before the find is part of something larger: a thing seen from another side may look
+/// longer, not three times its size.
+const LARGER: f64 = 3.0;
 /// How close (metres) two keypoints' positions may be before they count as one spot.
 const SAME_SPOT: f64 = 0.05;
 
@@ -376,6 +382,64 @@ fn point_one(
             .map(|h| h.join().unwrap_or_default())
             .collect()
     });
+    // Each view's place: the centroid of the thing's own region there, where one of about its
+    // colour and size is at the match.
+    let placed = |v: usize, mut c: Candidate| -> Candidate {
+        let Some((colour, r)) = thing else {
+            return c;
+        };
+        let s = c.scale;
+        let expected = [
+            c.uv[0] + s * (r.centroid[0] - e.uv[0]),
+            c.uv[1] + s * (r.centroid[1] - e.uv[1]),
+        ];
+        let size = r.area as f64 * s * s;
+        // The matched scale can be short of the thing's (a patch that holds less of the table
+        // around it can match better): the region may grow to twice the thing's size at the
+        // instruction's scale, at least.
+        let limit = (r.area as f64).sqrt() * s.max(1.0) * 2.0;
+        c.uv = match region::grow(
+            &view_full[v],
+            expected,
+            colour,
+            0.35 * e.radius_px * s,
+            limit.max(1.5 * e.radius_px * s),
+            &|_, _| true,
+        ) {
+            Some(found) if (0.2 * size..=5.0 * size).contains(&(found.area as f64)) => {
+                found.centroid
+            }
+            _ => expected,
+        };
+        c
+    };
+    // A find whose colour runs on far beyond the thing's own region (at the find's scale) is
+    // part of something larger of that colour — the arm, for a red handle — not the thing.
+    // (A circled thing's colour may fill its loop, up to where the loop was drawn: there, its
+    // region is what of its colour the loop holds.)
+    let extent = thing.or_else(|| {
+        let colour = region::colour_at(&full, e.uv, 0.35 * e.radius_px)?;
+        let limit = 3.0 * e.radius_px;
+        let r = region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop)?;
+        (circled && r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
+    });
+    // The test holds only for a thing whose colour ends within that reach in the instruction
+    // too (a bar the loop cuts across goes on beyond it: its size is not known).
+    let extent = extent.filter(|(colour, r)| {
+        let limit = LARGER * (r.area as f64).sqrt();
+        !region::runs_beyond(&full, r.centroid, *colour, 0.35 * e.radius_px, limit)
+    });
+    let larger = |v: usize, c: &Candidate| {
+        extent.is_some_and(|(colour, r)| {
+            let s = c.scale;
+            let at = [
+                c.uv[0] + s * (r.centroid[0] - e.uv[0]),
+                c.uv[1] + s * (r.centroid[1] - e.uv[1]),
+            ];
+            let limit = LARGER * (r.area as f64).sqrt() * s.max(1.0);
+            region::runs_beyond(&view_full[v], at, colour, 0.35 * e.radius_px * s, limit)
+        })
+    };
     let choice = if consistent && ctx.views.len() >= 2 {
         let primaries: Vec<usize> = match &registered {
             Some(r) if !candidates[r.view].is_empty() => vec![r.view],
@@ -392,6 +456,7 @@ fn point_one(
             ctx.input.scene.workspace.as_ref(),
             PER_PRIMARY,
             &bonus,
+            &larger,
             &|choice: &[Option<Candidate>]| {
                 avoid.is_empty()
                     || crate::lifting::lift_pixels(ctx, &pixels(choice)).is_none_or(|p| {
@@ -407,43 +472,11 @@ fn point_one(
             .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
             .collect()
     };
-    // Each view's place: the centroid of the thing's own region there, where one of about its
-    // colour and size is at the match.
-    let choice = match thing {
-        Some((colour, r)) => choice
-            .into_iter()
-            .enumerate()
-            .map(|(v, c)| {
-                c.map(|mut c| {
-                    let s = c.scale;
-                    let expected = [
-                        c.uv[0] + s * (r.centroid[0] - e.uv[0]),
-                        c.uv[1] + s * (r.centroid[1] - e.uv[1]),
-                    ];
-                    let size = r.area as f64 * s * s;
-                    // The matched scale can be short of the thing's (a patch that holds less of
-                    // the table around it can match better): the region may grow to twice the
-                    // thing's size at the instruction's scale, at least.
-                    let limit = (r.area as f64).sqrt() * s.max(1.0) * 2.0;
-                    if let Some(found) = region::grow(
-                        &view_full[v],
-                        expected,
-                        colour,
-                        0.35 * e.radius_px * s,
-                        limit.max(1.5 * e.radius_px * s),
-                        &|_, _| true,
-                    ) && (0.2 * size..=5.0 * size).contains(&(found.area as f64))
-                    {
-                        c.uv = found.centroid;
-                    } else {
-                        c.uv = expected;
-                    }
-                    c
-                })
-            })
-            .collect(),
-        None => choice,
-    };
+    let choice = choice
+        .into_iter()
+        .enumerate()
+        .map(|(v, c)| c.map(|c| placed(v, c)))
+        .collect();
     Some(Found {
         exemplar_uv,
         choice,

@@ -86,6 +86,36 @@ pub fn grow(
     limit: f64,
     allowed: &dyn Fn(i64, i64) -> bool,
 ) -> Option<Region> {
+    match grow_from(img, seed, colour, reach, limit, allowed) {
+        Grown::Region(r) => Some(r),
+        Grown::NoColour | Grown::Larger => None,
+    }
+}
+
+/// What growing a region from a seed came to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Grown {
+    /// No pixel near the seed has the colour.
+    NoColour,
+    /// The region reaches the limit: part of something larger.
+    Larger,
+    Region(Region),
+}
+
+/// Whether the region of `colour` at `seed` runs beyond `limit`: what is there is part of
+/// something larger of that colour.
+pub fn runs_beyond(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> bool {
+    grow_from(img, seed, colour, reach, limit, &|_, _| true) == Grown::Larger
+}
+
+fn grow_from(
+    img: &Prepared,
+    seed: [f64; 2],
+    colour: Hsv,
+    reach: f64,
+    limit: f64,
+    allowed: &dyn Fn(i64, i64) -> bool,
+) -> Grown {
     let hsv = img.hsv();
     let (w, h) = (img.w as i64, img.h as i64);
     let at =
@@ -98,7 +128,10 @@ pub fn grow(
         .filter(|&(dx, dy)| {
             allowed(sx + dx, sy + dy) && at(sx + dx, sy + dy).is_some_and(|c| alike(c, colour))
         })
-        .min_by_key(|(dx, dy)| dx * dx + dy * dy)?;
+        .min_by_key(|(dx, dy)| dx * dx + dy * dy);
+    let Some(start) = start else {
+        return Grown::NoColour;
+    };
     let start = (sx + start.0, sy + start.1);
     let mut seen = std::collections::HashSet::new();
     seen.insert(start);
@@ -106,7 +139,7 @@ pub fn grow(
     let (mut n, mut cx, mut cy) = (0usize, 0.0, 0.0);
     while let Some((x, y)) = stack.pop() {
         if ((x - sx).pow(2) + (y - sy).pow(2)) as f64 > limit * limit {
-            return None;
+            return Grown::Larger;
         }
         n += 1;
         cx += x as f64;
@@ -121,7 +154,7 @@ pub fn grow(
             }
         }
     }
-    Some(Region {
+    Grown::Region(Region {
         centroid: [cx / n as f64, cy / n as f64],
         area: n,
     })
@@ -174,5 +207,11 @@ mod tests {
         let img = picture();
         let grey = colour_at(&img, [80.0, 60.0], 5.0).unwrap();
         assert!(grow(&img, [80.0, 60.0], grey, 3.0, 20.0, &|_, _| true).is_none());
+        assert!(runs_beyond(&img, [80.0, 60.0], grey, 3.0, 20.0));
+        // The orange disc (radius 8) fits within 12 px of its centre; nothing orange is at the
+        // grey place.
+        let orange = colour_at(&img, [41.0, 31.0], 4.0).unwrap();
+        assert!(!runs_beyond(&img, [40.0, 30.0], orange, 3.0, 12.0));
+        assert!(!runs_beyond(&img, [80.0, 60.0], orange, 3.0, 12.0));
     }
 }

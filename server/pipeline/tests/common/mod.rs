@@ -115,3 +115,35 @@ pub fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
 pub fn dist2(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
+
+/// The repository's own simulator fixtures (`fixtures/sim/<task>`): the task's instruction and
+/// layouts rendered by the Meta-World sidecar, each with the simulator's truth.
+pub fn sim_fixtures() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/sim")
+}
+
+pub fn sim_job(task: &str, seed: &str) -> JobInput {
+    let root = sim_fixtures().join(task);
+    load_job_input(
+        &[root.join("instruction.json")],
+        &root.join(seed).join("scene.json"),
+        Mode::Crossinstruct,
+        PlanOptions::default(),
+    )
+    .expect("fixture loads")
+}
+
+pub fn sim_truth_point(task: &str, seed: &str, name: &str) -> [f64; 3] {
+    let t = json(&sim_fixtures().join(task).join(seed).join("truth.json"));
+    let p = t["points"]
+        .as_array()
+        .and_then(|ps| ps.iter().find(|p| p["name"] == name))
+        .unwrap_or_else(|| panic!("{task}/{seed} has no truth point {name}"));
+    let v: Vec<f64> = p["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    [v[0], v[1], v[2]]
+}
