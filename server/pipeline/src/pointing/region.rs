@@ -94,7 +94,7 @@ pub fn grow(
 
 /// What growing a region from a seed came to.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Grown {
+enum Grown {
     /// No pixel near the seed has the colour.
     NoColour,
     /// The region reaches the limit: part of something larger.

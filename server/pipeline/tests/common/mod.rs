@@ -49,13 +49,16 @@ pub fn json(path: &Path) -> Value {
 }
 
 pub fn truth_point(task: &str, seed: &str, name: &str) -> [f64; 3] {
-    let t = json(&fixtures().join(task).join(seed).join("truth.json"));
+    point_of(&fixtures().join(task).join(seed).join("truth.json"), name)
+}
+
+/// The position of the truth point `name` in a `truth.json`.
+fn point_of(truth: &Path, name: &str) -> [f64; 3] {
+    let t = json(truth);
     let p = t["points"]
         .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["name"] == name)
-        .unwrap_or_else(|| panic!("{task}/{seed} has no truth point {name}"));
+        .and_then(|ps| ps.iter().find(|p| p["name"] == name))
+        .unwrap_or_else(|| panic!("{} has no truth point {name}", truth.display()));
     let v: Vec<f64> = p["position"]
         .as_array()
         .unwrap()
@@ -134,16 +137,8 @@ pub fn sim_job(task: &str, seed: &str) -> JobInput {
 }
 
 pub fn sim_truth_point(task: &str, seed: &str, name: &str) -> [f64; 3] {
-    let t = json(&sim_fixtures().join(task).join(seed).join("truth.json"));
-    let p = t["points"]
-        .as_array()
-        .and_then(|ps| ps.iter().find(|p| p["name"] == name))
-        .unwrap_or_else(|| panic!("{task}/{seed} has no truth point {name}"));
-    let v: Vec<f64> = p["position"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
-    [v[0], v[1], v[2]]
+    point_of(
+        &sim_fixtures().join(task).join(seed).join("truth.json"),
+        name,
+    )
 }
