@@ -402,12 +402,10 @@ fn accept_anchors(
         let mine = moved(a)?;
         circles
             .iter()
-            .filter(|(c, r)| dist(c.instruction_uv, a.instruction_uv) <= BESIDE_LOOPS * r)
-            .filter_map(|(c, _)| {
-                Some((
-                    (moved(c)? - mine).norm(),
-                    dist(c.instruction_uv, a.instruction_uv),
-                ))
+            .filter_map(|(c, r)| {
+                let by = dist(c.instruction_uv, a.instruction_uv);
+                (by <= BESIDE_LOOPS * r).then_some(())?;
+                Some(((moved(c)? - mine).norm(), by))
             })
             .min_by(|x, y| x.0.total_cmp(&y.0))
     };

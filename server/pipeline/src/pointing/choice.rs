@@ -189,17 +189,16 @@ pub fn along_line(
         .map(|(value, found, weight)| {
             let penalty = found.score - value;
             // Exact place and size: the best within two pixels.
-            match exemplar.refine_with(views[v], found.uv, found.scale, 2, weight) {
-                Some((uv, score, scale))
-                    if score + bonus(v, uv, exemplar.radius * scale) - penalty > value =>
-                {
-                    Candidate {
-                        uv,
-                        score: score + bonus(v, uv, exemplar.radius * scale) - penalty,
-                        scale,
-                        unmoved: c.unmoved,
-                    }
-                }
+            let refined = exemplar
+                .refine_with(views[v], found.uv, found.scale, 2, weight)
+                .map(|(uv, score, scale)| Candidate {
+                    uv,
+                    score: score + bonus(v, uv, exemplar.radius * scale) - penalty,
+                    scale,
+                    unmoved: c.unmoved,
+                });
+            match refined {
+                Some(r) if r.score > value => r,
                 _ => Candidate {
                     score: value,
                     ..found

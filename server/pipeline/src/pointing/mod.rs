@@ -389,10 +389,7 @@ fn point_one(
             return c;
         };
         let s = c.scale;
-        let expected = [
-            c.uv[0] + s * (r.centroid[0] - e.uv[0]),
-            c.uv[1] + s * (r.centroid[1] - e.uv[1]),
-        ];
+        let expected = region_under(&c, r.centroid, e.uv);
         let size = r.area as f64 * s * s;
         // The matched scale can be short of the thing's (a patch that holds less of the table
         // around it can match better): the region may grow to twice the thing's size at the
@@ -432,10 +429,7 @@ fn point_one(
     let larger = |v: usize, c: &Candidate| {
         extent.is_some_and(|(colour, r)| {
             let s = c.scale;
-            let at = [
-                c.uv[0] + s * (r.centroid[0] - e.uv[0]),
-                c.uv[1] + s * (r.centroid[1] - e.uv[1]),
-            ];
+            let at = region_under(c, r.centroid, e.uv);
             let limit = LARGER * (r.area as f64).sqrt() * s.max(1.0);
             region::runs_beyond(&view_full[v], at, colour, 0.35 * e.radius_px * s, limit)
         })
@@ -481,6 +475,15 @@ fn point_one(
         exemplar_uv,
         choice,
     })
+}
+
+/// Where a match `c` of the exemplar centred at `exemplar_uv` puts the thing's region whose
+/// centroid is `centroid` in the instruction image: the same offset, at the match's scale.
+fn region_under(c: &Candidate, centroid: [f64; 2], exemplar_uv: [f64; 2]) -> [f64; 2] {
+    [
+        c.uv[0] + c.scale * (centroid[0] - exemplar_uv[0]),
+        c.uv[1] + c.scale * (centroid[1] - exemplar_uv[1]),
+    ]
 }
 
 /// Two keypoints drawn at different places are different things: when two land on one spot,
