@@ -282,6 +282,30 @@ async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
     );
 }
 
+/// A small brown block on a brown wooden table: in the second view the epipolar line of the
+/// block runs on over the wood, whose grain the patch around the block resembles as well as the
+/// block itself. The block's own colour is not on the wood.
+#[tokio::test]
+async fn sweep_into_takes_the_brown_cube_not_the_wood_beside_it() {
+    let (task, seed) = ("sweep-into-v3", "seed103");
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let plan = p.run(&sim_job(task, seed), &Sink::default()).await.unwrap();
+    let cube = sim_truth_point(task, seed, "cube");
+    let found = circled(&plan);
+    // The wood the old choice took lay 13 cm off, below the table.
+    assert!(
+        dist(found, cube) <= 0.02,
+        "cube at {found:?}, truth {cube:?}"
+    );
+    // The sweep starts at the cube.
+    let nearest = plan
+        .waypoints
+        .iter()
+        .map(|w| dist(w.mean, cube))
+        .fold(f64::INFINITY, f64::min);
+    assert!(nearest <= 0.02, "the plan passes {nearest} m from the cube");
+}
+
 #[tokio::test]
 async fn vlm_only_skips_pointing_and_still_plans() {
     let p = Pipeline::new(PipelineConfig::default()).unwrap();

@@ -32,12 +32,12 @@ const SIDEWAYS: f64 = 0.26;
 const PLATEAU_DROP: f64 = 0.08;
 /// A stretch longer than this many times the thing's size (plus 4 px) is something larger.
 const PLATEAU_FACTOR: f64 = 3.0;
-/// What such a stretch costs a match; and what a find costs whose colour runs on far beyond
-/// the thing's size (part of something larger of its colour: the arm behind a red handle).
-const PLATEAU_PENALTY: f64 = 0.25;
+/// What such a stretch costs a match; and what a find costs that is unlike the thing's own
+/// region (see [`choose`]'s `penalty`).
+pub const PLATEAU_PENALTY: f64 = 0.25;
 /// Peaks along an epipolar segment kept for the choice: the best may be part of something
-/// larger, which only the whole choice can tell.
-const LINE_PEAKS: usize = 3;
+/// larger, or lack the thing's colour, which only the whole choice can tell.
+const LINE_PEAKS: usize = 6;
 
 /// Where a ray is inside the box `[min − margin, max + margin]`: its parameter range.
 fn clip(
@@ -264,8 +264,10 @@ const SCALE_SLACK: f64 = 1.45;
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates, the best match along the epipolar segment in every other view; the
 /// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
-/// primary candidate found `unmoved` is followed with the `whole` exemplar. Combinations
-/// `allowed` refuses (a spot another keypoint holds) are passed over.
+/// primary candidate found `unmoved` is followed with the `whole` exemplar. A find in another
+/// view costs what `penalty` says (zero when it is like the thing's own region; see the
+/// pointing stage). Combinations `allowed` refuses (a spot another keypoint holds) are passed
+/// over.
 #[allow(clippy::too_many_arguments)]
 pub fn choose(
     exemplar: &Exemplar,
@@ -277,19 +279,14 @@ pub fn choose(
     workspace: Option<&Workspace>,
     per_primary: usize,
     bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
-    larger: &dyn Fn(usize, &Candidate) -> bool,
+    penalty: &dyn Fn(usize, &Candidate) -> f64,
     allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
 ) -> Vec<Option<Candidate>> {
-    let judged = |v: usize, c: &Candidate| {
-        if larger(v, c) {
-            Candidate {
-                score: c.score - PLATEAU_PENALTY,
-                ..*c
-            }
-        } else {
-            *c
-        }
+    let judged = |v: usize, c: &Candidate| Candidate {
+        score: c.score - penalty(v, c),
+        ..*c
     };
+    let fits = |v: usize, c: &Candidate| penalty(v, c) <= 0.0;
     let m = cameras.len();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
     for &p in primaries {
@@ -317,14 +314,14 @@ pub fn choose(
                 // The view's own find, when one lies on the line, is trusted over what the line
                 // search turns up: it was the best of its view on its own, not merely the best
                 // along a line that may cross a larger thing of the same colours.
-                // Along the line, the highest peak that is not part of something larger.
+                // Along the line, the highest peak seen that is like the thing.
                 let line = on_line
                     .iter()
-                    .find(|l| !larger(v, l))
+                    .find(|l| l.score >= SEEN && fits(v, l))
                     .or(on_line.first())
                     .map(|l| judged(v, l));
                 let best = match own {
-                    Some(o) if o.score >= SEEN && !larger(v, &o) => Some(o),
+                    Some(o) if o.score >= SEEN && fits(v, &o) => Some(o),
                     o => line
                         .into_iter()
                         .chain(o.map(|o| judged(v, &o)))

@@ -13,7 +13,9 @@
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
 //!    the other views, at the size its depth predicts; the best total wins. A find whose colour
 //!    runs on far beyond the size of the thing's own region is part of something larger of that
-//!    colour (the red arm, for a red lever) and loses to the next peak on the line.
+//!    colour (the red arm, for a red lever), and a find with none of a coloured thing's colour
+//!    near it is something the patch merely resembles (wood grain beside a brown block): both
+//!    lose to the next peak on the line.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot, the less sure one takes its next candidate.
 
@@ -49,6 +51,10 @@ const MOVED: f64 = 0.15;
 /// find before the find is part of something larger: a thing seen from another side may look
 /// longer, not three times its size.
 const LARGER: f64 = 3.0;
+/// How far (times the exemplar's radius, at the find's scale) from where a find puts the
+/// thing's region a pixel of its colour must be: a match may sit off the thing's centre by
+/// about half the patch.
+const ABSENT_REACH: f64 = 0.5;
 /// How close (metres) two keypoints' positions may be before they count as one spot.
 const SAME_SPOT: f64 = 0.05;
 
@@ -434,6 +440,28 @@ fn point_one(
             region::runs_beyond(&view_full[v], at, colour, 0.35 * e.radius_px * s, limit)
         })
     };
+    // A coloured thing keeps its hue and saturation in every view, whatever the shading: a
+    // find with none of the thing's colour near where its region would lie is something
+    // else that the patch around it resembles (the wood grain beside a brown cube).
+    let lacking = |v: usize, c: &Candidate| {
+        thing.is_some_and(|(colour, r)| {
+            let at = region_under(c, r.centroid, e.uv);
+            region::is_coloured(colour)
+                && region::lacks(
+                    &view_full[v],
+                    at,
+                    colour,
+                    ABSENT_REACH * e.radius_px * c.scale,
+                )
+        })
+    };
+    let penalty = |v: usize, c: &Candidate| {
+        if larger(v, c) || lacking(v, c) {
+            choice::PLATEAU_PENALTY
+        } else {
+            0.0
+        }
+    };
     let choice = if consistent && ctx.views.len() >= 2 {
         let primaries: Vec<usize> = match &registered {
             Some(r) if !candidates[r.view].is_empty() => vec![r.view],
@@ -450,7 +478,7 @@ fn point_one(
             ctx.input.scene.workspace.as_ref(),
             PER_PRIMARY,
             &bonus,
-            &larger,
+            &penalty,
             &|choice: &[Option<Candidate>]| {
                 avoid.is_empty()
                     || crate::lifting::lift_pixels(ctx, &pixels(choice)).is_none_or(|p| {

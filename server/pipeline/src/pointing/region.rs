@@ -30,8 +30,7 @@ const GREY_SPREAD: f64 = 0.15;
 
 /// Whether two colours are of one surface.
 fn alike(a: Hsv, b: Hsv) -> bool {
-    let coloured = |c: Hsv| c.1 >= GREY && c.2 >= DARK;
-    match (coloured(a), coloured(b)) {
+    match (is_coloured(a), is_coloured(b)) {
         (true, true) => {
             let d = (a.0 - b.0).abs();
             d.min(360.0 - d) <= HUE_SPREAD && (a.1 - b.1).abs() <= SATURATION_SPREAD
@@ -106,6 +105,17 @@ enum Grown {
 /// something larger of that colour.
 pub fn runs_beyond(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> bool {
     grow_from(img, seed, colour, reach, limit, &|_, _| true) == Grown::Larger
+}
+
+/// Whether `colour` is a colour, not a grey: shading changes a surface's brightness, not its
+/// hue and saturation, so only a coloured surface keeps its colour in every view.
+pub fn is_coloured(colour: Hsv) -> bool {
+    colour.1 >= GREY && colour.2 >= DARK
+}
+
+/// Whether no pixel within `reach` of `seed` has `colour`.
+pub fn lacks(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> bool {
+    grow_from(img, seed, colour, reach, 0.0, &|_, _| true) == Grown::NoColour
 }
 
 fn grow_from(
@@ -213,5 +223,17 @@ mod tests {
         let orange = colour_at(&img, [41.0, 31.0], 4.0).unwrap();
         assert!(!runs_beyond(&img, [40.0, 30.0], orange, 3.0, 12.0));
         assert!(!runs_beyond(&img, [80.0, 60.0], orange, 3.0, 12.0));
+    }
+
+    #[test]
+    fn a_colour_is_lacking_only_where_none_of_it_is_near() {
+        let img = picture();
+        let orange = colour_at(&img, [41.0, 31.0], 4.0).unwrap();
+        assert!(is_coloured(orange));
+        assert!(!is_coloured(colour_at(&img, [80.0, 60.0], 5.0).unwrap()));
+        // The disc's rim is at x = 48: 3 px from x = 51, 6 px from x = 54.
+        assert!(!lacks(&img, [51.0, 30.0], orange, 3.5));
+        assert!(lacks(&img, [54.0, 30.0], orange, 3.5));
+        assert!(lacks(&img, [80.0, 60.0], orange, 3.5));
     }
 }
