@@ -266,7 +266,7 @@ const SCALE_SLACK: f64 = 1.45;
 /// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
 /// primary candidate found `unmoved` is followed with the `whole` exemplar. A find in another
 /// view costs what `penalty` says (zero when it is like the thing's own region; see the
-/// pointing stage). Combinations `allowed` refuses (a spot another keypoint holds) are passed
+/// pointing stage), and so does the primary candidate itself. Combinations `allowed` refuses (a spot another keypoint holds) are passed
 /// over.
 #[allow(clippy::too_many_arguments)]
 pub fn choose(
@@ -293,7 +293,7 @@ pub fn choose(
         for c in candidates[p].iter().take(per_primary) {
             let mut choice: Vec<Option<Candidate>> = vec![None; m];
             choice[p] = Some(*c);
-            let mut total = c.score;
+            let mut total = c.score - penalty(p, c);
             let mut seen = 1;
             for v in (0..m).filter(|&v| v != p) {
                 // What did not move is looked for whole in the other views too.
