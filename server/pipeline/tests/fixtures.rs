@@ -306,6 +306,35 @@ async fn sweep_into_takes_the_brown_cube_not_the_wood_beside_it() {
     assert!(nearest <= 0.02, "the plan passes {nearest} m from the cube");
 }
 
+/// The red goal marker stands just behind the mug as the second view sees it: hidden there,
+/// its epipolar line is matched on something else, 8 cm off the height the mug is pushed at.
+/// The view that took the instruction sees the marker; the push goes there.
+#[tokio::test]
+async fn a_push_goes_where_the_instruction_view_sees_its_end_when_the_other_view_cannot() {
+    let (task, seed) = ("coffee-push-v3", "seed112");
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    let plan = p.run(&sim_job(task, seed), &Sink::default()).await.unwrap();
+    let (mug, goal) = (
+        sim_truth_point(task, seed, "mug"),
+        sim_truth_point(task, seed, "goal"),
+    );
+    // The push's end: of the waypoints at the mug's height, the one it is carried farthest to.
+    let end = plan
+        .waypoints
+        .iter()
+        .map(|w| w.mean)
+        .filter(|p| (p[2] - mug[2]).abs() <= 0.03)
+        .max_by(|a, b| dist2(xy(*a), xy(mug)).total_cmp(&dist2(xy(*b), xy(mug))))
+        .expect("a push at the mug's height");
+    // The mug must end within 7 cm of the marker; carried by the sketch's move instead, the
+    // push ended 11 cm short of it.
+    let off = dist2(xy(end), xy(goal));
+    assert!(
+        off <= 0.05,
+        "the push ends at {end:?}, {off} m from {goal:?}"
+    );
+}
+
 #[tokio::test]
 async fn vlm_only_skips_pointing_and_still_plans() {
     let p = Pipeline::new(PipelineConfig::default()).unwrap();

@@ -8,7 +8,9 @@
 //!    through) as the pointer found them, lifted. A circled thing is trusted; what lies under an
 //!    end that no circle holds is trusted only where the path can be: for a thing moved along
 //!    its support, at about the thing's height (a "destination" far above or below is the floor
-//!    or a wall seen past the arrow's end); for the free hand, at a depth in the instruction's
+//!    or a wall seen past the arrow's end — unless every other view sees the end hidden behind
+//!    the thing: then it is where the instruction's own view sees it, at the thing's height);
+//!    for the free hand, at a depth in the instruction's
 //!    scene near the path's other anchors (a corner drawn in the air, where the pointer can only
 //!    find the background behind it, is not); and an end drawn within two loop radii of a
 //!    circled thing only where that thing's move takes it (a press's end just below a lever).
@@ -22,8 +24,9 @@ pub mod transfer;
 
 use std::time::Instant;
 
+use crossinstruct_core::camera::Camera;
 use crossinstruct_core::plan::{Keypoint, PointedPixel, Stage};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point2, Point3, Vector3};
 use serde_json::{Value, json};
 
 use crate::PipelineError;
@@ -147,6 +150,7 @@ pub fn draw_builtin(
         let surface = surface_of(path);
         let (mut anchors, fixed, anchor_notes) = accept_anchors(
             &camera,
+            &ctx.cameras,
             path,
             specs,
             &keypoints,
@@ -307,8 +311,10 @@ fn surface_of(path: &PathPlan) -> Surface {
 }
 
 /// The path's anchors that were found and can be trusted, and a note on each.
+#[allow(clippy::too_many_arguments)]
 fn accept_anchors(
     camera: &InstructionCamera,
+    cameras: &[Camera],
     path: &PathPlan,
     specs: &[KeypointSpec],
     keypoints: &[Keypoint],
@@ -409,15 +415,49 @@ fn accept_anchors(
             })
             .min_by(|x, y| x.0.total_cmp(&y.0))
     };
-    for (k, kind, a) in pending {
+    for (k, kind, mut a) in pending {
         let (used, why) = match (surface, trusted.first(), beside_circle(&a)) {
             (_, None, _) => (true, "the path's only anchor".to_string()),
             (Surface::Support, Some(thing), _) => {
                 let dz = (a.scene[2] - thing.scene[2]).abs();
+                // Where the view that took the instruction sees the end, at the height of
+                // what is moved — used when that explains why the find is off: every other
+                // view sees the end just behind the thing, hidden by it, and so matched
+                // something else on its line.
+                let own_view = camera
+                    .registered
+                    .then(|| keypoints[k].pixels.get(camera.view).copied().flatten())
+                    .flatten()
+                    .and_then(|p| camera.camera.unproject(Point2::new(p.uv[0], p.uv[1])))
+                    .filter(|r| dz > slack && r.direction.z.abs() > 0.15)
+                    .filter(|r| {
+                        // (at some height along the support that the end would be accepted at)
+                        (-4..=4).any(|i| {
+                            let z = thing.scene[2] + slack * f64::from(i) / 4.0;
+                            let p = r.at((z - r.origin.z) / r.direction.z);
+                            hidden_behind(
+                                cameras,
+                                camera.view,
+                                &p,
+                                &Point3::from(thing.scene),
+                                slack,
+                            )
+                        })
+                    })
+                    .map(|r| r.at((thing.scene[2] - r.origin.z) / r.direction.z));
                 if dz <= slack {
                     (
                         true,
                         format!("{:.0} mm from the height of what is moved", dz * 1e3),
+                    )
+                } else if let Some(p) = own_view {
+                    a.scene = [p.x, p.y, p.z];
+                    (
+                        true,
+                        format!(
+                            "found {:.0} mm above or below what is moved along its support, where the other views see it hidden behind that thing: placed where the instruction's own view sees it, at that height",
+                            dz * 1e3
+                        ),
                     )
                 } else {
                     (
@@ -488,6 +528,32 @@ fn accept_anchors(
         });
     }
     (trusted, fixed, notes)
+}
+
+/// Whether every view but `own` sees point `p` behind the thing at `thing`, within `radius`
+/// metres of its centre across the line of sight: hidden by it.
+fn hidden_behind(
+    cameras: &[Camera],
+    own: usize,
+    p: &Point3<f64>,
+    thing: &Point3<f64>,
+    radius: f64,
+) -> bool {
+    let others: Vec<&Camera> = (0..cameras.len())
+        .filter(|&v| v != own)
+        .map(|v| &cameras[v])
+        .collect();
+    !others.is_empty()
+        && others.iter().all(|cam| {
+            let (pc, tc) = (cam.point_in_camera(p), cam.point_in_camera(thing));
+            if pc.z <= tc.z || tc.z <= 0.0 {
+                return false;
+            }
+            // The point's line of sight passes the thing's centre at this distance.
+            let ray = pc.normalize();
+            let across = (tc - ray * tc.dot(&ray)).norm();
+            across <= radius
+        })
 }
 
 /// Metres per instruction pixel at the first anchor, through the instruction's camera.

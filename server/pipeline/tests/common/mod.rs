@@ -125,10 +125,18 @@ pub fn sim_fixtures() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/sim")
 }
 
+/// A layout of `fixtures/sim/<task>/<seed>`, planned with the task's instruction: the
+/// repository's own when it has one, else the shared fixtures' demonstration.
 pub fn sim_job(task: &str, seed: &str) -> JobInput {
     let root = sim_fixtures().join(task);
+    let own = root.join("instruction.json");
+    let instruction = if own.exists() {
+        own
+    } else {
+        fixtures().join(task).join("demo/instruction.json")
+    };
     load_job_input(
-        &[root.join("instruction.json")],
+        &[instruction],
         &root.join(seed).join("scene.json"),
         Mode::Crossinstruct,
         PlanOptions::default(),
