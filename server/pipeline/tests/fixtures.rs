@@ -252,6 +252,12 @@ fn circled(plan: &Plan) -> [f64; 3] {
         .expect("the circled thing is placed")
 }
 
+/// The built-in plan for a layout of `fixtures/sim`.
+async fn sim_plan(task: &str, seed: &str) -> Plan {
+    let p = Pipeline::new(PipelineConfig::default()).unwrap();
+    p.run(&sim_job(task, seed), &Sink::default()).await.unwrap()
+}
+
 /// The red end of the lever stands just below the gripper, and the red arm runs along the
 /// epipolar line of the lever in the second view: the arm, far larger than the lever's end, is
 /// not it. The end is about 4 cm long, its truth is its top centre and the keypoint its centroid:
@@ -259,8 +265,7 @@ fn circled(plan: &Plan) -> [f64; 3] {
 #[tokio::test]
 async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
     let (task, seed) = ("handle-press-v3", "seed107");
-    let p = Pipeline::new(PipelineConfig::default()).unwrap();
-    let plan = p.run(&sim_job(task, seed), &Sink::default()).await.unwrap();
+    let plan = sim_plan(task, seed).await;
     let handle = sim_truth_point(task, seed, "handle");
     let found = circled(&plan);
     assert!(
@@ -288,8 +293,7 @@ async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
 #[tokio::test]
 async fn sweep_into_takes_the_brown_cube_not_the_wood_beside_it() {
     let (task, seed) = ("sweep-into-v3", "seed103");
-    let p = Pipeline::new(PipelineConfig::default()).unwrap();
-    let plan = p.run(&sim_job(task, seed), &Sink::default()).await.unwrap();
+    let plan = sim_plan(task, seed).await;
     let cube = sim_truth_point(task, seed, "cube");
     let found = circled(&plan);
     // The wood the old choice took lay 13 cm off, below the table.
@@ -312,8 +316,7 @@ async fn sweep_into_takes_the_brown_cube_not_the_wood_beside_it() {
 #[tokio::test]
 async fn a_push_goes_where_the_instruction_view_sees_its_end_when_the_other_view_cannot() {
     let (task, seed) = ("coffee-push-v3", "seed112");
-    let p = Pipeline::new(PipelineConfig::default()).unwrap();
-    let plan = p.run(&sim_job(task, seed), &Sink::default()).await.unwrap();
+    let plan = sim_plan(task, seed).await;
     let (mug, goal) = (
         sim_truth_point(task, seed, "mug"),
         sim_truth_point(task, seed, "goal"),

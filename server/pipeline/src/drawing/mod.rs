@@ -10,10 +10,10 @@
 //!    its support, at about the thing's height (a "destination" far above or below is the floor
 //!    or a wall seen past the arrow's end — unless every other view sees the end hidden behind
 //!    the thing: then it is where the instruction's own view sees it, at the thing's height);
-//!    for the free hand, at a depth in the instruction's
-//!    scene near the path's other anchors (a corner drawn in the air, where the pointer can only
-//!    find the background behind it, is not); and an end drawn within two loop radii of a
-//!    circled thing only where that thing's move takes it (a press's end just below a lever).
+//!    for the free hand, at a depth in the instruction's scene near the path's other anchors (a
+//!    corner drawn in the air, where the pointer can only find the background behind it, is
+//!    not); and an end drawn within two loop radii of a circled thing only where that thing's
+//!    move takes it (a press's end just below a lever).
 //! 3. **Transfer** ([`transfer`]): the path through 3D, carried with its anchors.
 //! 4. **Motion** ([`motion`]): the words' events along the carried geometry; densified to the
 //!    plan's steps and projected into every view, so every view draws the same 3D path.
@@ -24,7 +24,7 @@ pub mod transfer;
 
 use std::time::Instant;
 
-use crossinstruct_core::camera::Camera;
+use crossinstruct_core::camera::{Camera, Ray};
 use crossinstruct_core::plan::{Keypoint, PointedPixel, Stage};
 use nalgebra::{Point2, Point3, Vector3};
 use serde_json::{Value, json};
@@ -424,6 +424,7 @@ fn accept_anchors(
                 // what is moved — used when that explains why the find is off: every other
                 // view sees the end just behind the thing, hidden by it, and so matched
                 // something else on its line.
+                let at_height = |r: &Ray, z: f64| r.at((z - r.origin.z) / r.direction.z);
                 let own_view = camera
                     .registered
                     .then(|| keypoints[k].pixels.get(camera.view).copied().flatten())
@@ -431,20 +432,14 @@ fn accept_anchors(
                     .and_then(|p| camera.camera.unproject(Point2::new(p.uv[0], p.uv[1])))
                     .filter(|r| dz > slack && r.direction.z.abs() > 0.15)
                     .filter(|r| {
-                        // (at some height along the support that the end would be accepted at)
+                        // (at some height within the slack the end would be accepted at)
                         (-4..=4).any(|i| {
-                            let z = thing.scene[2] + slack * f64::from(i) / 4.0;
-                            let p = r.at((z - r.origin.z) / r.direction.z);
-                            hidden_behind(
-                                cameras,
-                                camera.view,
-                                &p,
-                                &Point3::from(thing.scene),
-                                slack,
-                            )
+                            let p = at_height(r, thing.scene[2] + slack * f64::from(i) / 4.0);
+                            let behind = Point3::from(thing.scene);
+                            hidden_behind(cameras, camera.view, &p, &behind, slack)
                         })
                     })
-                    .map(|r| r.at((thing.scene[2] - r.origin.z) / r.direction.z));
+                    .map(|r| at_height(&r, thing.scene[2]));
                 if dz <= slack {
                     (
                         true,
@@ -539,12 +534,12 @@ fn hidden_behind(
     thing: &Point3<f64>,
     radius: f64,
 ) -> bool {
-    let others: Vec<&Camera> = (0..cameras.len())
+    let mut others = (0..cameras.len())
         .filter(|&v| v != own)
         .map(|v| &cameras[v])
-        .collect();
-    !others.is_empty()
-        && others.iter().all(|cam| {
+        .peekable();
+    others.peek().is_some()
+        && others.all(|cam| {
             let (pc, tc) = (cam.point_in_camera(p), cam.point_in_camera(thing));
             if pc.z <= tc.z || tc.z <= 0.0 {
                 return false;

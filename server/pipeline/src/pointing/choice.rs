@@ -264,10 +264,10 @@ const SCALE_SLACK: f64 = 1.45;
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates, the best match along the epipolar segment in every other view; the
 /// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
-/// primary candidate found `unmoved` is followed with the `whole` exemplar. A find in another
-/// view costs what `penalty` says (zero when it is like the thing's own region; see the
-/// pointing stage), and so does the primary candidate itself. Combinations `allowed` refuses (a spot another keypoint holds) are passed
-/// over.
+/// primary candidate found `unmoved` is followed with the `whole` exemplar. Every find, the
+/// primary candidate's too, costs what `penalty` says (zero when it is like the thing's own
+/// region; see the pointing stage). Combinations `allowed` refuses (a spot another keypoint
+/// holds) are passed over.
 #[allow(clippy::too_many_arguments)]
 pub fn choose(
     exemplar: &Exemplar,

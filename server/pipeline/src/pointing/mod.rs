@@ -54,7 +54,7 @@ const LARGER: f64 = 3.0;
 /// How far (times the exemplar's radius, at the find's scale) from where a find puts the
 /// thing's region a pixel of its colour must be: a match may sit off the thing's centre by
 /// about half the patch.
-const ABSENT_REACH: f64 = 0.5;
+const LACKING_REACH: f64 = 0.5;
 /// How close (metres) two keypoints' positions may be before they count as one spot.
 const SAME_SPOT: f64 = 0.05;
 
@@ -451,7 +451,7 @@ fn point_one(
                     &view_full[v],
                     at,
                     colour,
-                    ABSENT_REACH * e.radius_px * c.scale,
+                    LACKING_REACH * e.radius_px * c.scale,
                 )
         })
     };
