@@ -252,6 +252,18 @@ fn circled(plan: &Plan) -> [f64; 3] {
         .expect("the circled thing is placed")
 }
 
+/// Truth point `name` of a `fixtures/sim` layout, with the plan's circled keypoint asserted
+/// within `tolerance` metres of it.
+fn circled_near(plan: &Plan, task: &str, seed: &str, name: &str, tolerance: f64) -> [f64; 3] {
+    let truth = sim_truth_point(task, seed, name);
+    let found = circled(plan);
+    assert!(
+        dist(found, truth) <= tolerance,
+        "{name} found at {found:?}, truth {truth:?}"
+    );
+    truth
+}
+
 /// The built-in plan for a layout of `fixtures/sim`.
 async fn sim_plan(task: &str, seed: &str) -> Plan {
     let p = Pipeline::new(PipelineConfig::default()).unwrap();
@@ -266,12 +278,7 @@ async fn sim_plan(task: &str, seed: &str) -> Plan {
 async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
     let (task, seed) = ("handle-press-v3", "seed107");
     let plan = sim_plan(task, seed).await;
-    let handle = sim_truth_point(task, seed, "handle");
-    let found = circled(&plan);
-    assert!(
-        dist(found, handle) <= 0.03,
-        "lever at {found:?}, truth {handle:?}"
-    );
+    let handle = circled_near(&plan, task, seed, "handle", 0.03);
     // And the press comes down over it, to the depth it must be pressed to.
     let goal = sim_truth_point(task, seed, "goal");
     let lowest = plan
@@ -294,13 +301,8 @@ async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
 async fn sweep_into_takes_the_brown_cube_not_the_wood_beside_it() {
     let (task, seed) = ("sweep-into-v3", "seed103");
     let plan = sim_plan(task, seed).await;
-    let cube = sim_truth_point(task, seed, "cube");
-    let found = circled(&plan);
     // The wood the old choice took lay 13 cm off, below the table.
-    assert!(
-        dist(found, cube) <= 0.02,
-        "cube at {found:?}, truth {cube:?}"
-    );
+    let cube = circled_near(&plan, task, seed, "cube", 0.02);
     // The sweep starts at the cube.
     let nearest = plan
         .waypoints

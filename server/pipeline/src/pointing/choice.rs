@@ -282,11 +282,17 @@ pub fn choose(
     penalty: &dyn Fn(usize, &Candidate) -> f64,
     allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
 ) -> Vec<Option<Candidate>> {
-    let judged = |v: usize, c: &Candidate| Candidate {
-        score: c.score - penalty(v, c),
-        ..*c
+    // A find with its penalty taken off, and whether it had none (is like the thing).
+    let judge = |v: usize, c: &Candidate| {
+        let cost = penalty(v, c);
+        (
+            Candidate {
+                score: c.score - cost,
+                ..*c
+            },
+            cost <= 0.0,
+        )
     };
-    let fits = |v: usize, c: &Candidate| penalty(v, c) <= 0.0;
     let m = cameras.len();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
     for &p in primaries {
@@ -317,14 +323,16 @@ pub fn choose(
                 // Along the line, the highest peak seen that is like the thing.
                 let line = on_line
                     .iter()
-                    .find(|l| l.score >= SEEN && fits(v, l))
-                    .or(on_line.first())
-                    .map(|l| judged(v, l));
-                let best = match own {
-                    Some(o) if o.score >= SEEN && fits(v, &o) => Some(o),
+                    .filter(|l| l.score >= SEEN)
+                    .map(|l| judge(v, l))
+                    .find(|(_, fits)| *fits)
+                    .or_else(|| on_line.first().map(|l| judge(v, l)))
+                    .map(|(l, _)| l);
+                let best = match own.map(|o| judge(v, &o)) {
+                    Some((o, true)) if o.score >= SEEN => Some(o),
                     o => line
                         .into_iter()
-                        .chain(o.map(|o| judged(v, &o)))
+                        .chain(o.map(|(o, _)| o))
                         .max_by(|a, b| a.score.total_cmp(&b.score)),
                 };
                 if let Some(found) = best

@@ -115,7 +115,34 @@ pub fn is_coloured(colour: Hsv) -> bool {
 
 /// Whether no pixel within `reach` of `seed` has `colour`.
 pub fn lacks(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> bool {
-    grow_from(img, seed, colour, reach, 0.0, &|_, _| true) == Grown::NoColour
+    nearest_alike(img, seed, colour, reach, &|_, _| true).is_none()
+}
+
+/// The pixel within `reach` of `seed` nearest to it that has `colour` and is `allowed`.
+fn nearest_alike(
+    img: &Prepared,
+    seed: [f64; 2],
+    colour: Hsv,
+    reach: f64,
+    allowed: &dyn Fn(i64, i64) -> bool,
+) -> Option<(i64, i64)> {
+    let (sx, sy) = (seed[0].round() as i64, seed[1].round() as i64);
+    let r = reach.ceil() as i64;
+    (-r..=r)
+        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+        .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= reach * reach)
+        .filter(|&(dx, dy)| {
+            allowed(sx + dx, sy + dy)
+                && hsv_at(img, sx + dx, sy + dy).is_some_and(|c| alike(c, colour))
+        })
+        .min_by_key(|(dx, dy)| dx * dx + dy * dy)
+        .map(|(dx, dy)| (sx + dx, sy + dy))
+}
+
+/// The colour of pixel `(x, y)`, `None` outside the image.
+fn hsv_at(img: &Prepared, x: i64, y: i64) -> Option<Hsv> {
+    let (w, h) = (img.w as i64, img.h as i64);
+    (x >= 0 && y >= 0 && x < w && y < h).then(|| img.hsv()[(y * w + x) as usize])
 }
 
 fn grow_from(
@@ -126,23 +153,11 @@ fn grow_from(
     limit: f64,
     allowed: &dyn Fn(i64, i64) -> bool,
 ) -> Grown {
-    let hsv = img.hsv();
-    let (w, h) = (img.w as i64, img.h as i64);
-    let at =
-        |x: i64, y: i64| (x >= 0 && y >= 0 && x < w && y < h).then(|| hsv[(y * w + x) as usize]);
+    let at = |x: i64, y: i64| hsv_at(img, x, y);
     let (sx, sy) = (seed[0].round() as i64, seed[1].round() as i64);
-    let r = reach.ceil() as i64;
-    let start = (-r..=r)
-        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
-        .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= reach * reach)
-        .filter(|&(dx, dy)| {
-            allowed(sx + dx, sy + dy) && at(sx + dx, sy + dy).is_some_and(|c| alike(c, colour))
-        })
-        .min_by_key(|(dx, dy)| dx * dx + dy * dy);
-    let Some(start) = start else {
+    let Some(start) = nearest_alike(img, seed, colour, reach, allowed) else {
         return Grown::NoColour;
     };
-    let start = (sx + start.0, sy + start.1);
     let mut seen = std::collections::HashSet::new();
     seen.insert(start);
     let mut stack = vec![start];
