@@ -6,6 +6,7 @@ mod common;
 
 use common::*;
 use crossinstruct_core::plan::{Mode, Plan, Stage};
+use crossinstruct_core::trajectory::Waypoint;
 use crossinstruct_pipeline::{Pipeline, PipelineConfig, PipelineError};
 
 async fn plan(task: &str, seed: &str) -> Plan {
@@ -116,6 +117,14 @@ async fn coffee_push_takes_the_mug_and_lets_go_of_it_on_the_marker() {
     }
 }
 
+/// The plan's lowest waypoint within `radius` metres (across) of the vertical through `point`.
+fn lowest_over(plan: &Plan, point: [f64; 3], radius: f64) -> Option<&Waypoint> {
+    plan.waypoints
+        .iter()
+        .filter(|w| dist2(xy(w.mean), xy(point)) <= radius)
+        .min_by(|a, b| a.mean[2].total_cmp(&b.mean[2]))
+}
+
 #[tokio::test]
 async fn button_press_comes_down_onto_the_button_along_the_arrow() {
     for seed in SEEDS {
@@ -123,12 +132,7 @@ async fn button_press_comes_down_onto_the_button_along_the_arrow() {
         let plan = plan(task, seed).await;
         let button = truth_point(task, seed, "button");
         let goal = truth_point(task, seed, "goal");
-        let lowest = plan
-            .waypoints
-            .iter()
-            .filter(|w| dist2(xy(w.mean), xy(button)) <= 0.05)
-            .min_by(|a, b| a.mean[2].total_cmp(&b.mean[2]))
-            .expect("reaches the button");
+        let lowest = lowest_over(&plan, button, 0.05).expect("reaches the button");
         // Down past the depth the cap must reach (what is pressed stops the hand), over the cap.
         assert!(
             lowest.mean[2] <= goal[2],
@@ -281,12 +285,7 @@ async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
     let handle = circled_near(&plan, task, seed, "handle", 0.03);
     // And the press comes down over it, to the depth it must be pressed to.
     let goal = sim_truth_point(task, seed, "goal");
-    let lowest = plan
-        .waypoints
-        .iter()
-        .filter(|w| dist2(xy(w.mean), xy(handle)) <= 0.03)
-        .min_by(|a, b| a.mean[2].total_cmp(&b.mean[2]))
-        .expect("reaches the lever");
+    let lowest = lowest_over(&plan, handle, 0.03).expect("reaches the lever");
     assert!(
         lowest.mean[2] <= goal[2] + 0.02,
         "lowest over the lever {:?}, goal {goal:?}",
