@@ -311,6 +311,17 @@ async fn sweep_into_takes_the_brown_cube_not_the_wood_beside_it() {
     assert!(nearest <= 0.02, "the plan passes {nearest} m from the cube");
 }
 
+/// The block's match in the instruction's own view sits a few pixels off the block, and the
+/// epipolar line of that match passes beside the block in the second view, over wood only.
+/// Followed from the block's own region instead, the line crosses it.
+#[tokio::test]
+async fn sweep_into_follows_the_cube_from_its_own_region_when_its_match_sits_off_it() {
+    let (task, seed) = ("sweep-into-v3", "seed124");
+    let plan = sim_plan(task, seed).await;
+    // Followed from the match alone, the keypoint lay 15 cm off, below the table.
+    circled_near(&plan, task, seed, "cube", 0.02);
+}
+
 /// The red goal marker stands just behind the mug as the second view sees it: hidden there,
 /// its epipolar line is matched on something else, 8 cm off the height the mug is pushed at.
 /// The view that took the instruction sees the marker; the push goes there.

@@ -146,6 +146,7 @@ pub fn along_line(
                         score: s,
                         scale,
                         unmoved: c.unmoved,
+                        centred: false,
                     });
                 }
             }
@@ -196,6 +197,7 @@ pub fn along_line(
                     score: score + bonus(v, uv, exemplar.radius * scale) - penalty,
                     scale,
                     unmoved: c.unmoved,
+                    centred: false,
                 });
             match refined {
                 Some(r) if r.score > value => r,
@@ -262,7 +264,8 @@ fn consistent(
 const SCALE_SLACK: f64 = 1.45;
 
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
-/// of its candidates, the best match along the epipolar segment in every other view; the
+/// of its candidates to follow (`followed`, a few of its `candidates`), the best match along the
+/// epipolar segment in every other view, or that view's own candidate on it; the
 /// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
 /// primary candidate found `unmoved` is followed with the `whole` exemplar. Every find, the
 /// primary candidate's too, costs what `penalty` says (zero when it is like the thing's own
@@ -275,9 +278,9 @@ pub fn choose(
     cameras: &[Camera],
     views: &[&Prepared],
     candidates: &[Vec<Candidate>],
+    followed: &[Vec<Candidate>],
     primaries: &[usize],
     workspace: Option<&Workspace>,
-    per_primary: usize,
     bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
     penalty: &dyn Fn(usize, &Candidate) -> f64,
     allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
@@ -296,7 +299,7 @@ pub fn choose(
     let m = cameras.len();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
     for &p in primaries {
-        for c in candidates[p].iter().take(per_primary) {
+        for c in &followed[p] {
             let mut choice: Vec<Option<Candidate>> = vec![None; m];
             choice[p] = Some(*c);
             let mut total = c.score - penalty(p, c);
@@ -392,6 +395,7 @@ mod tests {
                 score: 1.0,
                 scale,
                 unmoved: false,
+                centred: false,
             }
         };
         let (c, o) = (at(&cameras[0], 1.0), at(&cameras[1], 0.5));

@@ -11,11 +11,12 @@
 //!    word in the label adds the share of that colour under a candidate ([`colour`]).
 //! 3. **Joint choice** ([`choice`]): each candidate of the primary view (the registered one,
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
-//!    the other views, at the size its depth predicts; the best total wins. A find whose colour
-//!    runs on far beyond the size of the thing's own region is part of something larger of that
-//!    colour (the red arm, for a red lever), and a find with none of a coloured thing's colour
-//!    near it is something the patch merely resembles (wood grain beside a brown block): both
-//!    lose to the next peak on the line.
+//!    the other views, at the size its depth predicts — from where it matched and from its own
+//!    region's centroid, since a match a few pixels off a small thing has a line that misses
+//!    it; the best total wins. A find whose colour runs on far beyond the size of the thing's
+//!    own region is part of something larger of that colour (the red arm, for a red lever), and
+//!    a find with none of a coloured thing's colour near it is something the patch merely
+//!    resembles (wood grain beside a brown block): both lose to the next peak on the line.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot, the less sure one takes its next candidate.
 
@@ -372,6 +373,7 @@ fn point_one(
                                 score,
                                 scale,
                                 unmoved: true,
+                                centred: false,
                             });
                         }
                     }
@@ -391,7 +393,7 @@ fn point_one(
     // Each view's place: the centroid of the thing's own region there, where one of about its
     // colour and size is at the match.
     let placed = |v: usize, mut c: Candidate| -> Candidate {
-        let Some((colour, r)) = thing else {
+        let Some((colour, r)) = thing.filter(|_| !c.centred) else {
             return c;
         };
         let s = c.scale;
@@ -468,15 +470,35 @@ fn point_one(
             _ => (0..ctx.views.len()).collect(),
         };
         let refs: Vec<&Prepared> = view_full.iter().map(|p| &**p).collect();
+        // A primary match may sit a few pixels off the thing, and its epipolar line then misses
+        // the thing in a view that sees it small (a cube on wood of its colour). So each is
+        // followed also from its own region's centroid, where the thing is placed in the end —
+        // when that region is the thing's own: of a size the instruction bounds (`extent`), and
+        // not part of something larger.
+        let mut followed = vec![Vec::new(); candidates.len()];
+        for &p in &primaries {
+            followed[p] = candidates[p]
+                .iter()
+                .take(PER_PRIMARY)
+                .flat_map(|c| {
+                    let centred = Candidate {
+                        centred: true,
+                        ..placed(p, *c)
+                    };
+                    let its_own = extent.is_some() && !larger(p, c) && centred.uv != c.uv;
+                    std::iter::once(*c).chain(its_own.then_some(centred))
+                })
+                .collect();
+        }
         choice::choose(
             &exemplar,
             unmoved.as_ref(),
             &ctx.cameras,
             &refs,
             &candidates,
+            &followed,
             &primaries,
             ctx.input.scene.workspace.as_ref(),
-            PER_PRIMARY,
             &bonus,
             &penalty,
             &|choice: &[Option<Candidate>]| {
@@ -506,8 +528,12 @@ fn point_one(
 }
 
 /// Where a match `c` of the exemplar centred at `exemplar_uv` puts the thing's region whose
-/// centroid is `centroid` in the instruction image: the same offset, at the match's scale.
+/// centroid is `centroid` in the instruction image: the same offset, at the match's scale (none
+/// for a match already moved onto its region).
 fn region_under(c: &Candidate, centroid: [f64; 2], exemplar_uv: [f64; 2]) -> [f64; 2] {
+    if c.centred {
+        return c.uv;
+    }
     [
         c.uv[0] + c.scale * (centroid[0] - exemplar_uv[0]),
         c.uv[1] + c.scale * (centroid[1] - exemplar_uv[1]),

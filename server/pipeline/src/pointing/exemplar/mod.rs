@@ -56,6 +56,8 @@ pub struct Candidate {
     pub scale: f64,
     /// Found whole where it was in the instruction (it did not move), not by what moved.
     pub unmoved: bool,
+    /// Moved onto the centroid of the thing's own region: already where the thing is placed.
+    pub centred: bool,
 }
 
 /// An exemplar ready to be matched: the instruction image at full resolution and at the scan's

@@ -123,6 +123,7 @@ impl Exemplar<'_> {
                     score,
                     scale,
                     unmoved: false,
+                    centred: false,
                 })
             })
             .collect();
