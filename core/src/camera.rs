@@ -187,6 +187,15 @@ impl Ray {
     pub fn at(&self, s: f64) -> Point3<f64> {
         self.origin + self.direction.into_inner() * s
     }
+
+    /// Where the ray, ahead of its origin, crosses height `z` — when it is steep enough to
+    /// cross it well: its direction's vertical component above `min_slope` (a grazing ray
+    /// meets a level anywhere along a long stretch).
+    pub fn at_height(&self, z: f64, min_slope: f64) -> Option<Point3<f64>> {
+        let dz = self.direction.z;
+        let s = (z - self.origin.z) / dz;
+        (dz.abs() > min_slope && s > 0.0).then(|| self.at(s))
+    }
 }
 
 /// A validated camera, always in the `opencv` convention internally.
@@ -530,5 +539,32 @@ impl Camera {
         };
         self.distortion = (!d.is_zero()).then_some(d);
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A ray from 1 m up, 45° down along +x, meets the table (z = 0) 1 m ahead; looking up, it
+    /// never does; grazing, it is not trusted to.
+    #[test]
+    fn a_ray_meets_a_level_ahead_of_it_only_when_steep_enough() {
+        let down = Ray {
+            origin: Point3::new(0.0, 0.0, 1.0),
+            direction: Unit::new_normalize(Vector3::new(1.0, 0.0, -1.0)),
+        };
+        let p = down.at_height(0.0, 0.15).expect("meets the table");
+        assert!((p - Point3::new(1.0, 0.0, 0.0)).norm() < 1e-12, "{p}");
+        let up = Ray {
+            direction: Unit::new_normalize(Vector3::new(1.0, 0.0, 1.0)),
+            ..down
+        };
+        assert!(up.at_height(0.0, 0.15).is_none());
+        let grazing = Ray {
+            direction: Unit::new_normalize(Vector3::new(1.0, 0.0, -0.1)),
+            ..down
+        };
+        assert!(grazing.at_height(0.0, 0.15).is_none());
     }
 }

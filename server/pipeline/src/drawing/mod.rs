@@ -24,7 +24,7 @@ pub mod transfer;
 
 use std::time::Instant;
 
-use crossinstruct_core::camera::{Camera, Ray};
+use crossinstruct_core::camera::Camera;
 use crossinstruct_core::plan::{Keypoint, PointedPixel, Stage};
 use nalgebra::{Point2, Point3, Vector3};
 use serde_json::{Value, json};
@@ -424,22 +424,23 @@ fn accept_anchors(
                 // what is moved — used when that explains why the find is off: every other
                 // view sees the end just behind the thing, hidden by it, and so matched
                 // something else on its line.
-                let at_height = |r: &Ray, z: f64| r.at((z - r.origin.z) / r.direction.z);
                 let own_view = camera
                     .registered
                     .then(|| keypoints[k].pixels.get(camera.view).copied().flatten())
                     .flatten()
                     .and_then(|p| camera.camera.unproject(Point2::new(p.uv[0], p.uv[1])))
-                    .filter(|r| dz > slack && r.direction.z.abs() > 0.15)
+                    .filter(|_| dz > slack)
                     .filter(|r| {
                         // (at some height within the slack the end would be accepted at)
                         (-4..=4).any(|i| {
-                            let p = at_height(r, thing.scene[2] + slack * f64::from(i) / 4.0);
-                            let behind = Point3::from(thing.scene);
-                            hidden_behind(cameras, camera.view, &p, &behind, slack)
+                            r.at_height(thing.scene[2] + slack * f64::from(i) / 4.0, 0.15)
+                                .is_some_and(|p| {
+                                    let behind = Point3::from(thing.scene);
+                                    hidden_behind(cameras, camera.view, &p, &behind, slack)
+                                })
                         })
                     })
-                    .map(|r| at_height(&r, thing.scene[2]));
+                    .and_then(|r| r.at_height(thing.scene[2], 0.15));
                 if dz <= slack {
                     (
                         true,

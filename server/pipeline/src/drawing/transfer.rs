@@ -149,13 +149,8 @@ pub fn carry(
     // where the anchors are across it (a marker the thing must end on) carries over.
     let level = (surface == Surface::Support).then_some(anchors[0].scene[2]);
     let on_level = |uv: [f64; 2], z: f64| -> Option<[f64; 3]> {
-        let ray = camera.ray(uv)?;
-        let d = ray.direction.into_inner();
-        let t = (z - ray.origin.z) / d.z;
-        (d.z.abs() > 0.15 && t > 0.0).then(|| {
-            let p = ray.at(t);
-            [p.x, p.y, p.z]
-        })
+        let p = camera.ray(uv)?.at_height(z, 0.15)?;
+        Some([p.x, p.y, p.z])
     };
     let sketched: Vec<[f64; 3]> = anchors
         .iter()

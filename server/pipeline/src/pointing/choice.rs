@@ -302,7 +302,7 @@ pub fn choose(
         for c in &followed[p] {
             let mut choice: Vec<Option<Candidate>> = vec![None; m];
             choice[p] = Some(*c);
-            let mut total = c.score - penalty(p, c);
+            let mut total = judge(p, c).0.score;
             let mut seen = 1;
             for v in (0..m).filter(|&v| v != p) {
                 // What did not move is looked for whole in the other views too.

@@ -481,12 +481,13 @@ fn point_one(
                 .iter()
                 .take(PER_PRIMARY)
                 .flat_map(|c| {
-                    let centred = Candidate {
-                        centred: true,
-                        ..placed(p, *c)
-                    };
-                    let its_own = extent.is_some() && !larger(p, c) && centred.uv != c.uv;
-                    std::iter::once(*c).chain(its_own.then_some(centred))
+                    let centred = (extent.is_some() && !larger(p, c))
+                        .then(|| Candidate {
+                            centred: true,
+                            ..placed(p, *c)
+                        })
+                        .filter(|centred| centred.uv != c.uv);
+                    std::iter::once(*c).chain(centred)
                 })
                 .collect();
         }
