@@ -7,7 +7,10 @@ mod common;
 use common::*;
 use crossinstruct_core::plan::{Mode, Plan, Stage};
 use crossinstruct_core::trajectory::Waypoint;
-use crossinstruct_pipeline::{Pipeline, PipelineConfig, PipelineError};
+use crossinstruct_pipeline::{
+    Pipeline, PipelineConfig, PipelineError, PlanOptions, load_job_input,
+};
+use std::path::PathBuf;
 
 async fn plan(task: &str, seed: &str) -> Plan {
     let p = Pipeline::new(PipelineConfig::default()).unwrap();
@@ -348,6 +351,74 @@ async fn a_push_goes_where_the_instruction_view_sees_its_end_when_the_other_view
         off <= 0.05,
         "the push ends at {end:?}, {off} m from {goal:?}"
     );
+}
+
+/// The saw task's fixture (`fixtures/tasks/saw`, our own renderer): an arrow drawn along a
+/// thin red line from one end to the other, "3×", planned for a layout where the line has
+/// turned. A patch at either end of a thin line matches anywhere along it, so each end is found
+/// at an end of the line's own bar; and the path, carried by two ends that turned, keeps to
+/// the line instead of bowing off it.
+#[tokio::test]
+async fn a_stroke_drawn_along_a_line_is_found_at_its_ends_and_keeps_to_it() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/tasks/saw");
+    let input = load_job_input(
+        &[root.join("instruction.json")],
+        &root.join("scene/scene.json"),
+        Mode::Crossinstruct,
+        PlanOptions::default(),
+    )
+    .expect("fixture loads");
+    let plan = Pipeline::new(PipelineConfig::default())
+        .unwrap()
+        .run(&input, &Sink::default())
+        .await
+        .unwrap();
+    let truth = json(&root.join("scene/truth.json"));
+    let line = &truth["objects"][0];
+    let at = |k: usize| line["position"][k].as_f64().unwrap();
+    let (yaw, half) = (
+        line["yaw"].as_f64().unwrap(),
+        line["shape"]["half"][0].as_f64().unwrap(),
+    );
+    let (s, c) = yaw.sin_cos();
+    // Where a point is along the line from its centre, and how far across it.
+    let on_line = |p: [f64; 3]| {
+        let (dx, dy) = (p[0] - at(0), p[1] - at(1));
+        (c * dx + s * dy, -s * dx + c * dy)
+    };
+    // The arrow runs from 0.9 of the way to one end to 0.9 of the way to the other.
+    let mut ends: Vec<f64> = plan
+        .keypoints
+        .iter()
+        .map(|k| {
+            let p = k
+                .position
+                .unwrap_or_else(|| panic!("{} is placed", k.label));
+            let (along, across) = on_line(p);
+            assert!(
+                across.abs() <= 0.01 && p[2].abs() <= 0.01,
+                "{} at {p:?}: {across} m across the line",
+                k.label
+            );
+            along
+        })
+        .collect();
+    ends.sort_by(f64::total_cmp);
+    for (end, expected) in ends.iter().zip([-0.9 * half, 0.9 * half]) {
+        assert!(
+            (end - expected).abs() <= 0.02,
+            "an end at {end} along the line, drawn at {expected}"
+        );
+    }
+    // Within the saw check's 1.5 cm of the line, all the way.
+    for w in &plan.waypoints {
+        let (along, across) = on_line(w.mean);
+        assert!(
+            across.abs() <= 0.015 && along.abs() <= half + 0.02,
+            "step {}: {across} m across the line, {along} along",
+            w.t
+        );
+    }
 }
 
 #[tokio::test]

@@ -8,7 +8,11 @@
 //!    stand in for the thing.
 //! 2. **Candidates** in each view by masked NCC over scales ([`exemplar`]); in a registered
 //!    view, only where the scene changed (or where the thing was, if it did not move). A colour
-//!    word in the label adds the share of that colour under a candidate ([`colour`]).
+//!    word in the label adds the share of that colour under a candidate ([`colour`]). An
+//!    anchor drawn at an end of a thin bar of one colour (a stroke along a line on the table)
+//!    is that end: a patch there matches anywhere along the bar, so in each view the ends of
+//!    the bars of that colour ([`region::bars`]) stand in for the matches along them, and a
+//!    find with none of the colour near it is something else.
 //! 3. **Joint choice** ([`choice`]): each candidate of the primary view (the registered one,
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
 //!    the other views, at the size its depth predicts — from where it matched and from its own
@@ -35,7 +39,7 @@ use serde_json::{Value, json};
 
 use crate::PipelineError;
 use crate::backend::{Context, KeypointSpec, Pointer, PointingOut};
-use crate::reasoning::sketch::{loop_slack, within_loop};
+use crate::reasoning::sketch::{dist, loop_slack, within_loop};
 use colour::{COLOUR_WEIGHT, ColourRegions, colour_fraction, colour_range};
 use exemplar::{Candidate, Exemplar, Mask, Prepared};
 
@@ -56,6 +60,14 @@ const LARGER: f64 = 3.0;
 /// thing's region a pixel of its colour must be: a match may sit off the thing's centre by
 /// about half the patch.
 const LACKING_REACH: f64 = 0.5;
+/// How far (times the exemplar's radius) a bar an anchor is drawn at the end of may run in the
+/// instruction, and how long it must be for the patch not to hold it whole.
+const BAR_REACH: f64 = 10.0;
+const BAR_LENGTH: f64 = 3.0;
+/// The scales (view pixels per instruction pixel) a bar is looked for at.
+const BAR_SCALES: [f64; 2] = [0.4, 2.5];
+/// How far (pixels) from a thin thing a pen's point drawn on it may be: the wobble of a hand.
+const BAR_PEN_PX: f64 = 5.0;
 /// How close (metres) two keypoints' positions may be before they count as one spot.
 const SAME_SPOT: f64 = 0.05;
 
@@ -319,6 +331,28 @@ fn point_one(
     let unmoved = own_exemplar
         .as_ref()
         .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain));
+    // An anchor drawn at an end of a bar of one colour (a stroke along a line, from one end of
+    // it to the other) is that end. A patch there matches anywhere along the bar in a view,
+    // most of it being bar, so each view also offers the ends of the bars of that colour where
+    // the patch matched. How far in from the end the anchor was drawn comes along.
+    // (The colour is what the pen's point lies on: a line is thinner than the patch.)
+    let bar_end = region::coloured_near(&full, e.uv, BAR_PEN_PX).and_then(|colour| {
+        let b = region::bar(&full, e.uv, colour, BAR_PEN_PX, BAR_REACH * e.radius_px)?;
+        let t = b.offset_of(e.uv);
+        let [lo, hi] = b.along;
+        // (a bar the patch holds whole is matched whole)
+        if b.length() < BAR_LENGTH * e.radius_px {
+            return None;
+        }
+        let inset = if hi - t <= e.radius_px {
+            hi - t
+        } else if t - lo <= e.radius_px {
+            t - lo
+        } else {
+            return None;
+        };
+        Some((colour, b.length(), inset.max(0.0)))
+    });
     let colour = spec
         .hints
         .colour
@@ -376,6 +410,17 @@ fn point_one(
                                 centred: false,
                             });
                         }
+                    }
+                    if let Some((colour, length, inset)) = bar_end {
+                        bar_ends(
+                            exemplar,
+                            &view_full[v],
+                            &mut found,
+                            colour,
+                            length,
+                            inset,
+                            &allowed,
+                        );
                     }
                     for c in &mut found {
                         c.score += bonus(v, c.uv, exemplar.radius * c.scale);
@@ -445,17 +490,13 @@ fn point_one(
     // A coloured thing keeps its hue and saturation in every view, whatever the shading: a
     // find with none of the thing's colour near where its region would lie is something
     // else that the patch around it resembles (the wood grain beside a brown cube).
+    // So is a find with none of the colour of the bar an anchor is drawn at the end of.
     let lacking = |v: usize, c: &Candidate| {
+        let reach = LACKING_REACH * e.radius_px * c.scale;
         thing.is_some_and(|(colour, r)| {
             let at = region_under(c, r.centroid, e.uv);
-            region::is_coloured(colour)
-                && region::lacks(
-                    &view_full[v],
-                    at,
-                    colour,
-                    LACKING_REACH * e.radius_px * c.scale,
-                )
-        })
+            region::is_coloured(colour) && region::lacks(&view_full[v], at, colour, reach)
+        }) || bar_end.is_some_and(|(colour, ..)| region::lacks(&view_full[v], c.uv, colour, reach))
     };
     let penalty = |v: usize, c: &Candidate| {
         if larger(v, c) || lacking(v, c) {
@@ -490,6 +531,8 @@ fn point_one(
                     std::iter::once(*c).chain(centred)
                 })
                 .collect();
+            // A bar's ends are what an anchor drawn at one is; they are few, and all followed.
+            followed[p].extend(candidates[p].iter().skip(PER_PRIMARY).filter(|c| c.centred));
         }
         choice::choose(
             &exemplar,
@@ -526,6 +569,60 @@ fn point_one(
         exemplar_uv,
         choice,
     })
+}
+
+/// The ends of the view's bars of `colour`, each a candidate scored where it is, in place of
+/// the candidates along those bars (what the anchor is drawn at is an end, not the middle): a
+/// bar's scale is its length against the instruction's (`length` instruction pixels), its end
+/// `inset` pixels in as the anchor was drawn.
+fn bar_ends(
+    exemplar: &Exemplar,
+    view: &Prepared,
+    found: &mut Vec<Candidate>,
+    colour: region::Hsv,
+    length: f64,
+    inset: f64,
+    allowed: &dyn Fn([f64; 2], f64) -> bool,
+) {
+    let bars: Vec<(region::Bar, f64)> = region::bars(view, colour, BAR_SCALES[0] * length)
+        .into_iter()
+        .map(|b| {
+            let s = b.length() / length;
+            (b, s)
+        })
+        .filter(|(_, s)| *s <= BAR_SCALES[1])
+        .collect();
+    found.retain(|c| {
+        !bars
+            .iter()
+            .any(|(b, s)| on_bar(b, exemplar.radius * s, c.uv))
+    });
+    for (b, s) in bars {
+        let radius = exemplar.radius * s;
+        for offset in [b.along[0] + inset * s, b.along[1] - inset * s] {
+            let uv = b.at(offset);
+            if !allowed(uv, radius) {
+                continue;
+            }
+            if let Some(score) = exemplar.score_at(view, uv, s) {
+                found.push(Candidate {
+                    uv,
+                    score,
+                    scale: s,
+                    unmoved: false,
+                    centred: true,
+                });
+            }
+        }
+    }
+}
+
+/// Whether `p` lies on bar `b` as a match of a patch of `radius` on it would: within the
+/// patch's radius of its axis, between its ends.
+fn on_bar(b: &region::Bar, radius: f64, p: [f64; 2]) -> bool {
+    let t = b.offset_of(p);
+    let q = b.at(t);
+    dist(p, q) <= radius && t >= b.along[0] - radius && t <= b.along[1] + radius
 }
 
 /// Where a match `c` of the exemplar centred at `exemplar_uv` puts the thing's region whose

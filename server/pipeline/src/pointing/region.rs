@@ -118,6 +118,20 @@ pub fn lacks(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> bool {
     nearest_alike(img, seed, colour, reach, &|_, _| true).is_none()
 }
 
+/// The colour of the coloured pixel nearest to `at` within `reach`: what a pen's point drawn
+/// on a thin coloured thing lies on, when the pen is a few pixels off it.
+pub fn coloured_near(img: &Prepared, at: [f64; 2], reach: f64) -> Option<Hsv> {
+    let (sx, sy) = (at[0].round() as i64, at[1].round() as i64);
+    let r = reach.ceil() as i64;
+    (-r..=r)
+        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+        .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= reach * reach)
+        .filter_map(|(dx, dy)| Some(((dx, dy), hsv_at(img, sx + dx, sy + dy)?)))
+        .filter(|(_, c)| is_coloured(*c))
+        .min_by_key(|((dx, dy), _)| dx * dx + dy * dy)
+        .map(|(_, c)| c)
+}
+
 /// The pixel within `reach` of `seed` nearest to it that has `colour` and is `allowed`.
 fn nearest_alike(
     img: &Prepared,
@@ -145,6 +159,144 @@ fn hsv_at(img: &Prepared, x: i64, y: i64) -> Option<Hsv> {
     (x >= 0 && y >= 0 && x < w && y < h).then(|| img.hsv()[(y * w + x) as usize])
 }
 
+/// A thing far longer than wide (a line drawn on the table, a bar): its centroid, its long axis
+/// (unit, pixels) and how far its pixels reach along that axis either side of the centroid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bar {
+    pub centroid: [f64; 2],
+    pub axis: [f64; 2],
+    /// Least and greatest offset of its pixels along `axis` from the centroid.
+    pub along: [f64; 2],
+}
+
+/// How many times its spread across a region's spread along its axis must be for it to be a
+/// bar: a line or a rod, not a blob seen at a slant (a disc seen at 20° is 3 times wider than
+/// high).
+const BAR_ELONGATION: f64 = 4.0;
+
+impl Bar {
+    pub fn length(&self) -> f64 {
+        self.along[1] - self.along[0]
+    }
+
+    /// The point `offset` pixels along the axis from the centroid.
+    pub fn at(&self, offset: f64) -> [f64; 2] {
+        [
+            self.centroid[0] + self.axis[0] * offset,
+            self.centroid[1] + self.axis[1] * offset,
+        ]
+    }
+
+    /// Offset of `p` along the axis from the centroid.
+    pub fn offset_of(&self, p: [f64; 2]) -> f64 {
+        (p[0] - self.centroid[0]) * self.axis[0] + (p[1] - self.centroid[1]) * self.axis[1]
+    }
+}
+
+/// The region of `colour` at `seed` (as [`grow`]) when it is a bar.
+pub fn bar(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> Option<Bar> {
+    let mut pixels = Vec::new();
+    match grow_collecting(
+        img,
+        seed,
+        colour,
+        reach,
+        limit,
+        &|_, _| true,
+        Some(&mut pixels),
+    ) {
+        Grown::Region(_) => bar_of(&pixels),
+        Grown::NoColour | Grown::Larger => None,
+    }
+}
+
+/// Every bar of `colour` in the image at least `min_length` pixels long: its connected
+/// regions (4-connected) that are bars.
+pub fn bars(img: &Prepared, colour: Hsv, min_length: f64) -> Vec<Bar> {
+    let hsv = img.hsv();
+    let (w, h) = (img.w, img.h);
+    let mut seen = vec![false; w * h];
+    let mut found = Vec::new();
+    for start in 0..w * h {
+        if seen[start] || !alike(hsv[start], colour) {
+            continue;
+        }
+        seen[start] = true;
+        let mut stack = vec![start];
+        let mut pixels = Vec::new();
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % w, i / w);
+            pixels.push((x as i64, y as i64));
+            let mut visit = |j: usize| {
+                if !seen[j] && alike(hsv[j], colour) {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            };
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if x > 0 {
+                visit(i - 1);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+        }
+        // (a bar of that length has at least that many pixels)
+        if pixels.len() as f64 >= min_length
+            && let Some(b) = bar_of(&pixels)
+            && b.length() >= min_length
+        {
+            found.push(b);
+        }
+    }
+    found
+}
+
+/// The bar these pixels make, if they make one.
+fn bar_of(pixels: &[(i64, i64)]) -> Option<Bar> {
+    let n = pixels.len() as f64;
+    if pixels.is_empty() {
+        return None;
+    }
+    let (sx, sy) = pixels
+        .iter()
+        .fold((0.0, 0.0), |a, &(x, y)| (a.0 + x as f64, a.1 + y as f64));
+    let (cx, cy) = (sx / n, sy / n);
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for &(x, y) in pixels {
+        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    let (sxx, syy, sxy) = (sxx / n, syy / n, sxy / n);
+    // Eigenvalues of the 2x2 covariance.
+    let mean = 0.5 * (sxx + syy);
+    let root = (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt();
+    let (long, short) = (mean + root, (mean - root).max(0.0));
+    // A pixel's own width (variance 1/12) is the least spread across.
+    if long < BAR_ELONGATION.powi(2) * (short + 1.0 / 12.0) {
+        return None;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let axis = [angle.cos(), angle.sin()];
+    let mut along = [f64::INFINITY, f64::NEG_INFINITY];
+    for &(x, y) in pixels {
+        let t = (x as f64 - cx) * axis[0] + (y as f64 - cy) * axis[1];
+        along = [along[0].min(t), along[1].max(t)];
+    }
+    Some(Bar {
+        centroid: [cx, cy],
+        axis,
+        along,
+    })
+}
+
 fn grow_from(
     img: &Prepared,
     seed: [f64; 2],
@@ -152,6 +304,19 @@ fn grow_from(
     reach: f64,
     limit: f64,
     allowed: &dyn Fn(i64, i64) -> bool,
+) -> Grown {
+    grow_collecting(img, seed, colour, reach, limit, allowed, None)
+}
+
+/// [`grow_from`], also keeping the region's pixels in `pixels` when given.
+fn grow_collecting(
+    img: &Prepared,
+    seed: [f64; 2],
+    colour: Hsv,
+    reach: f64,
+    limit: f64,
+    allowed: &dyn Fn(i64, i64) -> bool,
+    mut pixels: Option<&mut Vec<(i64, i64)>>,
 ) -> Grown {
     let at = |x: i64, y: i64| hsv_at(img, x, y);
     let (sx, sy) = (seed[0].round() as i64, seed[1].round() as i64);
@@ -167,6 +332,9 @@ fn grow_from(
             return Grown::Larger;
         }
         n += 1;
+        if let Some(p) = pixels.as_deref_mut() {
+            p.push((x, y));
+        }
         cx += x as f64;
         cy += y as f64;
         for (qx, qy) in [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)] {
@@ -238,6 +406,57 @@ mod tests {
         let orange = colour_at(&img, [41.0, 31.0], 4.0).unwrap();
         assert!(!runs_beyond(&img, [40.0, 30.0], orange, 3.0, 12.0));
         assert!(!runs_beyond(&img, [80.0, 60.0], orange, 3.0, 12.0));
+    }
+
+    /// Grey noise with a red line 3 px wide from (20, 20) to (80, 50), and the orange disc of
+    /// [`picture`] elsewhere.
+    fn line_picture() -> Prepared {
+        let mut img = Rgb::new(100, 80);
+        let (a, b): ([f64; 2], [f64; 2]) = ([20.0, 20.0], [80.0, 50.0]);
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
+        for y in 0..80 {
+            for x in 0..100 {
+                let (dx, dy) = (x as f64 - a[0], y as f64 - a[1]);
+                let t = dx * dir[0] + dy * dir[1];
+                let across = (dx * dir[1] - dy * dir[0]).abs();
+                let on_line = (0.0..=len).contains(&t) && across <= 1.5;
+                let on_disc = (x as f64 - 20.0).powi(2) + (y as f64 - 65.0).powi(2) <= 64.0;
+                let v = 120 + ((x * 7 + y * 13) % 11) as u8;
+                let c = if on_line {
+                    [200, 20, 20]
+                } else if on_disc {
+                    [250, 130, 20]
+                } else {
+                    [v, v, v]
+                };
+                let i = (y * 100 + x) * 3;
+                img.data[i..i + 3].copy_from_slice(&c);
+            }
+        }
+        Prepared::new(&img, 1)
+    }
+
+    #[test]
+    fn a_line_is_a_bar_whose_ends_are_the_lines_ends_and_a_disc_is_none() {
+        let img = line_picture();
+        let red = coloured_near(&img, [50.0, 38.0], 3.0).unwrap();
+        let found = bars(&img, red, 10.0);
+        assert_eq!(found.len(), 1, "{found:?}");
+        let b = found[0];
+        // The line is 67 px long; its pixels reach about a pixel past its ends either way.
+        let ends = [b.at(b.along[0]), b.at(b.along[1])];
+        let near = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) <= 2.0;
+        assert!(
+            (near(ends[0], [20.0, 20.0]) && near(ends[1], [80.0, 50.0]))
+                || (near(ends[1], [20.0, 20.0]) && near(ends[0], [80.0, 50.0])),
+            "{b:?}"
+        );
+        // Grown from a point on it, the same bar.
+        assert!(bar(&img, [40.0, 30.0], red, 2.0, 100.0).is_some());
+        let orange = colour_at(&img, [20.0, 65.0], 3.0).unwrap();
+        assert!(bar(&img, [20.0, 65.0], orange, 2.0, 100.0).is_none());
+        assert!(bars(&img, orange, 5.0).is_empty());
     }
 
     #[test]
