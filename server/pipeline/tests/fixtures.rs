@@ -189,14 +189,18 @@ async fn plate_slide_pushes_from_behind_towards_the_net() {
             low.first().expect("comes down to the plate"),
             low.last().expect("pushes"),
         );
+        // Behind as seen from the goal: at least 3 cm back from the plate, within 3 cm of the
+        // line from the goal through it.
+        let g = [goal[0] - plate[0], goal[1] - plate[1]];
+        let u = [g[0] / g[0].hypot(g[1]), g[1] / g[0].hypot(g[1])];
+        let b = [behind.mean[0] - plate[0], behind.mean[1] - plate[1]];
+        let (back, across) = (-(b[0] * u[0] + b[1] * u[1]), (b[0] * u[1] - b[1] * u[0]).abs());
         assert!(
-            behind.mean[1] < plate[1] - 0.03,
-            "{seed}: not behind the plate: {:?}",
+            back >= 0.03 && across <= 0.03,
+            "{seed}: not behind the plate: {:?} ({back} m back, {across} m across)",
             behind.mean
         );
-        assert!((behind.mean[0] - plate[0]).abs() <= 0.03);
         let d = [last.mean[0] - behind.mean[0], last.mean[1] - behind.mean[1]];
-        let g = [goal[0] - plate[0], goal[1] - plate[1]];
         let cos = (d[0] * g[0] + d[1] * g[1]) / (d[0].hypot(d[1]) * g[0].hypot(g[1]));
         assert!(
             cos >= 25f64.to_radians().cos(),

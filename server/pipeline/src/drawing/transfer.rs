@@ -14,11 +14,14 @@
 //!    camera), which is how an arc drawn up and over something is read as going over it. Where
 //!    a ray meets that surface at a grazing angle the depth is instead interpolated between the
 //!    anchors' along the path.
-//! 3. **Carried.** Each point moves with its anchors: by the displacement of each anchor from
-//!    the sketch's scene to the new one, weighted by how near the point is to each (inverse
-//!    square distance in the sketch's scene). So the path's ends land on their anchors, a point
-//!    drawn just above a button goes with the button, and the shape between — the approach
-//!    drawn before a contact, the arc over a wall, the swing of a door — comes along.
+//! 3. **Carried.** Each point moves with its anchors. Across the support, first by the turn
+//!    about the vertical and the shift that best take the anchors from the sketch's scene to
+//!    the new one (none for a single anchor), so a path drawn along a rod whose ends turned
+//!    stays along it; then by what is left of each anchor's move (and by its move up or down),
+//!    weighted by how near the point is to each (inverse square distance in the sketch's
+//!    scene). So the path's ends land on their anchors, a point drawn just above a button goes
+//!    with the button, and the shape between — the approach drawn before a contact, the arc
+//!    over a wall, the swing of a door — comes along.
 //!
 //! The result is one 3D path, which projects into every view the same way, so the views agree
 //! by construction.
@@ -218,12 +221,86 @@ pub fn carry(
         sketched.push([q.x, q.y, q.z]);
         moves.push((s[f], [0.0; 3]));
     }
+    // Across the support, the anchors' moves are a turn and a shift of the whole path (what
+    // the anchors' moves share, fitted), plus what is left of each anchor's own move, spread
+    // by nearness: two ends of a rod that turned carry the path drawn along it along the rod,
+    // not across it in an S.
+    let targets: Vec<[f64; 3]> = sketched
+        .iter()
+        .zip(&moves)
+        .map(|(p, (_, d))| [p[0] + d[0], p[1] + d[1], p[2] + d[2]])
+        .collect();
+    let turn = Turn::fit(&sketched, &targets);
+    let left: Vec<(f64, [f64; 3])> = sketched
+        .iter()
+        .zip(&targets)
+        .zip(&moves)
+        .map(|((p, t), (at, d))| {
+            let [x, y] = turn.apply([p[0], p[1]]);
+            (*at, [t[0] - x, t[1] - y, d[2]])
+        })
+        .collect();
     let mut out = Vec::with_capacity(points.len());
     for q in in_sketch {
-        let m = carried_move(q, &sketched, &moves);
-        out.push([q.x + m[0], q.y + m[1], level.unwrap_or(q.z + m[2])]);
+        let m = carried_move(q, &sketched, &left);
+        let [x, y] = turn.apply([q.x, q.y]);
+        out.push([x + m[0], y + m[1], level.unwrap_or(q.z + m[2])]);
     }
     Some(out)
+}
+
+/// Anchors closer together than this (metres, from their centre) say nothing of a turn.
+const TURN_SPAN: f64 = 0.02;
+
+/// A turn about the vertical and a shift, on the horizontal plane: the rigid move that best
+/// takes the anchors from where they were to where they are (least squares).
+struct Turn {
+    from: [f64; 2],
+    to: [f64; 2],
+    cos: f64,
+    sin: f64,
+}
+
+impl Turn {
+    fn fit(from: &[[f64; 3]], to: &[[f64; 3]]) -> Turn {
+        let n = from.len().max(1) as f64;
+        let centre = |ps: &[[f64; 3]]| {
+            let (x, y) = ps.iter().fold((0.0, 0.0), |a, p| (a.0 + p[0], a.1 + p[1]));
+            [x / n, y / n]
+        };
+        let (cf, ct) = (centre(from), centre(to));
+        let span = |ps: &[[f64; 3]], c: [f64; 2]| {
+            ps.iter()
+                .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
+                .fold(0.0, f64::max)
+        };
+        // The angle that best turns the one set onto the other (2D Procrustes).
+        let (mut dot, mut cross) = (0.0, 0.0);
+        for (f, t) in from.iter().zip(to) {
+            let (a, b) = ([f[0] - cf[0], f[1] - cf[1]], [t[0] - ct[0], t[1] - ct[1]]);
+            dot += a[0] * b[0] + a[1] * b[1];
+            cross += a[0] * b[1] - a[1] * b[0];
+        }
+        let angle = if span(from, cf) >= TURN_SPAN && span(to, ct) >= TURN_SPAN {
+            cross.atan2(dot)
+        } else {
+            0.0
+        };
+        Turn {
+            from: cf,
+            to: ct,
+            cos: angle.cos(),
+            sin: angle.sin(),
+        }
+    }
+
+    fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let (x, y) = (p[0] - self.from[0], p[1] - self.from[1]);
+        [
+            self.to[0] + self.cos * x - self.sin * y,
+            self.to[1] + self.sin * x + self.cos * y,
+        ]
+    }
 }
 
 #[cfg(test)]
@@ -287,21 +364,65 @@ mod tests {
         let out = carry(&view(&c), &pixels, &anchors, &[], Surface::Free).unwrap();
         assert!(close(out[0], hand, 1e-6), "{:?}", out[0]);
         assert!(close(out[20], moved, 1e-6), "{:?}", out[20]);
-        // Between, every point keeps its drawn height and moves along x with the sphere by a
-        // share that grows from the hand to the sphere.
-        let mut share = 0.0;
+        // Between, every point keeps its drawn height, stays in the vertical plane through
+        // the hand and the sphere's new place, and goes on from the hand towards the sphere.
+        let chord = Vector3::new(moved[0] - hand[0], moved[1] - hand[1], 0.0);
+        let across = Vector3::new(-chord.y, chord.x, 0.0).normalize();
+        let mut along = 0.0;
         for (i, p) in path.iter().enumerate() {
+            let d = Vector3::new(out[i][0] - hand[0], out[i][1] - hand[1], 0.0);
             assert!(
-                (out[i][2] - p[2]).abs() < 1e-6 && (out[i][1] - p[1]).abs() < 1e-6,
+                (out[i][2] - p[2]).abs() < 1e-6 && d.dot(&across).abs() < 1e-6,
                 "{i}: {:?} vs {p:?}",
                 out[i]
             );
-            let s = (out[i][0] - p[0]) / 0.1;
+            let a = d.dot(&chord) / chord.norm_squared();
             assert!(
-                (-1e-9..=1.0 + 1e-9).contains(&s) && s >= share - 1e-9,
-                "{i}: share {s} after {share}"
+                (-1e-9..=1.0 + 1e-9).contains(&a) && a >= along - 1e-9,
+                "{i}: {a} along after {along}"
             );
-            share = s;
+            along = a;
+        }
+    }
+
+    #[test]
+    fn a_path_drawn_along_a_rod_turns_with_its_ends() {
+        let c = camera();
+        // Drawn from one end of a 30 cm line on the table to the other; in the new scene the
+        // line has turned 40° about its centre and moved 5 cm.
+        let (centre, half) = ([0.0, 0.6, 0.0], 0.15);
+        let along = |yaw: f64, shift: [f64; 2], f: f64| {
+            let (s, co) = yaw.sin_cos();
+            let t = half * (2.0 * f - 1.0);
+            [
+                centre[0] + shift[0] + co * t,
+                centre[1] + shift[1] + s * t,
+                0.0,
+            ]
+        };
+        let pixels: Vec<[f64; 2]> = (0..=10)
+            .map(|i| pixel(&c, along(0.0, [0.0, 0.0], i as f64 / 10.0)))
+            .collect();
+        let (yaw, shift) = (40f64.to_radians(), [0.05, -0.02]);
+        let anchors = [
+            Anchored {
+                at: 0,
+                instruction_uv: pixels[0],
+                scene: along(yaw, shift, 0.0),
+            },
+            Anchored {
+                at: 10,
+                instruction_uv: pixels[10],
+                scene: along(yaw, shift, 1.0),
+            },
+        ];
+        let out = carry(&view(&c), &pixels, &anchors, &[], Surface::Free).unwrap();
+        // A rigid move: every point is where the same point of the turned line is (the
+        // depth of a point between anchors on the table is read on the vertical plane of
+        // the chord, which holds the line, so exactly).
+        for (i, q) in out.iter().enumerate() {
+            let expected = along(yaw, shift, i as f64 / 10.0);
+            assert!(close(*q, expected, 1e-6), "{i}: {q:?} vs {expected:?}");
         }
     }
 
