@@ -194,7 +194,10 @@ async fn plate_slide_pushes_from_behind_towards_the_net() {
         let g = [goal[0] - plate[0], goal[1] - plate[1]];
         let u = [g[0] / g[0].hypot(g[1]), g[1] / g[0].hypot(g[1])];
         let b = [behind.mean[0] - plate[0], behind.mean[1] - plate[1]];
-        let (back, across) = (-(b[0] * u[0] + b[1] * u[1]), (b[0] * u[1] - b[1] * u[0]).abs());
+        let (back, across) = (
+            -(b[0] * u[0] + b[1] * u[1]),
+            (b[0] * u[1] - b[1] * u[0]).abs(),
+        );
         assert!(
             back >= 0.03 && across <= 0.03,
             "{seed}: not behind the plate: {:?} ({back} m back, {across} m across)",
@@ -364,20 +367,7 @@ async fn a_push_goes_where_the_instruction_view_sees_its_end_when_the_other_view
 /// the line instead of bowing off it.
 #[tokio::test]
 async fn a_stroke_drawn_along_a_line_is_found_at_its_ends_and_keeps_to_it() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/tasks/saw");
-    let input = load_job_input(
-        &[root.join("instruction.json")],
-        &root.join("scene/scene.json"),
-        Mode::Crossinstruct,
-        PlanOptions::default(),
-    )
-    .expect("fixture loads");
-    let plan = Pipeline::new(PipelineConfig::default())
-        .unwrap()
-        .run(&input, &Sink::default())
-        .await
-        .unwrap();
-    let truth = json(&root.join("scene/truth.json"));
+    let (plan, truth) = own_task_plan("saw").await;
     let line = &truth["objects"][0];
     let at = |k: usize| line["position"][k].as_f64().unwrap();
     let (yaw, half) = (
@@ -421,6 +411,64 @@ async fn a_stroke_drawn_along_a_line_is_found_at_its_ends_and_keeps_to_it() {
             across.abs() <= 0.015 && along.abs() <= half + 0.02,
             "step {}: {across} m across the line, {along} along",
             w.t
+        );
+    }
+}
+
+/// The built-in plan for a task of our own renderer's fixtures (`fixtures/tasks/<task>`), with
+/// its truth.
+async fn own_task_plan(task: &str) -> (Plan, serde_json::Value) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures/tasks")
+        .join(task);
+    let input = load_job_input(
+        &[root.join("instruction.json")],
+        &root.join("scene/scene.json"),
+        Mode::Crossinstruct,
+        PlanOptions::default(),
+    )
+    .expect("fixture loads");
+    let plan = Pipeline::new(PipelineConfig::default())
+        .unwrap()
+        .run(&input, &Sink::default())
+        .await
+        .unwrap();
+    (plan, json(&root.join("scene/truth.json")))
+}
+
+/// "pick" the ball, "drop" it at the bin (`fixtures/tasks/rubbish-in-bin`, our own renderer):
+/// the pointer places the bin at the middle of what the views see of it, 7 cm up a 14 cm bin;
+/// the ball is let go above the rim, over the bin.
+#[tokio::test]
+async fn what_is_dropped_into_a_bin_is_let_go_above_its_rim() {
+    let (plan, truth) = own_task_plan("rubbish-in-bin").await;
+    let object = |name: &str| {
+        truth["objects"]
+            .as_array()
+            .and_then(|o| o.iter().find(|o| o["name"] == name))
+            .cloned()
+            .unwrap_or_else(|| panic!("{name} in truth"))
+    };
+    let (bin, ball) = (object("bin"), object("rubbish"));
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let (centre, half) = (&bin["position"], &bin["shape"]["half"]);
+    let rim = 2.0 * f(&half[2]);
+    let ball_radius = f(&ball["shape"]["radius"]);
+    let release = plan
+        .waypoints
+        .windows(2)
+        .find(|w| w[0].gripper == 1.0 && w[1].gripper == 0.0)
+        .map(|w| w[0].mean)
+        .expect("the ball is let go");
+    // Held by its middle, the ball's bottom is a radius below the hand.
+    assert!(
+        release[2] - ball_radius >= rim,
+        "let go at {release:?}, the rim at {rim} m"
+    );
+    for k in 0..2 {
+        assert!(
+            (release[k] - f(&centre[k])).abs() <= f(&half[k]) - ball_radius,
+            "let go at {release:?}, not over the bin at {centre}"
         );
     }
 }

@@ -19,6 +19,7 @@
 //!    plan's steps and projected into every view, so every view draws the same 3D path.
 
 pub mod camera;
+pub mod height;
 pub mod motion;
 pub mod transfer;
 
@@ -216,11 +217,26 @@ pub fn draw_builtin(
             })
             .filter_map(|s| Some((s.at, keypoints[s.anchor?].position?)))
             .collect();
+        // What is let go onto a thing found there comes down onto its top.
+        let release_top = path
+            .release_at
+            .map(|r| &path.stops[r])
+            .filter(|s| on_things.iter().any(|t| t.0 == s.at))
+            .and_then(|s| {
+                let k = s.anchor?;
+                height::top_of(
+                    &ctx.views,
+                    &ctx.cameras,
+                    &keypoints[k].pixels,
+                    keypoints[k].position?,
+                )
+            });
         motion.add_path(&Carried {
             plan: path,
             points,
             object_radius,
             on_things,
+            release_top,
         });
         notes.push(json!({
             "path": path.name(),

@@ -3,10 +3,11 @@
 //!
 //! - **follow**: the path as carried, gripper as it is; "N×" runs it back and forth N times.
 //! - **grasp / release** at a stop: the gripper closes or opens there. A release on a thing the
-//!   pointer found there (a plate, a peg's top) lets go of what is held just above it: the
-//!   hand stays as high above the thing as it held what it holds above the floor. A grasp at a place the
-//!   hand did not arrive at along a drawn path comes down onto it from [`HOVER`] above (the
-//!   hand points down); after a release at a path's end the hand rises by [`HOVER`].
+//!   pointer found there (a plate, a peg, a bin) lets go of what is held just above its top
+//!   ([`super::height`]): the hand stays as high above the top as it held what it holds above
+//!   the floor. A grasp at a place the hand did not arrive at along a drawn path comes down
+//!   onto it from [`HOVER`] above (the hand points down); after a release at a path's end the
+//!   hand rises by [`HOVER`].
 //! - **move**: what the path starts on goes along it ("close": on past the path's end, by its
 //!   last stretch again, until what is closed stops it). A thing standing at least
 //!   [`FINGER_CLEARANCE`] above the workspace floor can be held (the fingertips close that far
@@ -55,6 +56,9 @@ pub struct Carried<'a> {
     /// The points (indices) that lie on a thing the pointer found there (an anchored stop), with
     /// where the thing was found.
     pub on_things: Vec<(usize, [f64; 3])>,
+    /// How high the top of the thing the path lets go on stands (metres, world z), when the
+    /// views tell.
+    pub release_top: Option<f64>,
 }
 
 /// The motion being built: sparse waypoints, the gripper's state, the direction of a push.
@@ -231,6 +235,7 @@ impl Motion {
                 points,
                 object_radius: c.object_radius,
                 on_things: c.on_things.clone(),
+                release_top: c.release_top,
             };
             &extended
         } else {
@@ -255,15 +260,16 @@ impl Motion {
                             continue;
                         }
                         let mut p = c.points[i];
-                        // Released onto a thing found there: what is held comes down onto it, so
-                        // the hand stays above it by how high it held that.
+                        // Released onto a thing found there: what is held comes down onto its
+                        // top (not its middle, where the pointer places it: a bin's rim is
+                        // above that), so the hand stays above the top by how high it held it.
                         let thing = c.on_things.iter().find(|t| t.0 == i).map(|t| t.1);
                         if r == 0
                             && Some(i) == release_at
                             && thing.is_some()
                             && let Some(h) = self.held_height
                         {
-                            p[2] += h + PLACE_CLEARANCE;
+                            p[2] = p[2].max(c.release_top.unwrap_or(p[2])) + h + PLACE_CLEARANCE;
                         }
                         if r == 0 && Some(i) == grasp_at {
                             // A grasp closes on the thing itself, where it was found, not where

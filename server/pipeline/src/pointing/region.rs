@@ -210,6 +210,29 @@ pub fn bar(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) 
     }
 }
 
+/// The pixels of the region of `colour` at `seed` (as [`grow`]).
+pub fn grow_pixels(
+    img: &Prepared,
+    seed: [f64; 2],
+    colour: Hsv,
+    reach: f64,
+    limit: f64,
+) -> Option<Vec<(i64, i64)>> {
+    let mut pixels = Vec::new();
+    match grow_collecting(
+        img,
+        seed,
+        colour,
+        reach,
+        limit,
+        &|_, _| true,
+        Some(&mut pixels),
+    ) {
+        Grown::Region(_) => Some(pixels),
+        Grown::NoColour | Grown::Larger => None,
+    }
+}
+
 /// Every bar of `colour` in the image at least `min_length` pixels long: its connected
 /// regions (4-connected) that are bars.
 pub fn bars(img: &Prepared, colour: Hsv, min_length: f64) -> Vec<Bar> {
