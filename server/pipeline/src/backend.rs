@@ -123,6 +123,10 @@ pub struct PointingOut {
     /// to an anchor drawn beside it.
     #[serde(default)]
     pub exemplar_uv: Vec<Option<[f64; 2]>>,
+    /// Whether each keypoint's anchor lies on a thing bounded in the instruction image (a
+    /// region of one colour about the patch's size, or a thin bar), where the pointer knows.
+    #[serde(default)]
+    pub on_thing: Vec<bool>,
 }
 
 /// How the hand moves along the drawn trajectory, when the drawing stage knows: what the

@@ -191,6 +191,7 @@ impl Pointer for MolmoPointer {
                 pixels: vec![vec![None; ctx.views.len()]; keypoints.len()],
                 scales: vec![vec![None; ctx.views.len()]; keypoints.len()],
                 exemplar_uv: vec![None; keypoints.len()],
+                on_thing: vec![false; keypoints.len()],
             };
             for r in results {
                 let (k, v, px) = r?;

@@ -473,6 +473,59 @@ async fn what_is_dropped_into_a_bin_is_let_go_above_its_rim() {
     }
 }
 
+/// Four cups, each circled and carried by an arrow to the plate of its colour
+/// (`fixtures/tasks/cups-on-plates`, our own renderer). The yellow cup's patch matches the
+/// yellow plate best, 5 cm from where the plate's arrow end is found, on the same plate: one
+/// spot, so the cup is looked for again and found. The blue and yellow plates stand a row
+/// behind the cups, 40 cm deeper from the instruction's camera: drawn on a thing, each end is
+/// that thing however deep it is.
+#[tokio::test]
+async fn each_cup_and_each_plate_is_found_where_it_is() {
+    let (plan, truth) = own_task_plan("cups-on-plates").await;
+    let position = |name: &str| {
+        let o = truth["objects"]
+            .as_array()
+            .and_then(|o| o.iter().find(|o| o["name"] == name))
+            .unwrap_or_else(|| panic!("{name} in truth"));
+        [0, 1, 2].map(|k| o["position"][k].as_f64().unwrap())
+    };
+    let expected = [
+        "cup-red",
+        "plate-red",
+        "cup-green",
+        "plate-green",
+        "cup-blue",
+        "plate-blue",
+        "cup-yellow",
+        "plate-yellow",
+    ];
+    assert_eq!(plan.keypoints.len(), expected.len());
+    for (k, name) in plan.keypoints.iter().zip(expected) {
+        let found = k
+            .position
+            .unwrap_or_else(|| panic!("{} is placed", k.label));
+        let at = position(name);
+        // (the truth is the thing's base centre, the find its middle: a cup is 6 cm tall)
+        let off = dist2(xy(found), xy(at));
+        assert!(off <= 0.03, "{}: {found:?}, {name} at {at:?}", k.label);
+    }
+    // And each cup is let go over its plate, in the order drawn.
+    let releases: Vec<[f64; 3]> = plan
+        .waypoints
+        .windows(2)
+        .filter(|w| w[0].gripper == 1.0 && w[1].gripper == 0.0)
+        .map(|w| w[0].mean)
+        .collect();
+    assert_eq!(releases.len(), 4, "{releases:?}");
+    for (r, plate) in releases.iter().zip(expected.iter().skip(1).step_by(2)) {
+        let at = position(plate);
+        assert!(
+            dist2(xy(*r), xy(at)) <= 0.03,
+            "let go at {r:?}, {plate} at {at:?}"
+        );
+    }
+}
+
 #[tokio::test]
 async fn vlm_only_skips_pointing_and_still_plans() {
     let p = Pipeline::new(PipelineConfig::default()).unwrap();

@@ -10,9 +10,9 @@
 //!    its support, at about the thing's height (a "destination" far above or below is the floor
 //!    or a wall seen past the arrow's end — unless every other view sees the end hidden behind
 //!    the thing: then it is where the instruction's own view sees it, at the thing's height);
-//!    for the free hand, at a depth in the instruction's scene near the path's other anchors (a
-//!    corner drawn in the air, where the pointer can only find the background behind it, is
-//!    not); and an end drawn within two loop radii of a circled thing only where that thing's
+//!    for the free hand, where it is drawn on a thing bounded in the instruction image, else at
+//!    a depth in the instruction's scene near the path's other anchors (a corner drawn in the
+//!    air, where the pointer can only find the background behind it, is not); and an end drawn within two loop radii of a circled thing only where that thing's
 //!    move takes it (a press's end just below a lever).
 //! 3. **Transfer** ([`transfer`]): the path through 3D, carried with its anchors.
 //! 4. **Motion** ([`motion`]): the words' events along the carried geometry; densified to the
@@ -94,6 +94,9 @@ pub fn draw_builtin(
     // found, else where the reasoner put it.
     let found_at: Vec<Option<[f64; 2]>> =
         pointing.map(|p| p.exemplar_uv.clone()).unwrap_or_default();
+    // Whether the pointer saw each anchor drawn on a thing bounded in the instruction image.
+    let on_thing: Vec<bool> = pointing.map(|p| p.on_thing.clone()).unwrap_or_default();
+    let on_thing = |k: usize| on_thing.get(k).copied().unwrap_or(false);
     let instruction_uv = |k: usize| {
         found_at
             .get(k)
@@ -156,6 +159,7 @@ pub fn draw_builtin(
             specs,
             &keypoints,
             &instruction_uv,
+            &on_thing,
             surface,
             n == 0,
         );
@@ -335,6 +339,7 @@ fn accept_anchors(
     specs: &[KeypointSpec],
     keypoints: &[Keypoint],
     instruction_uv: &dyn Fn(usize) -> Option<[f64; 2]>,
+    on_thing: &dyn Fn(usize) -> bool,
     surface: Surface,
     first_path: bool,
 ) -> (Vec<Anchored>, Vec<usize>, Vec<AnchorNote>) {
@@ -499,6 +504,12 @@ fn accept_anchors(
                         ),
                     )
                 }
+            }
+            // An end drawn on a thing is that thing, however far it is from the other anchors
+            // (a plate in the row behind the cups); only a point drawn in the air, where the
+            // pointer finds whatever is behind it, is judged by its depth.
+            (Surface::Free, Some(_), None) if on_thing(k) => {
+                (true, "drawn on a thing, found there".to_string())
             }
             (Surface::Free, Some(_), None) => {
                 let depth = |a: &Anchored| {

@@ -22,7 +22,8 @@
 //!    a find with none of a coloured thing's colour near it is something the patch merely
 //!    resembles (wood grain beside a brown block): both lose to the next peak on the line.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
-//!    things: if they land on one spot, the less sure one takes its next candidate.
+//!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
+//!    view: a cup found on the far rim of a plate), the less sure one takes its next candidate.
 
 pub mod choice;
 pub mod colour;
@@ -102,7 +103,7 @@ impl Pointer for BuiltinPointer {
                 Stage::Pointing,
                 POINTER_NAME,
                 json!({"keypoints": keypoints, "views": ctx.input.scene.views.iter().map(|v| &v.image.sha256).collect::<Vec<_>>()}),
-                json!({"pixels": out.pixels, "scales": out.scales, "exemplar_uv": out.exemplar_uv, "instructions_registered_to": registered}),
+                json!({"pixels": out.pixels, "scales": out.scales, "exemplar_uv": out.exemplar_uv, "on_thing": out.on_thing, "instructions_registered_to": registered}),
                 started,
             );
             Ok(out)
@@ -169,6 +170,8 @@ fn coarse_factor(radius: f64) -> usize {
 /// chosen place per view.
 struct Found {
     exemplar_uv: [f64; 2],
+    /// Whether the anchor's point lies on a thing bounded in the instruction image.
+    on_thing: bool,
     choice: Vec<Option<Candidate>>,
 }
 
@@ -204,6 +207,7 @@ pub fn point_all(
         pixels: vec![vec![None; views]; keypoints.len()],
         scales: vec![vec![None; views]; keypoints.len()],
         exemplar_uv: vec![None; keypoints.len()],
+        on_thing: vec![false; keypoints.len()],
     };
     for (i, f) in found.iter().enumerate() {
         let Some(f) = f else { continue };
@@ -224,6 +228,7 @@ pub fn point_all(
             .collect();
         out.scales[i] = f.choice.iter().map(|c| c.map(|c| c.scale)).collect();
         out.exemplar_uv[i] = Some(f.exemplar_uv);
+        out.on_thing[i] = f.on_thing;
     }
     Ok(out)
 }
@@ -233,7 +238,7 @@ fn point_one(
     levels: &Levels,
     spec: &KeypointSpec,
     consistent: bool,
-    avoid: &[[f64; 3]],
+    avoid: &[Spot],
 ) -> Option<Found> {
     let e = spec
         .hints
@@ -546,12 +551,10 @@ fn point_one(
             &bonus,
             &penalty,
             &|choice: &[Option<Candidate>]| {
-                avoid.is_empty()
-                    || crate::lifting::lift_pixels(ctx, &pixels(choice)).is_none_or(|p| {
-                        avoid.iter().all(|q| {
-                            (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() >= SAME_SPOT
-                        })
-                    })
+                avoid.is_empty() || {
+                    let mine = Spot::of(ctx, choice, e.radius_px);
+                    avoid.iter().all(|q| !mine.same_as(q))
+                }
             },
         )
     } else {
@@ -567,6 +570,7 @@ fn point_one(
         .collect();
     Some(Found {
         exemplar_uv,
+        on_thing: thing.is_some() || bar_end.is_some(),
         choice,
     })
 }
@@ -638,6 +642,46 @@ fn region_under(c: &Candidate, centroid: [f64; 2], exemplar_uv: [f64; 2]) -> [f6
     ]
 }
 
+/// Where a keypoint was found: its lifted position and, per view, its pixel and the radius
+/// (view pixels) of the patch that matched there.
+struct Spot {
+    position: Option<[f64; 3]>,
+    pixels: Vec<Option<([f64; 2], f64)>>,
+}
+
+impl Spot {
+    fn of(ctx: &Context<'_>, choice: &[Option<Candidate>], radius_px: f64) -> Spot {
+        Spot {
+            position: crate::lifting::lift_pixels(ctx, &pixels(choice)),
+            pixels: choice
+                .iter()
+                .map(|c| c.map(|c| (c.uv, radius_px * c.scale)))
+                .collect(),
+        }
+    }
+
+    /// One spot: within [`SAME_SPOT`] of each other, or — for a thing larger than that (a
+    /// plate, and the cup drawn beside it found on its far rim) — one within the other's patch
+    /// in every view that sees both, two views at least.
+    fn same_as(&self, other: &Spot) -> bool {
+        if let (Some(p), Some(q)) = (self.position, other.position)
+            && (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() < SAME_SPOT
+        {
+            return true;
+        }
+        let both: Vec<bool> = self
+            .pixels
+            .iter()
+            .zip(&other.pixels)
+            .filter_map(|(a, b)| {
+                let ((a, ra), (b, rb)) = ((*a)?, (*b)?);
+                Some(dist(a, b) <= ra.max(rb))
+            })
+            .collect();
+        both.len() >= 2 && both.iter().all(|&within| within)
+    }
+}
+
 /// Two keypoints drawn at different places are different things: when two land on one spot,
 /// the one whose choice scored less is looked for again, anywhere but there.
 fn keep_apart(
@@ -646,8 +690,15 @@ fn keep_apart(
     keypoints: &[KeypointSpec],
     found: &mut [Option<Found>],
 ) {
-    let position = |f: &Found| crate::lifting::lift_pixels(ctx, &pixels(&f.choice));
-    let mut avoided: Vec<Vec<[f64; 3]>> = vec![Vec::new(); found.len()];
+    let radius = |k: usize| {
+        keypoints[k]
+            .hints
+            .exemplar
+            .as_ref()
+            .map_or(0.0, |e| e.radius_px)
+    };
+    let spot = |k: usize, f: &Found| Spot::of(ctx, &f.choice, radius(k));
+    let mut avoided: Vec<Vec<Spot>> = (0..found.len()).map(|_| Vec::new()).collect();
     for _ in 0..keypoints.len() {
         let mut clash = None;
         'outer: for i in 0..found.len() {
@@ -667,9 +718,8 @@ fn keep_apart(
                 if !apart_in_sketch {
                     continue;
                 }
-                if let (Some(p), Some(q)) = (position(a), position(b))
-                    && (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() < SAME_SPOT
-                {
+                let (p, q) = (spot(i, a), spot(j, b));
+                if p.same_as(&q) {
                     let total = |f: &Found| f.choice.iter().flatten().map(|c| c.score).sum::<f64>();
                     clash = Some(if total(a) < total(b) { (i, q) } else { (j, p) });
                     break 'outer;
