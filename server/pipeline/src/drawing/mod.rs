@@ -12,8 +12,9 @@
 //!    the thing: then it is where the instruction's own view sees it, at the thing's height);
 //!    for the free hand, where it is drawn on a thing bounded in the instruction image, else at
 //!    a depth in the instruction's scene near the path's other anchors (a corner drawn in the
-//!    air, where the pointer can only find the background behind it, is not); and an end drawn within two loop radii of a circled thing only where that thing's
-//!    move takes it (a press's end just below a lever).
+//!    air, where the pointer can only find the background behind it, is not); and an end drawn
+//!    within two loop radii of a circled thing only where that thing's move takes it (a
+//!    press's end just below a lever).
 //! 3. **Transfer** ([`transfer`]): the path through 3D, carried with its anchors.
 //! 4. **Motion** ([`motion`]): the words' events along the carried geometry; densified to the
 //!    plan's steps and projected into every view, so every view draws the same 3D path.

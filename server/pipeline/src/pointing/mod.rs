@@ -338,9 +338,9 @@ fn point_one(
         .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain));
     // An anchor drawn at an end of a bar of one colour (a stroke along a line, from one end of
     // it to the other) is that end. A patch there matches anywhere along the bar in a view,
-    // most of it being bar, so each view also offers the ends of the bars of that colour where
-    // the patch matched. How far in from the end the anchor was drawn comes along.
-    // (The colour is what the pen's point lies on: a line is thinner than the patch.)
+    // so each view offers the ends of its bars of that colour instead (see `bar_ends`). How far
+    // in from the end the anchor was drawn comes along. (The colour is what the pen's point
+    // lies on: a line is thinner than the patch.)
     let bar_end = region::coloured_near(&full, e.uv, BAR_PEN_PX).and_then(|colour| {
         let b = region::bar(&full, e.uv, colour, BAR_PEN_PX, BAR_REACH * e.radius_px)?;
         let t = b.offset_of(e.uv);

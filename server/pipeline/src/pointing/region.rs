@@ -85,7 +85,7 @@ pub fn grow(
     limit: f64,
     allowed: &dyn Fn(i64, i64) -> bool,
 ) -> Option<Region> {
-    match grow_from(img, seed, colour, reach, limit, allowed) {
+    match grow_from(img, seed, colour, reach, limit, allowed, None) {
         Grown::Region(r) => Some(r),
         Grown::NoColour | Grown::Larger => None,
     }
@@ -104,7 +104,7 @@ enum Grown {
 /// Whether the region of `colour` at `seed` runs beyond `limit`: what is there is part of
 /// something larger of that colour.
 pub fn runs_beyond(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> bool {
-    grow_from(img, seed, colour, reach, limit, &|_, _| true) == Grown::Larger
+    grow_from(img, seed, colour, reach, limit, &|_, _| true, None) == Grown::Larger
 }
 
 /// Whether `colour` is a colour, not a grey: shading changes a surface's brightness, not its
@@ -121,15 +121,8 @@ pub fn lacks(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> bool {
 /// The colour of the coloured pixel nearest to `at` within `reach`: what a pen's point drawn
 /// on a thin coloured thing lies on, when the pen is a few pixels off it.
 pub fn coloured_near(img: &Prepared, at: [f64; 2], reach: f64) -> Option<Hsv> {
-    let (sx, sy) = (at[0].round() as i64, at[1].round() as i64);
-    let r = reach.ceil() as i64;
-    (-r..=r)
-        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
-        .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= reach * reach)
-        .filter_map(|(dx, dy)| Some(((dx, dy), hsv_at(img, sx + dx, sy + dy)?)))
-        .filter(|(_, c)| is_coloured(*c))
-        .min_by_key(|((dx, dy), _)| dx * dx + dy * dy)
-        .map(|(_, c)| c)
+    let (x, y) = nearest_where(at, reach, |x, y| hsv_at(img, x, y).is_some_and(is_coloured))?;
+    hsv_at(img, x, y)
 }
 
 /// The pixel within `reach` of `seed` nearest to it that has `colour` and is `allowed`.
@@ -140,15 +133,19 @@ fn nearest_alike(
     reach: f64,
     allowed: &dyn Fn(i64, i64) -> bool,
 ) -> Option<(i64, i64)> {
+    nearest_where(seed, reach, |x, y| {
+        allowed(x, y) && hsv_at(img, x, y).is_some_and(|c| alike(c, colour))
+    })
+}
+
+/// The pixel within `reach` of `seed` nearest to it where `ok` holds.
+fn nearest_where(seed: [f64; 2], reach: f64, ok: impl Fn(i64, i64) -> bool) -> Option<(i64, i64)> {
     let (sx, sy) = (seed[0].round() as i64, seed[1].round() as i64);
     let r = reach.ceil() as i64;
     (-r..=r)
         .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
         .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= reach * reach)
-        .filter(|&(dx, dy)| {
-            allowed(sx + dx, sy + dy)
-                && hsv_at(img, sx + dx, sy + dy).is_some_and(|c| alike(c, colour))
-        })
+        .filter(|&(dx, dy)| ok(sx + dx, sy + dy))
         .min_by_key(|(dx, dy)| dx * dx + dy * dy)
         .map(|(dx, dy)| (sx + dx, sy + dy))
 }
@@ -195,19 +192,7 @@ impl Bar {
 
 /// The region of `colour` at `seed` (as [`grow`]) when it is a bar.
 pub fn bar(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> Option<Bar> {
-    let mut pixels = Vec::new();
-    match grow_collecting(
-        img,
-        seed,
-        colour,
-        reach,
-        limit,
-        &|_, _| true,
-        Some(&mut pixels),
-    ) {
-        Grown::Region(_) => bar_of(&pixels),
-        Grown::NoColour | Grown::Larger => None,
-    }
+    bar_of(&grow_pixels(img, seed, colour, reach, limit)?)
 }
 
 /// The pixels of the region of `colour` at `seed` (as [`grow`]).
@@ -219,7 +204,7 @@ pub fn grow_pixels(
     limit: f64,
 ) -> Option<Vec<(i64, i64)>> {
     let mut pixels = Vec::new();
-    match grow_collecting(
+    match grow_from(
         img,
         seed,
         colour,
@@ -320,19 +305,9 @@ fn bar_of(pixels: &[(i64, i64)]) -> Option<Bar> {
     })
 }
 
+/// The region grown from `seed` (see [`grow`]), also keeping its pixels in `pixels` when
+/// given.
 fn grow_from(
-    img: &Prepared,
-    seed: [f64; 2],
-    colour: Hsv,
-    reach: f64,
-    limit: f64,
-    allowed: &dyn Fn(i64, i64) -> bool,
-) -> Grown {
-    grow_collecting(img, seed, colour, reach, limit, allowed, None)
-}
-
-/// [`grow_from`], also keeping the region's pixels in `pixels` when given.
-fn grow_collecting(
     img: &Prepared,
     seed: [f64; 2],
     colour: Hsv,
@@ -381,28 +356,33 @@ mod tests {
     use super::*;
     use crate::imaging::Rgb;
 
-    /// Grey wood-like noise with an orange disc of radius 8 at (40, 30), shaded left to right.
-    fn picture() -> Prepared {
+    /// Grey wood-like noise, painted where `paint` says.
+    fn painted(paint: impl Fn(f64, f64) -> Option<[u8; 3]>) -> Prepared {
         let mut img = Rgb::new(100, 80);
         for y in 0..80 {
             for x in 0..100 {
+                let v = 120 + ((x * 7 + y * 13) % 11) as u8;
+                let c = paint(x as f64, y as f64).unwrap_or([v, v, v]);
                 let i = (y * 100 + x) * 3;
-                let inside = (x as f64 - 40.0).powi(2) + (y as f64 - 30.0).powi(2) <= 64.0;
-                let c = if inside {
-                    let shade = 0.6 + 0.4 * (x as f64 - 32.0) / 16.0;
-                    [
-                        (250.0 * shade) as u8,
-                        (130.0 * shade) as u8,
-                        (20.0 * shade) as u8,
-                    ]
-                } else {
-                    let v = 120 + ((x * 7 + y * 13) % 11) as u8;
-                    [v, v, v]
-                };
                 img.data[i..i + 3].copy_from_slice(&c);
             }
         }
         Prepared::new(&img, 1)
+    }
+
+    /// An orange disc of radius 8 at (40, 30), shaded left to right.
+    fn picture() -> Prepared {
+        painted(|x, y| {
+            let inside = (x - 40.0).powi(2) + (y - 30.0).powi(2) <= 64.0;
+            let shade = 0.6 + 0.4 * (x - 32.0) / 16.0;
+            inside.then_some({
+                [
+                    (250.0 * shade) as u8,
+                    (130.0 * shade) as u8,
+                    (20.0 * shade) as u8,
+                ]
+            })
+        })
     }
 
     #[test]
@@ -431,33 +411,24 @@ mod tests {
         assert!(!runs_beyond(&img, [80.0, 60.0], orange, 3.0, 12.0));
     }
 
-    /// Grey noise with a red line 3 px wide from (20, 20) to (80, 50), and the orange disc of
-    /// [`picture`] elsewhere.
+    /// A red line 3 px wide from (20, 20) to (80, 50), and an orange disc of radius 8 at
+    /// (20, 65).
     fn line_picture() -> Prepared {
-        let mut img = Rgb::new(100, 80);
         let (a, b): ([f64; 2], [f64; 2]) = ([20.0, 20.0], [80.0, 50.0]);
         let len = (b[0] - a[0]).hypot(b[1] - a[1]);
         let dir = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
-        for y in 0..80 {
-            for x in 0..100 {
-                let (dx, dy) = (x as f64 - a[0], y as f64 - a[1]);
-                let t = dx * dir[0] + dy * dir[1];
-                let across = (dx * dir[1] - dy * dir[0]).abs();
-                let on_line = (0.0..=len).contains(&t) && across <= 1.5;
-                let on_disc = (x as f64 - 20.0).powi(2) + (y as f64 - 65.0).powi(2) <= 64.0;
-                let v = 120 + ((x * 7 + y * 13) % 11) as u8;
-                let c = if on_line {
-                    [200, 20, 20]
-                } else if on_disc {
-                    [250, 130, 20]
-                } else {
-                    [v, v, v]
-                };
-                let i = (y * 100 + x) * 3;
-                img.data[i..i + 3].copy_from_slice(&c);
+        painted(|x, y| {
+            let (dx, dy) = (x - a[0], y - a[1]);
+            let t = dx * dir[0] + dy * dir[1];
+            let across = (dx * dir[1] - dy * dir[0]).abs();
+            if (0.0..=len).contains(&t) && across <= 1.5 {
+                Some([200, 20, 20])
+            } else if (x - 20.0).powi(2) + (y - 65.0).powi(2) <= 64.0 {
+                Some([250, 130, 20])
+            } else {
+                None
             }
-        }
-        Prepared::new(&img, 1)
+        })
     }
 
     #[test]
