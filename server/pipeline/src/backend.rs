@@ -169,6 +169,9 @@ pub struct Context<'s> {
     pub transcript: Mutex<Vec<TranscriptEntry>>,
     /// Which view took each instruction image, found on first use.
     pub registration: std::sync::OnceLock<crate::registration::Registration>,
+    /// Each view made ready for matching at full resolution, on first use: pointing and the
+    /// drawing stage's look at silhouettes share one.
+    pub full_views: Vec<std::sync::OnceLock<std::sync::Arc<crate::pointing::exemplar::Prepared>>>,
 }
 
 impl<'s> Context<'s> {
@@ -183,6 +186,13 @@ impl Context<'_> {
     pub fn registration(&self) -> &crate::registration::Registration {
         self.registration
             .get_or_init(|| crate::registration::Registration::of(&self.instructions, &self.views))
+    }
+
+    /// View `v` made ready for matching at full resolution ([`Context::full_views`]).
+    pub fn full_view(&self, v: usize) -> std::sync::Arc<crate::pointing::exemplar::Prepared> {
+        std::sync::Arc::clone(self.full_views[v].get_or_init(|| {
+            std::sync::Arc::new(crate::pointing::exemplar::Prepared::new(&self.views[v], 1))
+        }))
     }
 
     pub fn check_cancelled(&self) -> Result<(), PipelineError> {

@@ -509,9 +509,11 @@ pub(crate) fn prepare<'s>(
             .map_err(|e| p(format!("instruction {i}: {e}")))?;
         instructions.push(img);
     }
+    let full_views = views.iter().map(|_| std::sync::OnceLock::new()).collect();
     Ok(Context {
         input,
         cameras,
+        full_views,
         views,
         instructions,
         sink,

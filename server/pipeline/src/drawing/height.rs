@@ -14,7 +14,7 @@ use crossinstruct_core::camera::Camera;
 use crossinstruct_core::plan::PointedPixel;
 use nalgebra::Point3;
 
-use crate::imaging::Rgb;
+use crate::backend::Context;
 use crate::pointing::exemplar::Prepared;
 use crate::pointing::region;
 
@@ -29,22 +29,15 @@ const MIN_PIXELS: usize = 20;
 
 /// The height (world z) of the top of the thing found at `at`, seen at `pixels` (per view),
 /// or `None` when no view's silhouette of it is known.
-pub fn top_of(
-    views: &[Rgb],
-    cameras: &[Camera],
-    pixels: &[Option<PointedPixel>],
-    at: [f64; 3],
-) -> Option<f64> {
-    let mut top: Option<f64> = None;
-    for ((view, camera), p) in views.iter().zip(cameras).zip(pixels) {
-        let Some(p) = p else { continue };
-        let img = Prepared::new(view, 1);
-        let Some(bound) = silhouette_bound(&img, camera, p.uv, at) else {
-            continue;
-        };
-        top = Some(top.map_or(bound, |t: f64| t.min(bound)));
-    }
-    top
+pub fn top_of(ctx: &Context<'_>, pixels: &[Option<PointedPixel>], at: [f64; 3]) -> Option<f64> {
+    pixels
+        .iter()
+        .enumerate()
+        .filter_map(|(v, p)| {
+            let p = p.as_ref()?;
+            silhouette_bound(&ctx.full_view(v), &ctx.cameras[v], p.uv, at)
+        })
+        .reduce(f64::min)
 }
 
 /// How high the vertical line up from `at` stays inside the silhouette of the thing seen at

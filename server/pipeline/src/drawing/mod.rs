@@ -229,12 +229,7 @@ pub fn draw_builtin(
             .filter(|s| on_things.iter().any(|t| t.0 == s.at))
             .and_then(|s| {
                 let k = s.anchor?;
-                height::top_of(
-                    &ctx.views,
-                    &ctx.cameras,
-                    &keypoints[k].pixels,
-                    keypoints[k].position?,
-                )
+                height::top_of(ctx, &keypoints[k].pixels, keypoints[k].position?)
             });
         motion.add_path(&Carried {
             plan: path,

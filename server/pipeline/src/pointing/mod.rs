@@ -124,6 +124,9 @@ struct Levels {
 
 impl Levels {
     fn get(&self, ctx: &Context<'_>, view: bool, index: usize, factor: usize) -> Arc<Prepared> {
+        if view && factor == 1 {
+            return ctx.full_view(index);
+        }
         cached(&self.prepared, (view, index, factor), || {
             let image = if view {
                 &ctx.views[index]
@@ -700,10 +703,18 @@ fn keep_apart(
     let spot = |k: usize, f: &Found| Spot::of(ctx, &f.choice, radius(k));
     let mut avoided: Vec<Vec<Spot>> = (0..found.len()).map(|_| Vec::new()).collect();
     for _ in 0..keypoints.len() {
+        // (each keypoint's spot lifted once per round, not once per pair)
+        let mut spots: Vec<Option<Spot>> = found
+            .iter()
+            .enumerate()
+            .map(|(k, f)| f.as_ref().map(|f| spot(k, f)))
+            .collect();
         let mut clash = None;
         'outer: for i in 0..found.len() {
             for j in i + 1..found.len() {
-                let (Some(a), Some(b)) = (&found[i], &found[j]) else {
+                let (Some(a), Some(b), Some(p), Some(q)) =
+                    (&found[i], &found[j], &spots[i], &spots[j])
+                else {
                     continue;
                 };
                 let apart_in_sketch =
@@ -718,16 +729,15 @@ fn keep_apart(
                 if !apart_in_sketch {
                     continue;
                 }
-                let (p, q) = (spot(i, a), spot(j, b));
-                if p.same_as(&q) {
+                if p.same_as(q) {
                     let total = |f: &Found| f.choice.iter().flatten().map(|c| c.score).sum::<f64>();
-                    clash = Some(if total(a) < total(b) { (i, q) } else { (j, p) });
+                    clash = Some(if total(a) < total(b) { (i, j) } else { (j, i) });
                     break 'outer;
                 }
             }
         }
         let Some((k, other)) = clash else { return };
-        avoided[k].push(other);
+        avoided[k].extend(spots[other].take());
         found[k] = point_one(ctx, levels, &keypoints[k], true, &avoided[k]);
     }
 }
