@@ -195,22 +195,35 @@ impl<'a> Exemplar<'a> {
         let n = kept.min(self.mask.count).max(1) as f64;
         let pattern = ncc - 1.0 / n.sqrt();
         let at = [uv[0].round(), uv[1].round()];
-        let around = self.colours.as_ref().map(|a| {
-            view.histogram(at, self.radius * scale)
-                .map_or(0.0, |b| overlap(a, &b))
-        });
+        // The colours of the disc around the candidate, counted once for both uses below.
+        let disc = (self.colours.is_some() || self.own_colours.is_some())
+            .then(|| view.histogram_counts(at, self.radius * scale));
+        let around = self
+            .colours
+            .as_ref()
+            .zip(disc.as_ref())
+            .map(|(a, (seen, n))| {
+                if *n > 0.0 {
+                    overlap(a, &seen.map(|v| v / *n as f32))
+                } else {
+                    0.0
+                }
+            });
         // With the thing's own colours known: also how much of them, in the amount its size at
         // this scale needs, the disc around the candidate holds; the two count alike.
-        let own = self.own_colours.as_ref().map(|(share, count)| {
-            let (seen, _) = view.histogram_counts(at, self.radius * scale);
-            let expected = count * scale * scale;
-            share
-                .iter()
-                .zip(&seen)
-                .map(|(s, w)| (f64::from(*s) * expected).min(f64::from(*w)))
-                .sum::<f64>()
-                / expected.max(1.0)
-        });
+        let own =
+            self.own_colours
+                .as_ref()
+                .zip(disc.as_ref())
+                .map(|((share, count), (seen, _))| {
+                    let expected = count * scale * scale;
+                    share
+                        .iter()
+                        .zip(seen)
+                        .map(|(s, w)| (f64::from(*s) * expected).min(f64::from(*w)))
+                        .sum::<f64>()
+                        / expected.max(1.0)
+                });
         let colours = match (around, own) {
             (Some(a), Some(o)) => 0.5 * (a + o),
             (a, o) => a.or(o).unwrap_or(0.0),

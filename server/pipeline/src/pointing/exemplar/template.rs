@@ -72,10 +72,14 @@ pub(super) struct Template {
     pub(super) half: usize,
     /// Row-major RGB; zero outside the mask.
     values: Vec<f32>,
-    /// Offsets (pixel index within the window) and values of the masked pixels.
-    masked: Vec<(usize, [f32; 3])>,
+    /// Column and row within the window, and values, of the masked pixels.
+    masked: Vec<(usize, usize, [f32; 3])>,
     /// Masked pixels over all pixels of the square.
     fill: f64,
+    /// Σ and Σ² of the masked values, summed in the order the exact score visits them, so a
+    /// window that keeps every masked pixel needs neither sum again (and gets the same bits).
+    masked_sum: f64,
+    masked_sq: f64,
 }
 
 /// Samples the template from `src` (the level of the search image) around `centre` (level
@@ -125,11 +129,16 @@ pub(super) fn template(
     }
     let mut values = vec![0f32; side * side * 3];
     let mut masked = Vec::with_capacity(n);
+    let (mut masked_sum, mut masked_sq) = (0f64, 0f64);
     for (p, v) in raw.iter().enumerate() {
         if let Some(v) = v {
             let z = v.map(|c| ((f64::from(c) - mean) / norm) as f32);
             values[p * 3..p * 3 + 3].copy_from_slice(&z);
-            masked.push((p, z));
+            masked.push((p % side, p / side, z));
+            for tk in z.map(f64::from) {
+                masked_sum += tk;
+                masked_sq += tk * tk;
+            }
         }
     }
     Some(Template {
@@ -137,6 +146,8 @@ pub(super) fn template(
         values,
         masked,
         fill: n as f64 / (side * side) as f64,
+        masked_sum,
+        masked_sq,
     })
 }
 
@@ -219,29 +230,44 @@ pub(super) fn masked_ncc_at(
     mirror: bool,
 ) -> (f64, usize) {
     let side = 2 * t.half + 1;
-    let (mut dot, mut s, mut q, mut tsum, mut tsq) = (0f64, 0f64, 0f64, 0f64, 0f64);
-    let mut n = 0usize;
-    for &(p, tv) in &t.masked {
-        let (i, j) = (p % side, p / side);
-        // Mirrored: left and right of the template swapped.
-        let i = if mirror { side - 1 - i } else { i };
-        if let Some(keep) = keep
-            && !keep((x + i) as i64, (y + j) as i64)
-        {
-            continue;
+    let (mut dot, mut s, mut q) = (0f64, 0f64, 0f64);
+    let (tsum, tsq, n) = if keep.is_none() && !mirror {
+        // Every masked pixel counts: the template's own sums are known.
+        let corner = (y * img.w + x) * 3;
+        for &(i, j, tv) in &t.masked {
+            let base = corner + (j * img.w + i) * 3;
+            for (k, &tk) in tv.iter().enumerate() {
+                let v = f64::from(img.data[base + k]);
+                dot += f64::from(tk) * v;
+                s += v;
+                q += v * v;
+            }
         }
-        n += 1;
-        let base = ((y + j) * img.w + x + i) * 3;
-        for (k, &tk) in tv.iter().enumerate() {
-            let v = f64::from(img.data[base + k]);
-            let tk = f64::from(tk);
-            dot += tk * v;
-            s += v;
-            q += v * v;
-            tsum += tk;
-            tsq += tk * tk;
+        (t.masked_sum, t.masked_sq, t.masked.len())
+    } else {
+        let (mut tsum, mut tsq, mut n) = (0f64, 0f64, 0usize);
+        for &(i, j, tv) in &t.masked {
+            // Mirrored: left and right of the template swapped.
+            let i = if mirror { side - 1 - i } else { i };
+            if let Some(keep) = keep
+                && !keep((x + i) as i64, (y + j) as i64)
+            {
+                continue;
+            }
+            n += 1;
+            let base = ((y + j) * img.w + x + i) * 3;
+            for (k, &tk) in tv.iter().enumerate() {
+                let v = f64::from(img.data[base + k]);
+                let tk = f64::from(tk);
+                dot += tk * v;
+                s += v;
+                q += v * v;
+                tsum += tk;
+                tsq += tk * tk;
+            }
         }
-    }
+        (tsum, tsq, n)
+    };
     if n == 0 {
         return (0.0, 0);
     }
