@@ -77,7 +77,7 @@ pub fn along_line(
     c: &Candidate,
     v: usize,
     workspace: Option<&Workspace>,
-    bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
+    bonus: &(dyn Fn(usize, [f64; 2], f64) -> f64 + Sync),
 ) -> Vec<Candidate> {
     let (cp, cv) = (&cameras[primary], &cameras[v]);
     let Some(ray) = cp.unproject(Point2::new(c.uv[0], c.uv[1])) else {
@@ -281,7 +281,7 @@ pub fn choose(
     followed: &[Vec<Candidate>],
     primaries: &[usize],
     workspace: Option<&Workspace>,
-    bonus: &dyn Fn(usize, [f64; 2], f64) -> f64,
+    bonus: &(dyn Fn(usize, [f64; 2], f64) -> f64 + Sync),
     penalty: &dyn Fn(usize, &Candidate) -> f64,
     allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
 ) -> Vec<Option<Candidate>> {
@@ -297,6 +297,26 @@ pub fn choose(
         )
     };
     let m = cameras.len();
+    // Every epipolar search the combinations below need, made first and on every core: they
+    // are independent, and most of the choice's time.
+    let searches: Vec<(usize, &Candidate, usize)> = primaries
+        .iter()
+        .flat_map(|&p| {
+            followed[p]
+                .iter()
+                .flat_map(move |c| (0..m).filter(move |&v| v != p).map(move |v| (p, c, v)))
+        })
+        .collect();
+    let search = |&(p, c, v): &(usize, &Candidate, usize)| {
+        // What did not move is looked for whole in the other views too.
+        let ex = if c.unmoved {
+            whole.unwrap_or(exemplar)
+        } else {
+            exemplar
+        };
+        along_line(ex, cameras, views, p, c, v, workspace, bonus)
+    };
+    let mut lines = in_parallel(&searches, search).into_iter();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
     for &p in primaries {
         for c in &followed[p] {
@@ -305,13 +325,7 @@ pub fn choose(
             let mut total = judge(p, c).0.score;
             let mut seen = 1;
             for v in (0..m).filter(|&v| v != p) {
-                // What did not move is looked for whole in the other views too.
-                let ex = if c.unmoved {
-                    whole.unwrap_or(exemplar)
-                } else {
-                    exemplar
-                };
-                let on_line = along_line(ex, cameras, views, p, c, v, workspace, bonus);
+                let on_line = lines.next().unwrap_or_default();
                 // The view's own candidates that lie on the line: the line search sizes the thing
                 // by the primary's measure of it, which a small thing can get wrong, while the
                 // view's own search tries every size.
@@ -357,6 +371,39 @@ pub fn choose(
         }
     }
     best.map(|b| b.1).unwrap_or_else(|| vec![None; m])
+}
+
+/// `f` of every item, in order, the items shared out over the processor's cores as each
+/// thread becomes free (searches differ in length).
+fn in_parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(items.len());
+    if threads <= 1 {
+        return items.iter().map(f).collect();
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(item) = items.get(i) else { break };
+                        done.push((i, f(item)));
+                    }
+                    done
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    results.sort_by_key(|r| r.0);
+    results.into_iter().map(|r| r.1).collect()
 }
 
 #[cfg(test)]
