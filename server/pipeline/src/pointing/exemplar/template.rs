@@ -76,10 +76,14 @@ pub(super) struct Template {
     masked: Vec<(usize, usize, [f32; 3])>,
     /// Masked pixels over all pixels of the square.
     fill: f64,
-    /// Σ and Σ² of the masked values, summed in the order the exact score visits them, so a
-    /// window that keeps every masked pixel needs neither sum again (and gets the same bits).
+    /// Σ and Σ² of the masked values, so a window that keeps every masked pixel needs neither
+    /// sum again.
     masked_sum: f64,
     masked_sq: f64,
+    /// The masked pixels as runs along rows (row, first column, length), and their values run
+    /// after run: what a window that keeps every masked pixel reads, contiguously.
+    runs: Vec<(usize, usize, usize)>,
+    run_values: Vec<f32>,
 }
 
 /// Samples the template from `src` (the level of the search image) around `centre` (level
@@ -141,6 +145,15 @@ pub(super) fn template(
             }
         }
     }
+    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+    let mut run_values = Vec::with_capacity(3 * n);
+    for &(i, j, z) in &masked {
+        match runs.last_mut() {
+            Some((row, first, len)) if *row == j && *first + *len == i => *len += 1,
+            _ => runs.push((j, i, 1)),
+        }
+        run_values.extend_from_slice(&z);
+    }
     Some(Template {
         half,
         values,
@@ -148,6 +161,8 @@ pub(super) fn template(
         fill: n as f64 / (side * side) as f64,
         masked_sum,
         masked_sq,
+        runs,
+        run_values,
     })
 }
 
@@ -218,6 +233,56 @@ pub(super) fn coarse_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) ->
     }
 }
 
+/// Σ template × view, Σ view and Σ view² over the masked pixels of the window whose top-left
+/// is (x, y), in f64 (the exact score subtracts nearly equal sums) over four independent lanes,
+/// so the compiler can vectorise it.
+#[inline(always)]
+fn window_sums(img: &Prepared, t: &Template, x: usize, y: usize) -> (f64, f64, f64) {
+    let (mut dot, mut s, mut q) = ([0f64; 4], [0f64; 4], [0f64; 4]);
+    let (mut tail_dot, mut tail_s, mut tail_q) = (0f64, 0f64, 0f64);
+    let mut at = 0;
+    for &(j, i, len) in &t.runs {
+        let base = ((y + j) * img.w + x + i) * 3;
+        let view = &img.data[base..base + 3 * len];
+        let template = &t.run_values[at..at + 3 * len];
+        at += 3 * len;
+        let (cv, ct) = (view.chunks_exact(4), template.chunks_exact(4));
+        let (rv, rt) = (cv.remainder(), ct.remainder());
+        for (a, b) in cv.zip(ct) {
+            for k in 0..4 {
+                let v = f64::from(a[k]);
+                dot[k] += f64::from(b[k]) * v;
+                s[k] += v;
+                q[k] += v * v;
+            }
+        }
+        for (&a, &b) in rv.iter().zip(rt) {
+            let v = f64::from(a);
+            tail_dot += f64::from(b) * v;
+            tail_s += v;
+            tail_q += v * v;
+        }
+    }
+    let total = |lanes: [f64; 4], tail: f64| (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail;
+    (total(dot, tail_dot), total(s, tail_s), total(q, tail_q))
+}
+
+/// [`window_sums`] with AVX where the processor has it (as [`window_dot_widest`]).
+fn window_sums_widest(img: &Prepared, t: &Template, x: usize, y: usize) -> (f64, f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: `window_sums_avx` only requires AVX, which the processor was just found to have.
+        return unsafe { window_sums_avx(img, t, x, y) };
+    }
+    window_sums(img, t, x, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn window_sums_avx(img: &Prepared, t: &Template, x: usize, y: usize) -> (f64, f64, f64) {
+    window_sums(img, t, x, y)
+}
+
 /// Exact masked NCC at the window whose top-left is (x, y): mean and contrast over the mask,
 /// and over those of its pixels whose view pixel `keep` accepts. Returns the NCC and how many
 /// pixels it was taken over.
@@ -232,17 +297,9 @@ pub(super) fn masked_ncc_at(
     let side = 2 * t.half + 1;
     let (mut dot, mut s, mut q) = (0f64, 0f64, 0f64);
     let (tsum, tsq, n) = if keep.is_none() && !mirror {
-        // Every masked pixel counts: the template's own sums are known.
-        let corner = (y * img.w + x) * 3;
-        for &(i, j, tv) in &t.masked {
-            let base = corner + (j * img.w + i) * 3;
-            for (k, &tk) in tv.iter().enumerate() {
-                let v = f64::from(img.data[base + k]);
-                dot += f64::from(tk) * v;
-                s += v;
-                q += v * v;
-            }
-        }
+        // Every masked pixel counts: the template's own sums are known, and the window is read
+        // run by run.
+        (dot, s, q) = window_sums_widest(img, t, x, y);
         (t.masked_sum, t.masked_sq, t.masked.len())
     } else {
         let (mut tsum, mut tsq, mut n) = (0f64, 0f64, 0usize);
