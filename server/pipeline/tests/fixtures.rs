@@ -360,6 +360,18 @@ async fn a_push_goes_where_the_instruction_view_sees_its_end_when_the_other_view
     );
 }
 
+/// A white mug, and the gripper's white fingers standing where they stood when the instruction
+/// was drawn. In the second view the mug's epipolar line crosses the fingers, which match the
+/// mug better than the mug does there; taken, they put the mug 12 cm up in the air and the push
+/// 20 cm off it. The view the instruction was drawn from shows the fingers unmoved on that
+/// find's own epipolar line: the mug is looked for elsewhere, and found.
+#[tokio::test]
+async fn the_gripper_that_stood_still_is_not_taken_for_the_mug_beside_it() {
+    let (task, seed) = ("coffee-push-v3", "seed104");
+    let plan = sim_plan(task, seed).await;
+    circled_near(&plan, task, seed, "mug", 0.02);
+}
+
 /// The saw task's fixture (`fixtures/tasks/saw`, our own renderer): an arrow drawn along a
 /// thin red line from one end to the other, "3×", planned for a layout where the line has
 /// turned. A patch at either end of a thin line matches anywhere along it, so each end is found

@@ -20,7 +20,10 @@
 //!    it; the best total wins. A find whose colour runs on far beyond the size of the thing's
 //!    own region is part of something larger of that colour (the red arm, for a red lever), and
 //!    a find with none of a coloured thing's colour near it is something the patch merely
-//!    resembles (wood grain beside a brown block): both lose to the next peak on the line.
+//!    resembles (wood grain beside a brown block): both lose to the next peak on the line. So
+//!    does a find in an unregistered view that the registered view explains as something that
+//!    stood still since the instruction (see [`still_lookalikes`]): the gripper's white fingers
+//!    in the second view, for a white mug whose epipolar line crosses them there.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
 //!    view: a cup found on the far rim of a plate), the less sure one takes its next candidate.
@@ -542,24 +545,66 @@ fn point_one(
             // A bar's ends are what an anchor drawn at one is; they are few, and all followed.
             followed[p].extend(candidates[p].iter().skip(PER_PRIMARY).filter(|c| c.centred));
         }
-        choice::choose(
-            &exemplar,
-            unmoved.as_ref(),
-            &ctx.cameras,
-            &refs,
-            &candidates,
-            &followed,
-            &primaries,
-            ctx.input.scene.workspace.as_ref(),
-            &bonus,
-            &penalty,
-            &|choice: &[Option<Candidate>]| {
-                avoid.is_empty() || {
-                    let mine = Spot::of(ctx, choice, e.radius_px);
-                    avoid.iter().all(|q| !mine.same_as(q))
+        // `passed_over`: places (view, pixel, radius) that show something else.
+        let choose = |passed_over: &[(usize, [f64; 2], f64)]| {
+            let penalty = |v: usize, c: &Candidate| {
+                let elsewhere = passed_over
+                    .iter()
+                    .any(|&(w, uv, r)| w == v && dist(c.uv, uv) <= r);
+                if elsewhere {
+                    choice::PLATEAU_PENALTY
+                } else {
+                    penalty(v, c)
                 }
-            },
-        )
+            };
+            choice::choose(
+                &exemplar,
+                unmoved.as_ref(),
+                &ctx.cameras,
+                &refs,
+                &candidates,
+                &followed,
+                &primaries,
+                ctx.input.scene.workspace.as_ref(),
+                &bonus,
+                &penalty,
+                &|choice: &[Option<Candidate>]| {
+                    avoid.is_empty() || {
+                        let mine = Spot::of(ctx, choice, e.radius_px);
+                        avoid.iter().all(|q| !mine.same_as(q))
+                    }
+                },
+            )
+        };
+        // A find explained as something that stood still is passed over, and so is the next one
+        // (a look-alike as large as the gripper offers several finds), a few times at most; only
+        // for a circled thing known by what of it moved (what an arrow ends at may be a place
+        // beside a thing, whose look-alikes say nothing).
+        let mut choice = choose(&[]);
+        let mut passed_over = Vec::new();
+        if let Some(r) = registered
+            .as_ref()
+            .filter(|_| circled && own_exemplar.is_some())
+        {
+            for _ in 0..STILL_ROUNDS {
+                let still = still_lookalikes(
+                    ctx,
+                    r,
+                    &exemplar,
+                    &refs,
+                    &choice,
+                    &bonus,
+                    &penalty,
+                    (e.uv, e.radius_px),
+                );
+                if still.is_empty() {
+                    break;
+                }
+                passed_over.extend(still);
+                choice = choose(&passed_over);
+            }
+        }
+        choice
     } else {
         candidates
             .iter()
@@ -576,6 +621,109 @@ fn point_one(
         on_thing: thing.is_some() || bar_end.is_some(),
         choice,
     })
+}
+
+/// How much less alike than a view's find a look-alike that stood still (in the registered
+/// view) may be and still be what that view sees there.
+const STILL_MARGIN: f64 = 0.1;
+/// How many times over finds explained as something that stood still are passed over.
+const STILL_ROUNDS: usize = 3;
+
+/// The finds of `choice` in the views the instruction is not registered to that are better
+/// explained as something that stood still since the instruction: along the find's epipolar
+/// line, the registered view shows, where nothing changed, one look-alike that stands out on
+/// the line, about as alike as the find, away from where the thing is and was, and *nearer* to
+/// the find's camera than the thing would be, so that this view would see it there in front of
+/// the thing; and like the thing in the ways the joint choice asks of a find (not part of
+/// something larger of its colour, such as the red arm for a red lever, whose every pixel is on
+/// some line). The instruction says that look-alike is not the thing (the thing is what moved),
+/// and what stands still in one view stands still in all: the gripper's white fingers, for a
+/// white mug, are the same fingers from either side. Returned as (view, pixel, radius) to pass
+/// over; none when the thing itself was found where it was (`unmoved`). `instruction_uv` and
+/// `radius_px` are the thing's patch in the instruction.
+fn still_lookalikes(
+    ctx: &Context<'_>,
+    registered: &crate::registration::Registered,
+    exemplar: &Exemplar,
+    views: &[&Prepared],
+    choice: &[Option<Candidate>],
+    bonus: &(dyn Fn(usize, [f64; 2], f64) -> f64 + Sync),
+    penalty: &dyn Fn(usize, &Candidate) -> f64,
+    (instruction_uv, radius_px): ([f64; 2], f64),
+) -> Vec<(usize, [f64; 2], f64)> {
+    // Where the instruction showed the thing: a look-alike there is the thing itself, moved
+    // less than its size (a door handle that overlaps where it was).
+    let was_here = registered.to_view(instruction_uv);
+    let p = registered.view;
+    let Some(primary) = choice.get(p).copied().flatten().filter(|c| !c.unmoved) else {
+        return Vec::new();
+    };
+    // Only the places of the registered view where nothing changed.
+    let still = |v: usize, uv: [f64; 2], radius: f64| {
+        if v == p && registered.changed_fraction_in_view(uv, 0.6 * radius) >= MOVED {
+            -10.0
+        } else {
+            bonus(v, uv, radius)
+        }
+    };
+    let mut passed_over = Vec::new();
+    for (v, find) in choice.iter().enumerate() {
+        let Some(find) = find.filter(|_| v != p) else {
+            continue;
+        };
+        let lookalike = choice::along_line(
+            exemplar,
+            &ctx.cameras,
+            views,
+            v,
+            &find,
+            p,
+            ctx.input.scene.workspace.as_ref(),
+            &still,
+        );
+        // One thing stands out along the line; a look-alike matched as well elsewhere on it is
+        // the texture of what is behind (wood grain, for a brown cube), not one thing.
+        let runner_up = lookalike.get(1).map_or(f64::NEG_INFINITY, |n| n.score);
+        let lookalike = lookalike
+            .into_iter()
+            .next()
+            .filter(|l| l.score - runner_up >= STILL_MARGIN);
+        // How far along the find's ray the thing (met by the primary's ray) and the look-alike
+        // (met by its own) would stand: the view sees the nearer of the two there, so a
+        // look-alike behind the thing explains nothing (the wood behind a brown cube), and one
+        // less than the thing's size in front of it may be a part of it or of what holds it.
+        let along =
+            |uv: [f64; 2]| depth_where_rays_meet(&ctx.cameras[v], find.uv, &ctx.cameras[p], uv);
+        if let Some(l) = lookalike
+            && penalty(p, &l) <= 0.0
+            && l.score >= choice::SEEN
+            && l.score >= find.score - STILL_MARGIN
+            && dist(l.uv, primary.uv) > radius_px
+            && dist(l.uv, was_here) > radius_px
+            && let (Some(thing), Some(still)) = (along(primary.uv), along(l.uv))
+            && still < thing - 2.0 * exemplar.radius * find.scale * thing / ctx.cameras[v].fx
+        {
+            passed_over.push((v, find.uv, 0.5 * exemplar.radius * find.scale));
+        }
+    }
+    passed_over
+}
+
+/// How far along the ray of view pixel `uv_a` of camera `a` it comes closest to the ray of
+/// pixel `uv_b` of camera `b` (`None` for parallel rays or a pixel with no ray).
+fn depth_where_rays_meet(
+    a: &crossinstruct_core::camera::Camera,
+    uv_a: [f64; 2],
+    b: &crossinstruct_core::camera::Camera,
+    uv_b: [f64; 2],
+) -> Option<f64> {
+    let ra = a.unproject(nalgebra::Point2::new(uv_a[0], uv_a[1]))?;
+    let rb = b.unproject(nalgebra::Point2::new(uv_b[0], uv_b[1]))?;
+    let (da, db) = (ra.direction.into_inner(), rb.direction.into_inner());
+    let w = ra.origin - rb.origin;
+    let (bb, d, e) = (da.dot(&db), da.dot(&w), db.dot(&w));
+    let denom = 1.0 - bb * bb;
+    (denom > 1e-9).then(|| (bb * e - d) / denom)
 }
 
 /// The ends of the view's bars of `colour`, each a candidate scored where it is, in place of
