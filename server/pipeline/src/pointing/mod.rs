@@ -641,6 +641,7 @@ const STILL_ROUNDS: usize = 3;
 /// white mug, are the same fingers from either side. Returned as (view, pixel, radius) to pass
 /// over; none when the thing itself was found where it was (`unmoved`). `instruction_uv` and
 /// `radius_px` are the thing's patch in the instruction.
+#[allow(clippy::too_many_arguments)]
 fn still_lookalikes(
     ctx: &Context<'_>,
     registered: &crate::registration::Registered,
