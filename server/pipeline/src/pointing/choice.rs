@@ -263,25 +263,57 @@ fn consistent(
 /// depths predict: the search's scales are 1.2 apart, and each view measures its own.
 const SCALE_SLACK: f64 = 1.45;
 
-/// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
-/// of its candidates to follow (`followed`, a few of its `candidates`), the best match along the
-/// epipolar segment in every other view, or that view's own candidate on it; the
-/// combination with the largest total score. Matches below [`SEEN`] count as not visible. A
-/// primary candidate found `unmoved` is followed with the `whole` exemplar. Every find, the
-/// primary candidate's too, costs what `penalty` says (zero when it is like the thing's own
-/// region; see the pointing stage). Combinations `allowed` refuses (a spot another keypoint
-/// holds) are passed over.
+/// Every epipolar search [`choose`] needs, in the order it reads them: for each primary view in
+/// `primaries`, each of its candidates to follow (`followed`), each other view, the best matches
+/// along that candidate's epipolar segment ([`along_line`]); a candidate found `unmoved` is
+/// followed with the `whole` exemplar. Made first and on every core: the searches are
+/// independent, and most of the choice's time.
 #[allow(clippy::too_many_arguments)]
-pub fn choose(
+pub fn line_searches(
     exemplar: &Exemplar,
     whole: Option<&Exemplar>,
     cameras: &[Camera],
     views: &[&Prepared],
-    candidates: &[Vec<Candidate>],
     followed: &[Vec<Candidate>],
     primaries: &[usize],
     workspace: Option<&Workspace>,
     bonus: &(dyn Fn(usize, [f64; 2], f64) -> f64 + Sync),
+) -> Vec<Vec<Candidate>> {
+    let m = cameras.len();
+    let searches: Vec<(usize, &Candidate, usize)> = primaries
+        .iter()
+        .flat_map(|&p| {
+            followed[p]
+                .iter()
+                .flat_map(move |c| (0..m).filter(move |&v| v != p).map(move |v| (p, c, v)))
+        })
+        .collect();
+    in_parallel(&searches, |&(p, c, v)| {
+        // What did not move is looked for whole in the other views too.
+        let ex = if c.unmoved {
+            whole.unwrap_or(exemplar)
+        } else {
+            exemplar
+        };
+        along_line(ex, cameras, views, p, c, v, workspace, bonus)
+    })
+}
+
+/// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
+/// of its candidates to follow (`followed`, a few of its `candidates`), the best match along the
+/// epipolar segment in every other view (`lines`, from [`line_searches`]), or that view's own
+/// candidate on it; the combination with the largest total score. Matches below [`SEEN`] count
+/// as not visible. Every find, the primary candidate's too, costs what `penalty` says (zero
+/// when it is like the thing's own region; see the pointing stage). Combinations `allowed`
+/// refuses (a spot another keypoint holds) are passed over.
+#[allow(clippy::too_many_arguments)]
+pub fn choose(
+    cameras: &[Camera],
+    candidates: &[Vec<Candidate>],
+    followed: &[Vec<Candidate>],
+    primaries: &[usize],
+    workspace: Option<&Workspace>,
+    lines: &[Vec<Candidate>],
     penalty: &dyn Fn(usize, &Candidate) -> f64,
     allowed: &dyn Fn(&[Option<Candidate>]) -> bool,
 ) -> Vec<Option<Candidate>> {
@@ -297,26 +329,7 @@ pub fn choose(
         )
     };
     let m = cameras.len();
-    // Every epipolar search the combinations below need, made first and on every core: they
-    // are independent, and most of the choice's time.
-    let searches: Vec<(usize, &Candidate, usize)> = primaries
-        .iter()
-        .flat_map(|&p| {
-            followed[p]
-                .iter()
-                .flat_map(move |c| (0..m).filter(move |&v| v != p).map(move |v| (p, c, v)))
-        })
-        .collect();
-    let search = |&(p, c, v): &(usize, &Candidate, usize)| {
-        // What did not move is looked for whole in the other views too.
-        let ex = if c.unmoved {
-            whole.unwrap_or(exemplar)
-        } else {
-            exemplar
-        };
-        along_line(ex, cameras, views, p, c, v, workspace, bonus)
-    };
-    let mut lines = in_parallel(&searches, search).into_iter();
+    let mut lines = lines.iter();
     let mut best: Option<(f64, Vec<Option<Candidate>>)> = None;
     for &p in primaries {
         for c in &followed[p] {
@@ -325,7 +338,7 @@ pub fn choose(
             let mut total = judge(p, c).0.score;
             let mut seen = 1;
             for v in (0..m).filter(|&v| v != p) {
-                let on_line = lines.next().unwrap_or_default();
+                let on_line = lines.next().map_or(&[][..], |l| &l[..]);
                 // The view's own candidates that lie on the line: the line search sizes the thing
                 // by the primary's measure of it, which a small thing can get wrong, while the
                 // view's own search tries every size.
@@ -375,7 +388,7 @@ pub fn choose(
 
 /// `f` of every item, in order, the items shared out over the processor's cores as each
 /// thread becomes free (searches differ in length).
-fn in_parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+pub(super) fn in_parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(items.len());

@@ -197,15 +197,16 @@ pub fn point_all(
 ) -> Result<PointingOut, PipelineError> {
     let views = ctx.views.len();
     let levels = Levels::default();
-    let mut found: Vec<Option<Found>> = Vec::with_capacity(keypoints.len());
-    for spec in keypoints {
-        ctx.check_cancelled()?;
-        found.push(if spec.hints.point {
-            point_one(ctx, &levels, spec, consistent, &[])
-        } else {
-            None
-        });
-    }
+    ctx.check_cancelled()?;
+    // Each keypoint on its own (until they are kept apart below), so they are found side by
+    // side on the processor's cores: much of finding one is work a single thread does.
+    let mut found: Vec<Option<Found>> = choice::in_parallel(keypoints, |spec| {
+        spec.hints
+            .point
+            .then(|| point_one(ctx, &levels, spec, consistent, &[]))
+            .flatten()
+    });
+    ctx.check_cancelled()?;
     if consistent {
         keep_apart(ctx, &levels, keypoints, &mut found);
     }
@@ -545,6 +546,17 @@ fn point_one(
             // A bar's ends are what an anchor drawn at one is; they are few, and all followed.
             followed[p].extend(candidates[p].iter().skip(PER_PRIMARY).filter(|c| c.centred));
         }
+        // The searches along epipolar lines do not depend on what is passed over: made once.
+        let lines = choice::line_searches(
+            &exemplar,
+            unmoved.as_ref(),
+            &ctx.cameras,
+            &refs,
+            &followed,
+            &primaries,
+            ctx.input.scene.workspace.as_ref(),
+            &bonus,
+        );
         // `passed_over`: places (view, pixel, radius) that show something else.
         let choose = |passed_over: &[(usize, [f64; 2], f64)]| {
             let penalty = |v: usize, c: &Candidate| {
@@ -558,15 +570,12 @@ fn point_one(
                 }
             };
             choice::choose(
-                &exemplar,
-                unmoved.as_ref(),
                 &ctx.cameras,
-                &refs,
                 &candidates,
                 &followed,
                 &primaries,
                 ctx.input.scene.workspace.as_ref(),
-                &bonus,
+                &lines,
                 &penalty,
                 &|choice: &[Option<Candidate>]| {
                     avoid.is_empty() || {

@@ -328,4 +328,71 @@ mod tests {
         let s = ex.score_at(&view, [105.5, 75.5], 1.0).unwrap();
         assert!(s > 0.9, "{s}");
     }
+
+    /// The disc's colour counts are those of the pixels (every other one each way, for a disc
+    /// of radius 6 or more) whose centres lie within the radius, whatever the centre and
+    /// radius, at the image's edges too.
+    #[test]
+    fn a_disc_counts_exactly_the_pixels_inside_it() {
+        let img = Prepared::new(&picture((40, 40), (54, 40)), 1);
+        let bins = img.bins().to_vec();
+        for (cx, cy, r) in [
+            (45.5, 45.5, 10.0),
+            (45.3, 46.7, 6.0),
+            (2.2, 3.9, 7.5),
+            (158.6, 118.1, 12.25),
+            (80.0, 60.0, 5.99),
+            (80.0, 60.0, 1.0),
+            (80.5, 0.5, 30.0),
+            (-3.0, 50.0, 8.0),
+        ] {
+            let (h, n) = img.histogram_counts([cx, cy], r);
+            let step = if r >= 6.0 { 2 } else { 1 };
+            let ((x0, x1), (y0, y1)) = img.disc_box([cx, cy], r);
+            let mut want = [0f32; BINS];
+            let mut count = 0usize;
+            for y in (y0..=y1).step_by(step) {
+                for x in (x0..=x1).step_by(step) {
+                    if (x as f64 - cx).powi(2) + (y as f64 - cy).powi(2) <= r * r {
+                        want[bins[y * img.w + x] as usize] += (step * step) as f32;
+                        count += step * step;
+                    }
+                }
+            }
+            assert_eq!(h, want, "disc at ({cx}, {cy}) of radius {r}");
+            assert_eq!(n, count as f64, "disc at ({cx}, {cy}) of radius {r}");
+        }
+    }
+
+    /// A view that is the instruction mirrored left to right matches the mirrored template
+    /// exactly where the patch went, and the unmirrored one not; a view filter that keeps every
+    /// pixel changes nothing.
+    #[test]
+    fn the_mirrored_template_matches_the_mirrored_view() {
+        let instruction = picture((40, 40), (54, 40));
+        let ins = Prepared::new(&instruction, 1);
+        let mut flipped = instruction.clone();
+        for y in 0..flipped.height {
+            for x in 0..flipped.width {
+                let (to, from) = (
+                    (y * flipped.width + x) * 3,
+                    (y * flipped.width + flipped.width - 1 - x) * 3,
+                );
+                flipped.data[to..to + 3].copy_from_slice(&instruction.data[from..from + 3]);
+            }
+        }
+        let view = Prepared::new(&flipped, 1);
+        let mask = Mask::new([50.0, 46.0], 11.0, |x, _| x != 47);
+        let t = template(&ins, [50.0, 46.0], 11, 1.0, &mask).unwrap();
+        // The patch centred on x = 50 lies centred on 159 − 50 = 109 in the mirrored view.
+        let (x, y) = (109 - 11, 46 - 11);
+        let every: &ViewFilter = &|_, _| true;
+        let (fast, n) = masked_ncc_at(&view, &t, x, y, None, true);
+        let (slow, m) = masked_ncc_at(&view, &t, x, y, Some(every), true);
+        assert_eq!(n, m);
+        assert!((fast - slow).abs() < 1e-9, "{fast} against {slow}");
+        assert!(fast > 1.0 - 1e-6, "{fast}");
+        let (unmirrored, _) = masked_ncc_at(&view, &t, x, y, None, false);
+        assert!(unmirrored < 0.9, "{unmirrored}");
+    }
 }

@@ -114,13 +114,36 @@ impl Prepared {
         let ((x0, x1), (y0, y1)) = self.disc_box(c, r);
         // Every other pixel each way for a larger disc: a quarter of the work, the same shares.
         let step = if r >= 6.0 { 2 } else { 1 };
+        let inside =
+            |x: usize, y: usize| (x as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) <= r * r;
         for y in (y0..=y1).step_by(step) {
-            for x in (x0..=x1).step_by(step) {
-                if (x as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) <= r * r {
-                    h[bins[y * self.w + x] as usize] += 1.0;
-                    n += 1;
-                }
+            // The row's stretch inside the disc, from its half-width, then made exact at both
+            // ends by the same test a pixel at a time would take.
+            let half = (r * r - (y as f64 - c[1]).powi(2)).max(0.0).sqrt();
+            let first = ((c[0] - half).ceil().max(x0 as f64) as usize).min(x1 + 1);
+            let mut lo = x0 + (first - x0).div_ceil(step) * step;
+            while lo >= x0 + step && inside(lo - step, y) {
+                lo -= step;
             }
+            while lo <= x1 && !inside(lo, y) {
+                lo += step;
+            }
+            if lo > x1 {
+                continue;
+            }
+            let last = (c[0] + half).floor().min(x1 as f64).max(lo as f64) as usize;
+            let mut hi = lo + (last - lo) / step * step;
+            while hi + step <= x1 && inside(hi + step, y) {
+                hi += step;
+            }
+            while hi > lo && !inside(hi, y) {
+                hi -= step;
+            }
+            let row = &bins[y * self.w..];
+            for x in (lo..=hi).step_by(step) {
+                h[row[x] as usize] += 1.0;
+            }
+            n += (hi - lo) / step + 1;
         }
         let per = (step * step) as f32;
         (h.map(|v| v * per), n as f64 * f64::from(per))
@@ -142,16 +165,21 @@ impl Prepared {
             + table[y * w1 + x]
     }
 
-    /// Bilinear sample of channel `k` at continuous coordinates (pixel centres at integers).
-    pub(super) fn sample(&self, x: f64, y: f64, k: usize) -> f32 {
+    /// Bilinear sample of the three channels at continuous coordinates (pixel centres at
+    /// integers).
+    pub(super) fn sample(&self, x: f64, y: f64) -> [f32; 3] {
         let x = x.clamp(0.0, (self.w - 1) as f64);
         let y = y.clamp(0.0, (self.h - 1) as f64);
         let (x0, y0) = (x.floor() as usize, y.floor() as usize);
         let (x1, y1) = ((x0 + 1).min(self.w - 1), (y0 + 1).min(self.h - 1));
         let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-        let g = |xx: usize, yy: usize| self.data[(yy * self.w + xx) * 3 + k];
-        (g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx) * (1.0 - fy)
-            + (g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx) * fy
+        let at = |xx: usize, yy: usize| (yy * self.w + xx) * 3;
+        let (a, b, c, d) = (at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1));
+        let p = &self.data;
+        [0, 1, 2].map(|k| {
+            (p[a + k] * (1.0 - fx) + p[b + k] * fx) * (1.0 - fy)
+                + (p[c + k] * (1.0 - fx) + p[d + k] * fx) * fy
+        })
     }
 
     /// Converts a coordinate of this level to the original image (pixel-centre convention).

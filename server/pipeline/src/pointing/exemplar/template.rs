@@ -106,7 +106,7 @@ pub(super) fn template(
             let original = [(x + 0.5) * f - 0.5, (y + 0.5) * f - 0.5];
             raw.push(
                 mask.contains(original[0], original[1])
-                    .then(|| [0, 1, 2].map(|k| src.sample(x, y, k))),
+                    .then(|| src.sample(x, y)),
             );
         }
     }
