@@ -196,6 +196,17 @@ impl Ray {
         let s = (z - self.origin.z) / dz;
         (dz.abs() > min_slope && s > 0.0).then(|| self.at(s))
     }
+
+    /// How far along this ray and along `other` (s, t) the two come closest to each other;
+    /// `None` when they are parallel or nearly so. Either may be negative: the closest points
+    /// may lie behind an origin.
+    pub fn closest_approach(&self, other: &Ray) -> Option<(f64, f64)> {
+        let (da, db) = (self.direction.into_inner(), other.direction.into_inner());
+        let w = self.origin - other.origin;
+        let (b, d, e) = (da.dot(&db), da.dot(&w), db.dot(&w));
+        let denominator = 1.0 - b * b;
+        (denominator >= 1e-9).then(|| ((b * e - d) / denominator, (e - b * d) / denominator))
+    }
 }
 
 /// A validated camera, always in the `opencv` convention internally.
@@ -566,5 +577,32 @@ mod tests {
             ..down
         };
         assert!(grazing.at_height(0.0, 0.15).is_none());
+    }
+
+    /// A ray along +x from the origin and one along +y from (2, −3, 1) pass closest at (2, 0, 0)
+    /// and (2, 0, 1): 2 m along the first, 3 m along the second. Parallel rays have no closest
+    /// approach.
+    #[test]
+    fn two_skew_rays_come_closest_where_the_common_perpendicular_meets_them() {
+        let a = Ray {
+            origin: Point3::origin(),
+            direction: Vector3::x_axis(),
+        };
+        let b = Ray {
+            origin: Point3::new(2.0, -3.0, 1.0),
+            direction: Vector3::y_axis(),
+        };
+        let (s, t) = a.closest_approach(&b).expect("not parallel");
+        assert!(
+            (s - 2.0).abs() < 1e-12 && (t - 3.0).abs() < 1e-12,
+            "{s} {t}"
+        );
+        assert!((a.at(s) - Point3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
+        assert!((b.at(t) - Point3::new(2.0, 0.0, 1.0)).norm() < 1e-12);
+        let beside = Ray {
+            origin: Point3::new(0.0, 1.0, 0.0),
+            ..a
+        };
+        assert!(a.closest_approach(&beside).is_none());
     }
 }

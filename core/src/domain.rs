@@ -349,20 +349,13 @@ pub fn validate_scene_views(
 /// The midpoint of the shortest segment between two cameras' optical axes, when it lies in
 /// front of both; `None` for parallel axes or a point behind either camera.
 fn closest_approach(a: &Camera, b: &Camera) -> Option<nalgebra::Point3<f64>> {
-    let (pa, da) = (a.centre(), a.optical_axis());
-    let (pb, db) = (b.centre(), b.optical_axis());
-    let w = pa - pb;
-    let (bb, d, e) = (da.dot(&db), da.dot(&w), db.dot(&w));
-    let denominator = 1.0 - bb * bb;
-    if denominator < 1e-9 {
-        return None;
-    }
-    let s = (bb * e - d) / denominator;
-    let t = (e - bb * d) / denominator;
-    if s <= 0.0 || t <= 0.0 {
-        return None;
-    }
-    Some(nalgebra::center(&(pa + da * s), &(pb + db * t)))
+    let axis = |c: &Camera| crate::camera::Ray {
+        origin: c.centre(),
+        direction: nalgebra::Unit::new_unchecked(c.optical_axis()),
+    };
+    let (ra, rb) = (axis(a), axis(b));
+    let (s, t) = ra.closest_approach(&rb)?;
+    (s > 0.0 && t > 0.0).then(|| nalgebra::center(&ra.at(s), &rb.at(t)))
 }
 
 /// Gripper state: 0 open, 1 closed.

@@ -230,15 +230,9 @@ fn consistent(
     ) else {
         return false;
     };
-    // Closest points of the two rays.
-    let (d1, d2) = (rp.direction.into_inner(), rv.direction.into_inner());
-    let w0 = rp.origin - rv.origin;
-    let (b, d, e) = (d1.dot(&d2), d1.dot(&w0), d2.dot(&w0));
-    let den = 1.0 - b * b;
-    if den < 1e-9 {
+    let Some((s, t)) = rp.closest_approach(&rv) else {
         return false;
-    }
-    let (s, t) = ((b * e - d) / den, (e - b * d) / den);
+    };
     if s <= 0.0 || t <= 0.0 {
         return false;
     }

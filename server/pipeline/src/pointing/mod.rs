@@ -729,11 +729,7 @@ fn depth_where_rays_meet(
 ) -> Option<f64> {
     let ra = a.unproject(nalgebra::Point2::new(uv_a[0], uv_a[1]))?;
     let rb = b.unproject(nalgebra::Point2::new(uv_b[0], uv_b[1]))?;
-    let (da, db) = (ra.direction.into_inner(), rb.direction.into_inner());
-    let w = ra.origin - rb.origin;
-    let (bb, d, e) = (da.dot(&db), da.dot(&w), db.dot(&w));
-    let denom = 1.0 - bb * bb;
-    (denom > 1e-9).then(|| (bb * e - d) / denom)
+    ra.closest_approach(&rb).map(|(s, _)| s)
 }
 
 /// The ends of the view's bars of `colour`, each a candidate scored where it is, in place of
