@@ -163,6 +163,18 @@ async fn button_press_comes_down_onto_the_button_along_the_arrow() {
                 w.mean
             );
         }
+        // The arrow turns down in the air right above the cap (drawn within a few pixels of
+        // its vertical, 5 mm there): that turn goes with the cap, wherever the wall behind it
+        // is, so the descent starts over the cap, 10 cm up.
+        let descent = plan.waypoints[..lowest.t]
+            .iter()
+            .rposition(|w| w.mean[2] >= button[2] + 0.10)
+            .expect("comes from 10 cm above the cap");
+        let start = plan.waypoints[descent].mean;
+        assert!(
+            dist2(xy(start), xy(button)) <= 0.015,
+            "{seed}: the descent starts at {start:?}, button {button:?}"
+        );
         assert!(
             plan.waypoints.iter().all(|w| w.gripper == 1.0),
             "pressed with a closed fist"

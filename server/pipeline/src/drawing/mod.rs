@@ -346,6 +346,17 @@ fn accept_anchors(
             .as_ref()
             .is_some_and(|e| e.outline.is_some())
     };
+    // Whether the view that took the instruction sees the anchor's find within `px` of where
+    // it was drawn.
+    let found_where_drawn = |k: usize, px: f64| {
+        camera.registered
+            && instruction_uv(k)
+                .zip(keypoints[k].pixels.get(camera.view).copied().flatten())
+                .is_some_and(|(uv, p)| {
+                    let q = camera.to_view(uv);
+                    (q[0] - p.uv[0]).hypot(q[1] - p.uv[1]) <= px
+                })
+    };
     let mut trusted: Vec<Anchored> = Vec::new();
     let mut fixed = Vec::new();
     let mut notes = Vec::new();
@@ -357,23 +368,16 @@ fn accept_anchors(
         // Where the motion starts, in a picture registered to a view where it is seen where it
         // was: it did not move, and moves the path by nothing there. Its lift is not used: the
         // point between the hand's fingers is air, which the other view finds only by chance.
-        if first_path && s.kind == StopKind::Tail && camera.registered && !circled(k) {
-            let unmoved = instruction_uv(k)
-                .zip(keypoints[k].pixels.get(camera.view).copied().flatten())
-                .is_some_and(|(uv, p)| {
-                    let q = camera.to_view(uv);
-                    (q[0] - p.uv[0]).hypot(q[1] - p.uv[1]) <= UNMOVED_PX
-                });
-            if unmoved {
-                fixed.push(s.at);
-                notes.push(AnchorNote {
-                    keypoint: k,
-                    stop: s.kind,
-                    used: true,
-                    why: "where the motion starts; seen where it was, so it did not move".into(),
-                });
-                continue;
-            }
+        if first_path && s.kind == StopKind::Tail && !circled(k) && found_where_drawn(k, UNMOVED_PX)
+        {
+            fixed.push(s.at);
+            notes.push(AnchorNote {
+                keypoint: k,
+                stop: s.kind,
+                used: true,
+                why: "where the motion starts; seen where it was, so it did not move".into(),
+            });
+            continue;
         }
         let (Some(uv), Some(scene)) = (instruction_uv(k), keypoints[k].position) else {
             notes.push(AnchorNote {
@@ -433,6 +437,34 @@ fn accept_anchors(
             .min_by(|x, y| x.0.total_cmp(&y.0))
     };
     for (k, kind, mut a) in pending {
+        // A turn drawn in the air (above a button) that the view which took the instruction
+        // finds where it was drawn shows what is behind it, which stayed where it was; how the
+        // path gets to its things goes with those things, and is carried with them. (An end
+        // drawn in the air is a place to go to, which may well have stayed: a spot on a shelf.)
+        let drawn_to_things = path
+            .stops
+            .iter()
+            .any(|t| t.anchor.is_some_and(|j| j != k && on_thing(j)));
+        // (within the reach the pointer looks for a thing where it was: half its patch)
+        let reach = specs[k]
+            .hints
+            .exemplar
+            .as_ref()
+            .map_or(UNMOVED_PX, |e| 0.5 * e.radius_px);
+        if surface == Surface::Free
+            && matches!(kind, StopKind::Joint | StopKind::Through)
+            && !on_thing(k)
+            && drawn_to_things
+            && found_where_drawn(k, reach)
+        {
+            notes.push(AnchorNote {
+                keypoint: k,
+                stop: kind,
+                used: false,
+                why: "drawn in the air and found where it was drawn: the background behind it, which did not move with the things the path is drawn to".into(),
+            });
+            continue;
+        }
         let (used, why) = match (surface, trusted.first(), beside_circle(&a)) {
             (_, None, _) => (true, "the path's only anchor".to_string()),
             (Surface::Support, Some(thing), _) => {
