@@ -390,7 +390,9 @@ mod tests {
         let (fast, n) = masked_ncc_at(&view, &t, x, y, None, true);
         let (slow, m) = masked_ncc_at(&view, &t, x, y, Some(every), true);
         assert_eq!(n, m);
-        assert!((fast - slow).abs() < 1e-9, "{fast} against {slow}");
+        // (the fast path sums the products in f32: a relative error of about 6e-8 per
+        // addition over a thousand or so of them)
+        assert!((fast - slow).abs() < 1e-5, "{fast} against {slow}");
         assert!(fast > 1.0 - 1e-6, "{fast}");
         let (unmirrored, _) = masked_ncc_at(&view, &t, x, y, None, false);
         assert!(unmirrored < 0.9, "{unmirrored}");

@@ -109,7 +109,8 @@ impl Prepared {
     pub(super) fn histogram_counts(&self, c: [f64; 2], radius: f64) -> ([f32; BINS], f64) {
         let bins = self.bins();
         let r = radius.max(1.0);
-        let mut h = [0f32; BINS];
+        // (whole counts: an integer increment does not wait on the last one as a float add does)
+        let mut h = [0u32; BINS];
         let mut n = 0usize;
         let ((x0, x1), (y0, y1)) = self.disc_box(c, r);
         // Every other pixel each way for a larger disc: a quarter of the work, the same shares.
@@ -141,12 +142,12 @@ impl Prepared {
             }
             let row = &bins[y * self.w..];
             for x in (lo..=hi).step_by(step) {
-                h[row[x] as usize] += 1.0;
+                h[row[x] as usize] += 1;
             }
             n += (hi - lo) / step + 1;
         }
         let per = (step * step) as f32;
-        (h.map(|v| v * per), n as f64 * f64::from(per))
+        (h.map(|v| v as f32 * per), n as f64 * f64::from(per))
     }
 
     /// Hue (degrees), saturation and value of every pixel, row by row.

@@ -84,6 +84,23 @@ pub(super) struct Template {
     /// after run: what a window that keeps every masked pixel reads, contiguously.
     runs: Vec<(usize, usize, usize)>,
     run_values: Vec<f32>,
+    /// The same for the template mirrored left to right (a thing seen from its other side).
+    mirror_runs: Vec<(usize, usize, usize)>,
+    mirror_run_values: Vec<f32>,
+}
+
+/// The masked pixels (column, row, values) as runs along rows and their values run after run.
+fn runs_of(masked: &[(usize, usize, [f32; 3])]) -> (Vec<(usize, usize, usize)>, Vec<f32>) {
+    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+    let mut values = Vec::with_capacity(3 * masked.len());
+    for &(i, j, z) in masked {
+        match runs.last_mut() {
+            Some((row, first, len)) if *row == j && *first + *len == i => *len += 1,
+            _ => runs.push((j, i, 1)),
+        }
+        values.extend_from_slice(&z);
+    }
+    (runs, values)
 }
 
 /// Samples the template from `src` (the level of the search image) around `centre` (level
@@ -145,15 +162,13 @@ pub(super) fn template(
             }
         }
     }
-    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
-    let mut run_values = Vec::with_capacity(3 * n);
-    for &(i, j, z) in &masked {
-        match runs.last_mut() {
-            Some((row, first, len)) if *row == j && *first + *len == i => *len += 1,
-            _ => runs.push((j, i, 1)),
-        }
-        run_values.extend_from_slice(&z);
-    }
+    let (runs, run_values) = runs_of(&masked);
+    let mut mirrored: Vec<(usize, usize, [f32; 3])> = masked
+        .iter()
+        .map(|&(i, j, z)| (side - 1 - i, j, z))
+        .collect();
+    mirrored.sort_by_key(|&(i, j, _)| (j, i));
+    let (mirror_runs, mirror_run_values) = runs_of(&mirrored);
     Some(Template {
         half,
         values,
@@ -163,6 +178,8 @@ pub(super) fn template(
         masked_sq,
         runs,
         run_values,
+        mirror_runs,
+        mirror_run_values,
     })
 }
 
@@ -233,54 +250,65 @@ pub(super) fn coarse_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) ->
     }
 }
 
-/// Σ template × view, Σ view and Σ view² over the masked pixels of the window whose top-left
-/// is (x, y), in f64 (the exact score subtracts nearly equal sums) over four independent lanes,
-/// so the compiler can vectorise it.
+/// Σ template × view over the masked pixels of the window whose top-left is (x, y), read run
+/// by run (`runs`, `values`: the template or its mirror image) in eight f32 lanes (the template
+/// is zero-mean, so the score subtracts nothing large from this sum); and Σ view and Σ view²
+/// over the same pixels, in f64 from the integral images, a run at a time (the score subtracts
+/// nearly equal sums of those).
 #[inline(always)]
-fn window_sums(img: &Prepared, t: &Template, x: usize, y: usize) -> (f64, f64, f64) {
-    let (mut dot, mut s, mut q) = ([0f64; 4], [0f64; 4], [0f64; 4]);
-    let (mut tail_dot, mut tail_s, mut tail_q) = (0f64, 0f64, 0f64);
+fn window_sums(
+    img: &Prepared,
+    runs: &[(usize, usize, usize)],
+    values: &[f32],
+    x: usize,
+    y: usize,
+) -> (f64, f64, f64) {
+    let mut total = 0f32;
+    let (mut s, mut q) = (0f64, 0f64);
+    let w1 = img.w + 1;
     let mut at = 0;
-    for &(j, i, len) in &t.runs {
+    for &(j, i, len) in runs {
         let base = ((y + j) * img.w + x + i) * 3;
         let view = &img.data[base..base + 3 * len];
-        let template = &t.run_values[at..at + 3 * len];
+        let template = &values[at..at + 3 * len];
         at += 3 * len;
-        let (cv, ct) = (view.chunks_exact(4), template.chunks_exact(4));
-        let (rv, rt) = (cv.remainder(), ct.remainder());
-        for (a, b) in cv.zip(ct) {
-            for k in 0..4 {
-                let v = f64::from(a[k]);
-                dot[k] += f64::from(b[k]) * v;
-                s[k] += v;
-                q[k] += v * v;
-            }
-        }
-        for (&a, &b) in rv.iter().zip(rt) {
-            let v = f64::from(a);
-            tail_dot += f64::from(b) * v;
-            tail_s += v;
-            tail_q += v * v;
-        }
+        total += dot(view, template);
+        let (top, bottom) = ((y + j) * w1, (y + j + 1) * w1);
+        let (left, right) = (x + i, x + i + len);
+        let run =
+            |t: &[f64]| (t[bottom + right] - t[top + right]) - (t[bottom + left] - t[top + left]);
+        s += run(&img.sum);
+        q += run(&img.sq);
     }
-    let total = |lanes: [f64; 4], tail: f64| (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail;
-    (total(dot, tail_dot), total(s, tail_s), total(q, tail_q))
+    (f64::from(total), s, q)
 }
 
 /// [`window_sums`] with AVX where the processor has it (as [`window_dot_widest`]).
-fn window_sums_widest(img: &Prepared, t: &Template, x: usize, y: usize) -> (f64, f64, f64) {
+fn window_sums_widest(
+    img: &Prepared,
+    runs: &[(usize, usize, usize)],
+    values: &[f32],
+    x: usize,
+    y: usize,
+) -> (f64, f64, f64) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: `window_sums_avx` only requires AVX, which the processor was just found to have.
-        return unsafe { window_sums_avx(img, t, x, y) };
+        return unsafe { window_sums_avx(img, runs, values, x, y) };
     }
-    window_sums(img, t, x, y)
+    window_sums(img, runs, values, x, y)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-fn window_sums_avx(img: &Prepared, t: &Template, x: usize, y: usize) -> (f64, f64, f64) {
-    window_sums(img, t, x, y)
+fn window_sums_avx(
+    img: &Prepared,
+    runs: &[(usize, usize, usize)],
+    values: &[f32],
+    x: usize,
+    y: usize,
+) -> (f64, f64, f64) {
+    window_sums(img, runs, values, x, y)
 }
 
 /// Exact masked NCC at the window whose top-left is (x, y): mean and contrast over the mask,
@@ -296,10 +324,14 @@ pub(super) fn masked_ncc_at(
 ) -> (f64, usize) {
     let side = 2 * t.half + 1;
     let (mut dot, mut s, mut q) = (0f64, 0f64, 0f64);
-    let (tsum, tsq, n) = if keep.is_none() && !mirror {
+    let (tsum, tsq, n) = if keep.is_none() {
         // Every masked pixel counts: the template's own sums are known, and the window is read
         // run by run.
-        (dot, s, q) = window_sums_widest(img, t, x, y);
+        (dot, s, q) = if mirror {
+            window_sums_widest(img, &t.mirror_runs, &t.mirror_run_values, x, y)
+        } else {
+            window_sums_widest(img, &t.runs, &t.run_values, x, y)
+        };
         (t.masked_sum, t.masked_sq, t.masked.len())
     } else {
         let (mut tsum, mut tsq, mut n) = (0f64, 0f64, 0usize);
