@@ -170,8 +170,16 @@ pub fn carry(
         .try_normalize(1e-9)
         .unwrap_or_else(Vector3::y);
     let normal = match surface {
-        Surface::Free => free_surface_normal(chord, facing),
+        Surface::Free => chord
+            .cross(&Vector3::z())
+            .try_normalize(1e-3)
+            .unwrap_or(facing),
         Surface::Support => Vector3::z(),
+    };
+    let normal = if normal.z < 0.0 || (normal.z == 0.0 && normal.dot(&facing) < 0.0) {
+        -normal
+    } else {
+        normal
     };
     // Depth (distance from the camera centre) of each anchor, to interpolate where the surface
     // does not say.
@@ -206,13 +214,6 @@ pub fn carry(
         };
         in_sketch.push(ray.at(t.max(0.05)));
     }
-    // An anchor's own point is where its anchor was (the surface may pass beside it when it
-    // faces the camera instead of running through the chord).
-    for (a, p) in anchors.iter().zip(&sketched) {
-        if let Some(q) = in_sketch.get_mut(a.at) {
-            *q = p3(*p);
-        }
-    }
     let mut sketched = sketched;
     let mut moves = moves;
     for &f in fixed.iter().filter(|&&f| f < points.len()) {
@@ -246,31 +247,6 @@ pub fn carry(
         out.push([x + m[0], y + m[1], level.unwrap_or(q.z + m[2])]);
     }
     Some(out)
-}
-
-/// How long (metres) the horizontal part of a free path's chord must be for the vertical
-/// surface through it to be the chord's own: shorter, and where the anchors are found (a
-/// centimetre or two off each) turns it at random.
-const CHORD_SURE: f64 = 0.04;
-const CHORD_UNSURE: f64 = 0.02;
-
-/// The normal of the vertical surface a free motion keeps to, facing the camera: the one
-/// through the chord between its first and last anchors where the chord runs far enough
-/// across; the one facing the camera where the chord is (nearly) vertical or as short as the
-/// anchors' errors, as a stroke is drawn on the picture's plane; blended between, so that a
-/// chord a little off the vertical does not swing the surface round.
-fn free_surface_normal(chord: Vector3<f64>, facing: Vector3<f64>) -> Vector3<f64> {
-    let across = Vector3::new(chord.x, chord.y, 0.0);
-    let sure = ((across.norm() - CHORD_UNSURE) / CHORD_SURE).clamp(0.0, 1.0);
-    let own = chord.cross(&Vector3::z()).try_normalize(1e-9);
-    let own = match own {
-        Some(n) if n.dot(&facing) < 0.0 => -n,
-        Some(n) => n,
-        None => facing,
-    };
-    (own * sure + facing * (1.0 - sure))
-        .try_normalize(1e-9)
-        .unwrap_or(facing)
 }
 
 /// Anchors closer together than this (metres, from their centre) say nothing of a turn.
@@ -406,68 +382,6 @@ mod tests {
                 "{i}: {a} along after {along}"
             );
             along = a;
-        }
-    }
-
-    /// A press drawn from the hand across to a point in the air above a button, then down to
-    /// it: the chord between the two anchors (the turn and the button) is nearly vertical, and
-    /// which way it leans is where the turn was found, a centimetre or so either way. The
-    /// surface the rest of the path is read on must not turn with that lean: carried with the
-    /// turn found up to 1 cm higher or lower and 5 mm to any side, the hand's end of the path
-    /// (20 cm from the chord) stays within 5 cm of where it lands in the others (the anchors
-    /// themselves differ by up to 2.2 cm), where a surface through the chord as found would
-    /// swing it round by up to 60 cm.
-    #[test]
-    fn a_nearly_vertical_chord_does_not_turn_the_surface_a_free_path_is_read_on() {
-        let c = camera();
-        let (button, top) = ([0.0, 0.6, 0.05], [0.0, 0.6, 0.2]);
-        let facing = Vector3::new(button[0] - 0.7, button[1], 0.0).normalize();
-        let side = Vector3::z().cross(&facing);
-        let hand = [
-            top[0] + 0.2 * side[0],
-            top[1] + 0.2 * side[1],
-            top[2] + 0.05,
-        ];
-        let path: Vec<[f64; 3]> = (0..=20)
-            .map(|i| {
-                let f = i as f64 / 10.0;
-                if i <= 10 {
-                    [0, 1, 2].map(|k| hand[k] + f * (top[k] - hand[k]))
-                } else {
-                    [0, 1, 2].map(|k| top[k] + (f - 1.0) * (button[k] - top[k]))
-                }
-            })
-            .collect();
-        let pixels: Vec<[f64; 2]> = path.iter().map(|p| pixel(&c, *p)).collect();
-        let carried = |off: [f64; 3]| {
-            let anchors = [
-                Anchored {
-                    at: 10,
-                    instruction_uv: pixels[10],
-                    scene: [0, 1, 2].map(|k| top[k] + off[k]),
-                },
-                Anchored {
-                    at: 20,
-                    instruction_uv: pixels[20],
-                    scene: button,
-                },
-            ];
-            carry(&view(&c), &pixels, &anchors, &[], Surface::Free).unwrap()
-        };
-        let paths: Vec<Vec<[f64; 3]>> = [-0.01, 0.0, 0.01]
-            .into_iter()
-            .flat_map(|dz| {
-                [[0.005, 0.0], [0.0, 0.005], [-0.005, 0.0], [0.0, -0.005]]
-                    .map(|[dx, dy]| carried([dx, dy, dz]))
-            })
-            .collect();
-        for a in &paths {
-            assert!(close(a[20], button, 1e-6), "{:?}", a[20]);
-            for b in &paths {
-                for (i, (p, q)) in a.iter().zip(b).enumerate() {
-                    assert!(close(*p, *q, 0.05), "{i}: {p:?} against {q:?}");
-                }
-            }
         }
     }
 
