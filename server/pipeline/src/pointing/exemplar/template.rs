@@ -80,27 +80,33 @@ pub(super) struct Template {
     /// sum again.
     masked_sum: f64,
     masked_sq: f64,
-    /// The masked pixels as runs along rows (row, first column, length), and their values run
-    /// after run: what a window that keeps every masked pixel reads, contiguously.
-    runs: Vec<(usize, usize, usize)>,
-    run_values: Vec<f32>,
+    /// The masked pixels as runs along rows.
+    runs: Runs,
     /// The same for the template mirrored left to right (a thing seen from its other side).
-    mirror_runs: Vec<(usize, usize, usize)>,
-    mirror_run_values: Vec<f32>,
+    mirror_runs: Runs,
 }
 
-/// The masked pixels (column, row, values) as runs along rows and their values run after run.
-fn runs_of(masked: &[(usize, usize, [f32; 3])]) -> (Vec<(usize, usize, usize)>, Vec<f32>) {
-    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
-    let mut values = Vec::with_capacity(3 * masked.len());
-    for &(i, j, z) in masked {
-        match runs.last_mut() {
-            Some((row, first, len)) if *row == j && *first + *len == i => *len += 1,
-            _ => runs.push((j, i, 1)),
+/// Masked pixels as runs along rows (row, first column, length), and their values run after
+/// run: what a window that keeps every masked pixel reads, contiguously.
+pub(super) struct Runs {
+    runs: Vec<(usize, usize, usize)>,
+    values: Vec<f32>,
+}
+
+impl Runs {
+    /// The masked pixels (column, row, values), in row order.
+    fn of(masked: &[(usize, usize, [f32; 3])]) -> Runs {
+        let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+        let mut values = Vec::with_capacity(3 * masked.len());
+        for &(i, j, z) in masked {
+            match runs.last_mut() {
+                Some((row, first, len)) if *row == j && *first + *len == i => *len += 1,
+                _ => runs.push((j, i, 1)),
+            }
+            values.extend_from_slice(&z);
         }
-        values.extend_from_slice(&z);
+        Runs { runs, values }
     }
-    (runs, values)
 }
 
 /// Samples the template from `src` (the level of the search image) around `centre` (level
@@ -162,13 +168,13 @@ pub(super) fn template(
             }
         }
     }
-    let (runs, run_values) = runs_of(&masked);
+    let runs = Runs::of(&masked);
     let mut mirrored: Vec<(usize, usize, [f32; 3])> = masked
         .iter()
         .map(|&(i, j, z)| (side - 1 - i, j, z))
         .collect();
     mirrored.sort_by_key(|&(i, j, _)| (j, i));
-    let (mirror_runs, mirror_run_values) = runs_of(&mirrored);
+    let mirror_runs = Runs::of(&mirrored);
     Some(Template {
         half,
         values,
@@ -177,9 +183,7 @@ pub(super) fn template(
         masked_sum,
         masked_sq,
         runs,
-        run_values,
         mirror_runs,
-        mirror_run_values,
     })
 }
 
@@ -251,26 +255,20 @@ pub(super) fn coarse_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) ->
 }
 
 /// Σ template × view over the masked pixels of the window whose top-left is (x, y), read run
-/// by run (`runs`, `values`: the template or its mirror image) in eight f32 lanes (the template
+/// by run (the template's runs or its mirror image's) in eight f32 lanes (the template
 /// is zero-mean, so the score subtracts nothing large from this sum); and Σ view and Σ view²
 /// over the same pixels, in f64 from the integral images, a run at a time (the score subtracts
 /// nearly equal sums of those).
 #[inline(always)]
-fn window_sums(
-    img: &Prepared,
-    runs: &[(usize, usize, usize)],
-    values: &[f32],
-    x: usize,
-    y: usize,
-) -> (f64, f64, f64) {
+fn window_sums(img: &Prepared, t: &Runs, x: usize, y: usize) -> (f64, f64, f64) {
     let mut total = 0f32;
     let (mut s, mut q) = (0f64, 0f64);
     let w1 = img.w + 1;
     let mut at = 0;
-    for &(j, i, len) in runs {
+    for &(j, i, len) in &t.runs {
         let base = ((y + j) * img.w + x + i) * 3;
         let view = &img.data[base..base + 3 * len];
-        let template = &values[at..at + 3 * len];
+        let template = &t.values[at..at + 3 * len];
         at += 3 * len;
         total += dot(view, template);
         let (top, bottom) = ((y + j) * w1, (y + j + 1) * w1);
@@ -284,31 +282,19 @@ fn window_sums(
 }
 
 /// [`window_sums`] with AVX where the processor has it (as [`window_dot_widest`]).
-fn window_sums_widest(
-    img: &Prepared,
-    runs: &[(usize, usize, usize)],
-    values: &[f32],
-    x: usize,
-    y: usize,
-) -> (f64, f64, f64) {
+fn window_sums_widest(img: &Prepared, t: &Runs, x: usize, y: usize) -> (f64, f64, f64) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: `window_sums_avx` only requires AVX, which the processor was just found to have.
-        return unsafe { window_sums_avx(img, runs, values, x, y) };
+        return unsafe { window_sums_avx(img, t, x, y) };
     }
-    window_sums(img, runs, values, x, y)
+    window_sums(img, t, x, y)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-fn window_sums_avx(
-    img: &Prepared,
-    runs: &[(usize, usize, usize)],
-    values: &[f32],
-    x: usize,
-    y: usize,
-) -> (f64, f64, f64) {
-    window_sums(img, runs, values, x, y)
+fn window_sums_avx(img: &Prepared, t: &Runs, x: usize, y: usize) -> (f64, f64, f64) {
+    window_sums(img, t, x, y)
 }
 
 /// Exact masked NCC at the window whose top-left is (x, y): mean and contrast over the mask,
@@ -327,11 +313,7 @@ pub(super) fn masked_ncc_at(
     let (tsum, tsq, n) = if keep.is_none() {
         // Every masked pixel counts: the template's own sums are known, and the window is read
         // run by run.
-        (dot, s, q) = if mirror {
-            window_sums_widest(img, &t.mirror_runs, &t.mirror_run_values, x, y)
-        } else {
-            window_sums_widest(img, &t.runs, &t.run_values, x, y)
-        };
+        (dot, s, q) = window_sums_widest(img, if mirror { &t.mirror_runs } else { &t.runs }, x, y);
         (t.masked_sum, t.masked_sq, t.masked.len())
     } else {
         let (mut tsum, mut tsq, mut n) = (0f64, 0f64, 0usize);
