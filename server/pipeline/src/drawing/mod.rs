@@ -441,10 +441,11 @@ fn accept_anchors(
         // finds where it was drawn shows what is behind it, which stayed where it was; how the
         // path gets to its things goes with those things, and is carried with them. (An end
         // drawn in the air is a place to go to, which may well have stayed: a spot on a shelf.)
-        let drawn_to_things = path
-            .stops
-            .iter()
-            .any(|t| t.anchor.is_some_and(|j| j != k && on_thing(j)));
+        let drawn_to_things = || {
+            path.stops
+                .iter()
+                .any(|t| t.anchor.is_some_and(|j| j != k && on_thing(j)))
+        };
         // (within the reach the pointer looks for a thing where it was: half its patch)
         let reach = specs[k]
             .hints
@@ -454,8 +455,8 @@ fn accept_anchors(
         if surface == Surface::Free
             && matches!(kind, StopKind::Joint | StopKind::Through)
             && !on_thing(k)
-            && drawn_to_things
             && found_where_drawn(k, reach)
+            && drawn_to_things()
         {
             notes.push(AnchorNote {
                 keypoint: k,

@@ -166,6 +166,13 @@ impl Prepared {
             + table[y * w1 + x]
     }
 
+    /// The sum over the `len` pixels of row `y` from column `x` on, from an integral image.
+    pub(super) fn run(&self, table: &[f64], x: usize, y: usize, len: usize) -> f64 {
+        let w1 = self.w + 1;
+        let (top, bottom) = (y * w1, (y + 1) * w1);
+        (table[bottom + x + len] - table[top + x + len]) - (table[bottom + x] - table[top + x])
+    }
+
     /// Bilinear sample of the three channels at continuous coordinates (pixel centres at
     /// integers).
     pub(super) fn sample(&self, x: f64, y: f64) -> [f32; 3] {

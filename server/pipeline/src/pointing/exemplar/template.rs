@@ -82,8 +82,24 @@ pub(super) struct Template {
     masked_sq: f64,
     /// The masked pixels as runs along rows.
     runs: Runs,
-    /// The same for the template mirrored left to right (a thing seen from its other side).
-    mirror_runs: Runs,
+    /// The same for the template mirrored left to right (a thing seen from its other side),
+    /// made the first time a view asks for it (most never do).
+    mirror_runs: std::sync::OnceLock<Runs>,
+}
+
+impl Template {
+    fn mirror_runs(&self) -> &Runs {
+        self.mirror_runs.get_or_init(|| {
+            let side = 2 * self.half + 1;
+            let mut mirrored: Vec<(usize, usize, [f32; 3])> = self
+                .masked
+                .iter()
+                .map(|&(i, j, z)| (side - 1 - i, j, z))
+                .collect();
+            mirrored.sort_by_key(|&(i, j, _)| (j, i));
+            Runs::of(&mirrored)
+        })
+    }
 }
 
 /// Masked pixels as runs along rows (row, first column, length), and their values run after
@@ -169,12 +185,6 @@ pub(super) fn template(
         }
     }
     let runs = Runs::of(&masked);
-    let mut mirrored: Vec<(usize, usize, [f32; 3])> = masked
-        .iter()
-        .map(|&(i, j, z)| (side - 1 - i, j, z))
-        .collect();
-    mirrored.sort_by_key(|&(i, j, _)| (j, i));
-    let mirror_runs = Runs::of(&mirrored);
     Some(Template {
         half,
         values,
@@ -183,7 +193,7 @@ pub(super) fn template(
         masked_sum,
         masked_sq,
         runs,
-        mirror_runs,
+        mirror_runs: std::sync::OnceLock::new(),
     })
 }
 
@@ -263,7 +273,6 @@ pub(super) fn coarse_ncc_at(img: &Prepared, t: &Template, x: usize, y: usize) ->
 fn window_sums(img: &Prepared, t: &Runs, x: usize, y: usize) -> (f64, f64, f64) {
     let mut total = 0f32;
     let (mut s, mut q) = (0f64, 0f64);
-    let w1 = img.w + 1;
     let mut at = 0;
     for &(j, i, len) in &t.runs {
         let base = ((y + j) * img.w + x + i) * 3;
@@ -271,12 +280,8 @@ fn window_sums(img: &Prepared, t: &Runs, x: usize, y: usize) -> (f64, f64, f64) 
         let template = &t.values[at..at + 3 * len];
         at += 3 * len;
         total += dot(view, template);
-        let (top, bottom) = ((y + j) * w1, (y + j + 1) * w1);
-        let (left, right) = (x + i, x + i + len);
-        let run =
-            |t: &[f64]| (t[bottom + right] - t[top + right]) - (t[bottom + left] - t[top + left]);
-        s += run(&img.sum);
-        q += run(&img.sq);
+        s += img.run(&img.sum, x + i, y + j, len);
+        q += img.run(&img.sq, x + i, y + j, len);
     }
     (f64::from(total), s, q)
 }
@@ -313,7 +318,7 @@ pub(super) fn masked_ncc_at(
     let (tsum, tsq, n) = if keep.is_none() {
         // Every masked pixel counts: the template's own sums are known, and the window is read
         // run by run.
-        (dot, s, q) = window_sums_widest(img, if mirror { &t.mirror_runs } else { &t.runs }, x, y);
+        (dot, s, q) = window_sums_widest(img, if mirror { t.mirror_runs() } else { &t.runs }, x, y);
         (t.masked_sum, t.masked_sq, t.masked.len())
     } else {
         let (mut tsum, mut tsq, mut n) = (0f64, 0f64, 0usize);
