@@ -315,6 +315,19 @@ async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
     );
 }
 
+/// The door's handle moved a bar's half length along itself since the instruction, so in the
+/// instruction's own view much of the bar lies where the bar was and did not change. Found
+/// whole where it was, the bar is followed into the second view (which sees it end on, past
+/// the gripper's finger) and now asked there for its own colours, as the finds of what moved
+/// are; it was not, and the bar's far end won (4.5 cm off; the plan failed in the simulator).
+#[tokio::test]
+async fn door_open_takes_the_handle_bar_where_much_of_it_did_not_change() {
+    let (task, seed) = ("door-open-v3", "seed108");
+    let plan = sim_plan(task, seed).await;
+    // The bar is 10 cm long: within 3 cm of its middle is on it, away from its ends.
+    circled_near(&plan, task, seed, "handle", 0.03);
+}
+
 /// A small brown block on a brown wooden table: in the second view the epipolar line of the
 /// block runs on over the wood, whose grain the patch around the block resembles as well as the
 /// block itself. The block's own colour is not on the wood.

@@ -321,7 +321,7 @@ fn point_one(
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
     // in front of or behind it (the gripper's fingers before a handle).
-    let (exemplar, own_exemplar) = match (masks, &registered) {
+    let (exemplar, own_exemplar, own_pixels) = match (masks, &registered) {
         (Some((with_rim, own)), Some(r)) => {
             let r = Arc::clone(r);
             let keep: Arc<exemplar::ViewFilter> = Arc::new(move |x, y| r.changed_at_view(x, y));
@@ -331,10 +331,12 @@ fn point_one(
                     Exemplar::new(&full, &coarse, e.uv, e.radius_px, own.clone())
                         .with_view_filter(keep),
                 ),
+                Some(own),
             )
         }
         _ => (
             Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()),
+            None,
             None,
         ),
     };
@@ -342,7 +344,18 @@ fn point_one(
     // whole, where it was.
     let unmoved = own_exemplar
         .as_ref()
-        .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain));
+        .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()));
+    // Found so, it is followed whole into the other views. A circled thing is asked there for
+    // its own colours too, as its finds of what moved are, so that the two kinds of find compare
+    // alike (seen end on, a bar a little moved lost to its own far end otherwise: colours in
+    // the amount the thing needs favour a small find). Only a circled thing: its loop bounds
+    // what moved to the thing; what moved nearest an anchor not circled may be more than the
+    // anchor's place (asked for its colours, the end of a press drawn below a lever was taken
+    // 4 cm off it, on Meta-World's handle-press).
+    let circled_unmoved = own_pixels
+        .filter(|_| circled && unmoved.is_some())
+        .map(|own| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain).with_own_pixels(&own));
+    let followed_whole = circled_unmoved.as_ref().or(unmoved.as_ref());
     // An anchor drawn at an end of a bar of one colour (a stroke along a line, from one end of
     // it to the other) is that end. A patch there matches anywhere along the bar in a view,
     // so each view offers the ends of its bars of that colour instead (see `bar_ends`). How far
@@ -549,7 +562,7 @@ fn point_one(
         // The searches along epipolar lines do not depend on what is passed over: made once.
         let lines = choice::line_searches(
             &exemplar,
-            unmoved.as_ref(),
+            followed_whole,
             &ctx.cameras,
             &refs,
             &followed,
