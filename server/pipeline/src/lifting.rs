@@ -67,6 +67,15 @@ pub fn lift_trajectories(
 /// from each other's epipolar lines, or a point well outside the workspace, mean the views
 /// found different things.
 pub fn lift_pixels(ctx: &Context<'_>, pixels: &[Option<PointedPixel>]) -> Option<[f64; 3]> {
+    lift_pixels_gaussian(ctx, pixels).map(|(mean, _)| mean)
+}
+
+/// [`lift_pixels`] with the position's covariance (m², row-major) under the configured pixel
+/// noise.
+pub fn lift_pixels_gaussian(
+    ctx: &Context<'_>,
+    pixels: &[Option<PointedPixel>],
+) -> Option<([f64; 3], [[f64; 3]; 3])> {
     let sigma = ctx.input.options.pixel_sigma.max(1e-3);
     let obs: Vec<Option<Observation>> = pixels
         .iter()
@@ -86,5 +95,6 @@ pub fn lift_pixels(ctx: &Context<'_>, pixels: &[Option<PointedPixel>]) -> Option
             .workspace
             .as_ref()
             .is_none_or(|w| w.contains(mean, WORKSPACE_MARGIN));
-    consistent.then_some(mean)
+    let cov = [0, 1, 2].map(|i| [0, 1, 2].map(|j| p.cov[(i, j)]));
+    consistent.then_some((mean, cov))
 }

@@ -231,12 +231,37 @@ pub fn draw_builtin(
                 let k = s.anchor?;
                 height::top_of(ctx, &keypoints[k].pixels, keypoints[k].position?)
             });
+        // What the hand comes down onto from above and closes on (what a move starts on, or a
+        // grasp at a path's start, found there) is closed on below its lifted centre, by how
+        // well its height is known.
+        let grasped_from_above = match path.action {
+            Action::Move => Some(0),
+            Action::Follow => path
+                .grasp_at
+                .map(|g| path.stops[g].at)
+                .filter(|&at| at == 0),
+            Action::Press => None,
+        };
+        let grasp_depth = grasped_from_above
+            .filter(|&at| on_things.iter().any(|t| t.0 == at))
+            .and_then(|at| path.stops.iter().find(|s| s.at == at)?.anchor)
+            .and_then(|k| {
+                let centre = keypoints[k].position?;
+                let (_, cov) = crate::lifting::lift_pixels_gaussian(ctx, &keypoints[k].pixels)?;
+                Some(motion::grasp_depth(
+                    centre[2],
+                    cov[2][2].max(0.0).sqrt(),
+                    motion.floor,
+                ))
+            })
+            .unwrap_or(0.0);
         motion.add_path(&Carried {
             plan: path,
             points,
             object_radius,
             on_things,
             release_top,
+            grasp_depth,
         });
         notes.push(json!({
             "path": path.name(),

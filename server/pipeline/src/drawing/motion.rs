@@ -7,7 +7,10 @@
 //!   ([`super::height`]): the hand stays as high above the top as it held what it holds above
 //!   the floor. A grasp at a place the hand did not arrive at along a drawn path comes down
 //!   onto it from [`HOVER`] above (the hand points down); after a release at a path's end the
-//!   hand rises by [`HOVER`].
+//!   hand rises by [`HOVER`]. What the hand comes down onto and closes on it closes on below the
+//!   thing's lifted centre, by twice the standard deviation of that centre's height
+//!   ([`grasp_depth`]; pads closing above a thing's middle push it out of the hand, below it
+//!   they hold it), and holds it that much below the path while it holds it.
 //! - **move**: what the path starts on goes along it ("close": on past the path's end, by its
 //!   last stretch again, until what is closed stops it). A thing standing at least
 //!   [`FINGER_CLEARANCE`] above the workspace floor can be held (the fingertips close that far
@@ -59,6 +62,25 @@ pub struct Carried<'a> {
     /// How high the top of the thing the path lets go on stands (metres, world z), when the
     /// views tell.
     pub release_top: Option<f64>,
+    /// How far (metres) below the lifted centre of the thing it grasps from above the hand
+    /// closes ([`grasp_depth`]); zero when no such grasp or no uncertainty is known.
+    pub grasp_depth: f64,
+}
+
+/// Standard deviations of the lifted height of a thing grasped from above that the fingers
+/// close below it: pads closing above a thing's middle squeeze it up and out of the hand, below
+/// it (down to where the fingertips meet the support) they hold it; so the hand aims low enough
+/// to close at or below the middle in 98 of 100 draws of the thing's height.
+pub const GRASP_SIGMAS: f64 = 2.0;
+
+/// How far below the lifted centre of a grasped thing (at `centre_z`, its height known to
+/// `sigma_z`, metres) the hand closes: [`GRASP_SIGMAS`] standard deviations, but never so low
+/// that the fingertips would meet the floor (`floor`) before the pads close
+/// ([`FINGER_CLEARANCE`]).
+pub fn grasp_depth(centre_z: f64, sigma_z: f64, floor: f64) -> f64 {
+    (GRASP_SIGMAS * sigma_z)
+        .min(centre_z - floor - FINGER_CLEARANCE)
+        .max(0.0)
 }
 
 /// The motion being built: sparse waypoints, the gripper's state, the direction of a push.
@@ -236,6 +258,7 @@ impl Motion {
                 object_radius: c.object_radius,
                 on_things: c.on_things.clone(),
                 release_top: c.release_top,
+                grasp_depth: c.grasp_depth,
             };
             &extended
         } else {
@@ -249,6 +272,9 @@ impl Motion {
         match plan.action {
             Action::Follow => {
                 let forward: Vec<usize> = keep.clone();
+                // While it holds what it grasped from above, the hand is that much below the
+                // path, which is the thing's.
+                let mut held_low = 0.0;
                 for r in 0..plan.repeat.max(1) {
                     let leg: Vec<usize> = if r % 2 == 0 {
                         forward.clone()
@@ -270,6 +296,8 @@ impl Motion {
                             && let Some(h) = self.held_height
                         {
                             p[2] = p[2].max(c.release_top.unwrap_or(p[2])) + h + PLACE_CLEARANCE;
+                        } else {
+                            p[2] -= held_low;
                         }
                         if r == 0 && Some(i) == grasp_at {
                             // A grasp closes on the thing itself, where it was found, not where
@@ -279,6 +307,8 @@ impl Motion {
                             }
                             self.set_gripper(0.0);
                             if i == 0 {
+                                held_low = c.grasp_depth;
+                                p[2] -= held_low;
                                 self.approach(p);
                             }
                             self.go(p);
@@ -288,6 +318,7 @@ impl Motion {
                         }
                         if r == 0 && Some(i) == release_at {
                             self.set_gripper(0.0);
+                            held_low = 0.0;
                             if i == head {
                                 self.go(up(p, HOVER));
                             }
@@ -330,9 +361,10 @@ impl Motion {
                 let d0 = towards.unwrap_or([1.0, 0.0, 0.0]);
                 self.push_direction.get_or_insert(d0);
                 if height >= FINGER_CLEARANCE {
+                    let low = |p: [f64; 3]| [p[0], p[1], p[2] - c.grasp_depth];
                     self.set_gripper(0.0);
-                    self.approach(start);
-                    self.go(start);
+                    self.approach(low(start));
+                    self.go(low(start));
                     self.set_gripper(1.0);
                     for r in 0..plan.repeat.max(1) {
                         let leg: Vec<usize> = if r % 2 == 0 {
@@ -341,7 +373,7 @@ impl Motion {
                             keep.iter().rev().copied().collect()
                         };
                         for &i in leg.iter().skip(1) {
-                            self.go(c.points[i]);
+                            self.go(low(c.points[i]));
                         }
                     }
                     self.set_gripper(0.0);
@@ -536,6 +568,86 @@ mod tests {
         let close = grip.iter().position(|g| *g == 1.0).unwrap();
         assert!((pos[close][0] - 0.20).abs() < 1e-12, "{:?}", pos[close]);
         assert_eq!(pos[9][0], 0.29);
+    }
+
+    /// A path from a thing to a place, grasped at its tail and let go at its head.
+    fn grasp_and_carry(action: Action) -> PathPlan {
+        use crate::reasoning::{Stop, StopKind};
+        PathPlan {
+            strokes: vec![0],
+            points: vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]],
+            stops: vec![
+                Stop {
+                    at: 0,
+                    kind: StopKind::Tail,
+                    anchor: Some(0),
+                },
+                Stop {
+                    at: 2,
+                    kind: StopKind::Head,
+                    anchor: None,
+                },
+            ],
+            action,
+            until_stopped: false,
+            grasp_at: Some(0),
+            release_at: Some(1),
+            repeat: 1,
+            has_head: true,
+            region_radius_px: Some(10.0),
+        }
+    }
+
+    /// The hand closes `grasp_depth` below the thing's centre and carries it along the path that
+    /// much lower (the path is the thing's); where it lets go and what follows are as drawn.
+    #[test]
+    fn a_grasp_from_above_closes_below_the_centre_and_holds_the_path_that_much_lower() {
+        let thing = [0.0, 0.5, 0.15];
+        let points = vec![thing, [0.1, 0.5, 0.15], [0.2, 0.5, 0.15]];
+        for action in [Action::Follow, Action::Move] {
+            let plan = grasp_and_carry(action);
+            let mut motion = Motion::new(None);
+            motion.floor = 0.0;
+            motion.add_path(&Carried {
+                plan: &plan,
+                points: points.clone(),
+                object_radius: 0.03,
+                on_things: vec![(0, thing)],
+                release_top: None,
+                grasp_depth: 0.01,
+            });
+            let close = motion
+                .sparse
+                .iter()
+                .position(|w| w.gripper == 1.0)
+                .expect("the gripper closes");
+            let at = motion.sparse[close].p;
+            assert!((at[2] - 0.14).abs() < 1e-12, "{action:?} closes at {at:?}");
+            // It comes down onto that place from above.
+            let above = motion.sparse[close - 2].p;
+            assert!(
+                (above[2] - (0.14 + HOVER)).abs() < 1e-12 && above[..2] == [0.0, 0.5],
+                "{action:?} comes down from {above:?}"
+            );
+            for w in &motion.sparse[close..] {
+                if w.gripper == 1.0 {
+                    assert!(
+                        (w.p[2] - 0.14).abs() < 1e-12,
+                        "{action:?} holds at {:?}",
+                        w.p
+                    );
+                }
+            }
+        }
+    }
+
+    /// Close above the floor the fingertips meet it first: the hand goes no lower than
+    /// [`FINGER_CLEARANCE`] above it, and never higher than the centre.
+    #[test]
+    fn the_grasp_depth_stops_where_the_fingertips_meet_the_floor() {
+        assert!((grasp_depth(0.15, 0.005, 0.0) - 0.01).abs() < 1e-12);
+        assert!((grasp_depth(0.02, 0.005, 0.0) - (0.02 - FINGER_CLEARANCE)).abs() < 1e-12);
+        assert_eq!(grasp_depth(0.01, 0.005, 0.0), 0.0);
     }
 
     #[test]
