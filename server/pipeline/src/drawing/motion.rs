@@ -599,7 +599,7 @@ mod tests {
     }
 
     /// The hand closes `grasp_depth` below the thing's centre and carries it along the path that
-    /// much lower (the path is the thing's); where it lets go and what follows are as drawn.
+    /// much lower (the path is the thing's), to where it lets go.
     #[test]
     fn a_grasp_from_above_closes_below_the_centre_and_holds_the_path_that_much_lower() {
         let thing = [0.0, 0.5, 0.15];
