@@ -327,8 +327,9 @@ fn where_it_closes(plan: &Plan) -> [f64; 3] {
 /// The door's handle moved a bar's half length along itself since the instruction, so in the
 /// instruction's own view much of the bar lies where the bar was and did not change. Found
 /// whole where it was, the bar is followed into the second view (which sees it end on, past
-/// the gripper's finger) and now asked there for its own colours, as the finds of what moved
-/// are; it was not, and the bar's far end won (4.5 cm off; the plan failed in the simulator).
+/// the gripper's finger) and now read there also with its own colours, as the finds of what
+/// moved are; it was not, and the bar's far end won (4.5 cm off; the plan failed in the
+/// simulator).
 /// The hand then closes on the bar, at or below its axis.
 #[tokio::test]
 async fn door_open_takes_the_handle_bar_where_much_of_it_did_not_change() {

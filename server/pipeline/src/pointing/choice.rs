@@ -260,12 +260,12 @@ const SCALE_SLACK: f64 = 1.45;
 /// Every epipolar search [`choose`] needs, in the order it reads them: for each primary view in
 /// `primaries`, each of its candidates to follow (`followed`), each other view, the best matches
 /// along that candidate's epipolar segment ([`along_line`]); a candidate found `unmoved` is
-/// followed with the `whole` exemplar. Made first and on every core: the searches are
+/// followed with each of the `whole` exemplars (the best peaks of all count). Made first and on every core: the searches are
 /// independent, and most of the choice's time.
 #[allow(clippy::too_many_arguments)]
 pub fn line_searches(
     exemplar: &Exemplar,
-    whole: Option<&Exemplar>,
+    whole: &[&Exemplar],
     cameras: &[Camera],
     views: &[&Prepared],
     followed: &[Vec<Candidate>],
@@ -283,13 +283,18 @@ pub fn line_searches(
         })
         .collect();
     in_parallel(&searches, |&(p, c, v)| {
-        // What did not move is looked for whole in the other views too.
-        let ex = if c.unmoved {
-            whole.unwrap_or(exemplar)
-        } else {
-            exemplar
-        };
-        along_line(ex, cameras, views, p, c, v, workspace, bonus)
+        // What did not move is looked for whole in the other views too, by each of its
+        // readings; the best peaks of all of them count.
+        if !c.unmoved || whole.is_empty() {
+            return along_line(exemplar, cameras, views, p, c, v, workspace, bonus);
+        }
+        let mut peaks: Vec<Candidate> = whole
+            .iter()
+            .flat_map(|ex| along_line(ex, cameras, views, p, c, v, workspace, bonus))
+            .collect();
+        peaks.sort_by(|a, b| b.score.total_cmp(&a.score));
+        peaks.truncate(LINE_PEAKS);
+        peaks
     })
 }
 

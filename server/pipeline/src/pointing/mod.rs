@@ -345,17 +345,18 @@ fn point_one(
     let unmoved = own_exemplar
         .as_ref()
         .map(|_| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()));
-    // Found so, it is followed whole into the other views. A circled thing is asked there for
-    // its own colours too, as its finds of what moved are, so that the two kinds of find compare
-    // alike (seen end on, a bar a little moved lost to its own far end otherwise: colours in
-    // the amount the thing needs favour a small find). Only a circled thing: its loop bounds
-    // what moved to the thing; what moved nearest an anchor not circled may be more than the
-    // anchor's place (asked for its colours, the end of a press drawn below a lever was taken
-    // 4 cm off it, on Meta-World's handle-press).
+    // Found so, it is followed whole into the other views. A circled thing is read there both
+    // as it looks whole and as its finds of what moved are — with its own colours, in the
+    // amount it needs — and the better reading counts: a find of what moved is judged with
+    // those colours, so an unmoved find judged without them loses to it where they say more
+    // than the look (seen end on, a bar a little moved lost to its own far end, matched small);
+    // where the look says more (a window's handle seen from its other side), it keeps that.
+    // (Only a circled thing: its loop bounds what moved to the thing; what moved nearest an
+    // anchor not circled may be more than the anchor's place.)
     let circled_unmoved = own_pixels
         .filter(|_| circled && unmoved.is_some())
         .map(|own| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain).with_own_pixels(&own));
-    let followed_whole = circled_unmoved.as_ref().or(unmoved.as_ref());
+    let followed_whole: Vec<&Exemplar> = unmoved.iter().chain(&circled_unmoved).collect();
     // An anchor drawn at an end of a bar of one colour (a stroke along a line, from one end of
     // it to the other) is that end. A patch there matches anywhere along the bar in a view,
     // so each view offers the ends of its bars of that colour instead (see `bar_ends`). How far
@@ -562,7 +563,7 @@ fn point_one(
         // The searches along epipolar lines do not depend on what is passed over: made once.
         let lines = choice::line_searches(
             &exemplar,
-            followed_whole,
+            &followed_whole,
             &ctx.cameras,
             &refs,
             &followed,
