@@ -315,13 +315,20 @@ async fn handle_press_takes_the_red_lever_not_the_red_arm_behind_it() {
     );
 }
 
-/// Where the gripper closes in a plan: the first waypoint with it closed.
-fn where_it_closes(plan: &Plan) -> [f64; 3] {
-    plan.waypoints
+/// A door-open layout's plan: where it placed the bar (the circled keypoint, asserted on the
+/// bar: within 3 cm of the middle of a bar 10 cm long), the bar's true axis, and where the
+/// gripper closes (the first waypoint with it closed).
+async fn door_grasp(seed: &str) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    let task = "door-open-v3";
+    let plan = sim_plan(task, seed).await;
+    let handle = circled_near(&plan, task, seed, "handle", 0.03);
+    let grasp = plan
+        .waypoints
         .iter()
         .find(|w| w.gripper >= 0.5)
         .map(|w| w.mean)
-        .expect("the gripper closes")
+        .expect("the gripper closes");
+    (circled(&plan), handle, grasp)
 }
 
 /// The door's handle moved a bar's half length along itself since the instruction, so in the
@@ -329,15 +336,10 @@ fn where_it_closes(plan: &Plan) -> [f64; 3] {
 /// whole where it was, the bar is followed into the second view (which sees it end on, past
 /// the gripper's finger) and now read there also with its own colours, as the finds of what
 /// moved are; it was not, and the bar's far end won (4.5 cm off; the plan failed in the
-/// simulator).
-/// The hand then closes on the bar, at or below its axis.
+/// simulator). The hand then closes on the bar, at or below its axis.
 #[tokio::test]
 async fn door_open_takes_the_handle_bar_where_much_of_it_did_not_change() {
-    let (task, seed) = ("door-open-v3", "seed108");
-    let plan = sim_plan(task, seed).await;
-    // The bar is 10 cm long: within 3 cm of its middle is on it, away from its ends.
-    let handle = circled_near(&plan, task, seed, "handle", 0.03);
-    let grasp = where_it_closes(&plan);
+    let (_, handle, grasp) = door_grasp("seed108").await;
     assert!(
         grasp[2] <= handle[2] && dist(grasp, handle) <= 0.03,
         "closes at {grasp:?}, the bar's axis at {handle:?}"
@@ -350,11 +352,7 @@ async fn door_open_takes_the_handle_bar_where_much_of_it_did_not_change() {
 /// standard deviation of that height, which takes it below the axis here.
 #[tokio::test]
 async fn door_open_closes_the_hand_below_the_bar_it_placed() {
-    let (task, seed) = ("door-open-v3", "seed116");
-    let plan = sim_plan(task, seed).await;
-    let handle = circled_near(&plan, task, seed, "handle", 0.03);
-    let placed = circled(&plan);
-    let grasp = where_it_closes(&plan);
+    let (placed, handle, grasp) = door_grasp("seed116").await;
     assert!(
         grasp[2] < placed[2] - 0.005 && grasp[2] <= handle[2],
         "closes at {grasp:?}; the bar placed at {placed:?}, its axis at {handle:?}"
