@@ -260,8 +260,8 @@ const SCALE_SLACK: f64 = 1.45;
 /// Every epipolar search [`choose`] needs, in the order it reads them: for each primary view in
 /// `primaries`, each of its candidates to follow (`followed`), each other view, the best matches
 /// along that candidate's epipolar segment ([`along_line`]); a candidate found `unmoved` is
-/// followed with each of the `whole` exemplars (the best peaks of all count). Made first and on every core: the searches are
-/// independent, and most of the choice's time.
+/// followed with each of the `whole` exemplars (the best peaks of all count). Made first and
+/// on every core: the searches are independent, and most of the choice's time.
 #[allow(clippy::too_many_arguments)]
 pub fn line_searches(
     exemplar: &Exemplar,
