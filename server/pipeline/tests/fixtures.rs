@@ -322,13 +322,8 @@ async fn door_grasp(seed: &str) -> ([f64; 3], [f64; 3], [f64; 3]) {
     let task = "door-open-v3";
     let plan = sim_plan(task, seed).await;
     let handle = circled_near(&plan, task, seed, "handle", 0.03);
-    let grasp = plan
-        .waypoints
-        .iter()
-        .find(|w| w.gripper >= 0.5)
-        .map(|w| w.mean)
-        .expect("the gripper closes");
-    (circled(&plan), handle, grasp)
+    let (close, _) = grasp_and_release(&plan);
+    (circled(&plan), handle, plan.waypoints[close].mean)
 }
 
 /// The door's handle moved a bar's half length along itself since the instruction, so in the

@@ -234,27 +234,24 @@ pub fn draw_builtin(
         // What the hand comes down onto from above and closes on (what a move starts on, or a
         // grasp at a path's start, found there) is closed on below its lifted centre, by how
         // well its height is known.
-        let grasped_from_above = match path.action {
+        let grasp_depth = match path.action {
             Action::Move => Some(0),
-            Action::Follow => path
-                .grasp_at
-                .map(|g| path.stops[g].at)
-                .filter(|&at| at == 0),
+            Action::Follow => path.grasp_at.filter(|&g| path.stops[g].at == 0),
             Action::Press => None,
-        };
-        let grasp_depth = grasped_from_above
-            .filter(|&at| on_things.iter().any(|t| t.0 == at))
-            .and_then(|at| path.stops.iter().find(|s| s.at == at)?.anchor)
-            .and_then(|k| {
-                let centre = keypoints[k].position?;
-                let (_, cov) = crate::lifting::lift_pixels_gaussian(ctx, &keypoints[k].pixels)?;
-                Some(motion::grasp_depth(
-                    centre[2],
-                    cov[2][2].max(0.0).sqrt(),
-                    motion.floor,
-                ))
-            })
-            .unwrap_or(0.0);
+        }
+        .map(|g| &path.stops[g])
+        .filter(|s| on_things.iter().any(|t| t.0 == s.at))
+        .and_then(|s| {
+            let k = s.anchor?;
+            let centre = keypoints[k].position?;
+            let (_, cov) = crate::lifting::lift_pixels_gaussian(ctx, &keypoints[k].pixels)?;
+            Some(motion::grasp_depth(
+                centre[2],
+                cov[2][2].max(0.0).sqrt(),
+                motion.floor,
+            ))
+        })
+        .unwrap_or(0.0);
         motion.add_path(&Carried {
             plan: path,
             points,
