@@ -299,19 +299,24 @@ fn plan_runs_a_committed_task_fixture_from_files() {
 }
 
 /// "close" with a loop around a drawer's black handle and an arrow into the cabinet, planned on
-/// two held-out scenes of the lab the instruction was drawn in: seed 8 and seed 10, whose drawer is open further than the sketched one.
-/// The handle is found where it is (not on the gripper's black fingers beside it), taken, and
-/// moved into the cabinet far enough for the front to shut (the eval allows 1 cm still open).
+/// two held-out scenes of the lab the instruction was drawn in: seed 8 and seed 10, whose drawer
+/// is open further than the sketched one; and on seed 12 of the varied scenes, whose cameras
+/// moved so far that no view took the instruction image, under other light: the view from the
+/// instruction's side stands
+/// in for its camera, not the one from the other side, which drew the push along the cabinet's
+/// front. The handle is found where it is (not on the gripper's black fingers beside it), taken,
+/// and moved into the cabinet far enough for the front to shut (the eval allows 1 cm still open).
 #[test]
 fn closing_a_drawer_pushes_its_handle_until_the_front_is_shut() {
+    use crossinstruct_scenes::Setting;
     let instruction = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../fixtures/tasks/close-drawer/instruction.json");
-    for seed in [8, 10] {
+    for (seed, setting) in [(8, Setting::Lab), (10, Setting::Lab), (12, Setting::Varied)] {
         let scene = crossinstruct_scenes::generate_in(
             crossinstruct_scenes::Task::CloseDrawer,
             seed,
             2,
-            crossinstruct_scenes::Setting::Lab,
+            setting,
         );
         let dir = std::env::temp_dir().join(format!(
             "crossinstruct-drawer-{seed}-{}",

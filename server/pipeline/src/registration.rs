@@ -165,16 +165,27 @@ pub struct Registration {
 
 impl Registration {
     pub fn of(instructions: &[Rgb], views: &[Rgb]) -> Registration {
+        let registered: Vec<Option<std::sync::Arc<Registered>>> = instructions
+            .iter()
+            .map(|i| register(i, views).map(std::sync::Arc::new))
+            .collect();
+        // (only needed where no view took the instruction)
+        let most_alike = instructions
+            .iter()
+            .zip(&registered)
+            .map(|(i, r)| match r {
+                Some(r) => Some(r.view),
+                None => most_alike(i, views),
+            })
+            .collect();
         Registration {
-            instructions: instructions
-                .iter()
-                .map(|i| register(i, views).map(std::sync::Arc::new))
-                .collect(),
-            most_alike: instructions.iter().map(|i| most_alike(i, views)).collect(),
+            instructions: registered,
+            most_alike,
         }
     }
 
-    /// The view whose picture looks most like instruction `instruction`'s.
+    /// The view whose picture looks most like instruction `instruction`'s (the one it is
+    /// registered to, when it is).
     pub fn most_alike(&self, instruction: usize) -> Option<usize> {
         self.most_alike.get(instruction).copied().flatten()
     }
@@ -196,14 +207,34 @@ fn max_difference(a: [u8; 3], b: [u8; 3]) -> f64 {
         / 255.0
 }
 
-/// A small grey picture of an image, `w`×`h` cells of box-filtered luminance.
-fn thumbnail(img: &Rgb, w: usize, h: usize) -> Vec<f64> {
+/// Below this gradient (luminance per pixel) a pixel counts as flat in [`edge_thumbnail`]: the
+/// noise of an 8-bit image, so flat regions of any brightness look alike.
+const FLAT_GRADIENT: f64 = 0.01;
+
+/// A small picture of where an image has edges: `w`×`h` cells, each the mean over its pixels of
+/// the logarithm of the luminance gradient's magnitude (central differences). Brighter or dimmer light scales every
+/// gradient by one factor, which the logarithm makes an offset that a correlation removes; so
+/// two pictures of one scene from about one place look alike under other light, where their
+/// luminance may not (a light from the other side darkens what it brightened).
+fn edge_thumbnail(img: &Rgb, w: usize, h: usize) -> Vec<f64> {
     let mut out = vec![0.0; w * h];
     let mut n = vec![0usize; w * h];
-    for y in 0..img.height {
-        for x in 0..img.width {
+    if img.width < 3 || img.height < 3 {
+        return out;
+    }
+    let width = img.width;
+    let lum: Vec<f64> = (0..img.height)
+        .flat_map(|y| (0..width).map(move |x| (x, y)))
+        .map(|(x, y)| luminance(img, x, y))
+        .collect();
+    // (every other pixel each way: a cell holds a few hundred, far more than its mean needs)
+    for y in (1..img.height - 1).step_by(2) {
+        for x in (1..width - 1).step_by(2) {
+            let i = y * width + x;
+            let gx = (lum[i + 1] - lum[i - 1]) / 2.0;
+            let gy = (lum[i + width] - lum[i - width]) / 2.0;
             let c = (y * h / img.height) * w + x * w / img.width;
-            out[c] += luminance(img, x, y);
+            out[c] += (gx.hypot(gy) + FLAT_GRADIENT).ln();
             n[c] += 1;
         }
     }
@@ -214,13 +245,13 @@ fn thumbnail(img: &Rgb, w: usize, h: usize) -> Vec<f64> {
 }
 
 /// The view whose picture looks most like the instruction image: the largest normalised
-/// correlation of their 40×30 thumbnails, over shifts of up to a fifth of the picture (the same
-/// scene from about the same place looks alike at that size whatever moved; from the other
-/// side it does not).
+/// correlation of their 40×30 edge thumbnails ([`edge_thumbnail`]), over shifts of up to a
+/// fifth of the picture (the same scene from about the same place has its edges in about the
+/// same places whatever moved; from the other side it does not).
 fn most_alike(instruction: &Rgb, views: &[Rgb]) -> Option<usize> {
     const W: usize = 40;
     const H: usize = 30;
-    let a = thumbnail(instruction, W, H);
+    let a = edge_thumbnail(instruction, W, H);
     let ncc = |b: &[f64], dx: i64, dy: i64| {
         let mut pairs = Vec::new();
         for y in 0..H as i64 {
@@ -255,7 +286,7 @@ fn most_alike(instruction: &Rgb, views: &[Rgb]) -> Option<usize> {
         .iter()
         .enumerate()
         .map(|(v, view)| {
-            let b = thumbnail(view, W, H);
+            let b = edge_thumbnail(view, W, H);
             let best = (-8..=8)
                 .flat_map(|dx| (-6..=6).map(move |dy| (dx, dy)))
                 .map(|(dx, dy)| ncc(&b, dx, dy))
