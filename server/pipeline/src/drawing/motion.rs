@@ -11,8 +11,9 @@
 //!   thing's lifted centre, by twice the standard deviation of that centre's height
 //!   ([`grasp_depth`]; pads closing above a thing's middle push it out of the hand, below it
 //!   they hold it), and holds it that much below the path while it holds it.
-//! - **move**: what the path starts on goes along it ("close": on past the path's end, by its
-//!   last stretch again, until what is closed stops it). A thing standing at least
+//! - **move**: what the path starts on goes along it ("close": on past the path's end in the
+//!   direction of its last stretch, as far again as the path is long, until what is closed
+//!   stops it: a drawer open further than the sketched one shuts too). A thing standing at least
 //!   [`FINGER_CLEARANCE`] above the workspace floor can be held (the fingertips close that far
 //!   above what supports it), and is: grasped, carried along, released at the end. A flatter
 //!   one is pushed from behind with the closed hand, starting clear of its circle against the
@@ -236,8 +237,10 @@ impl Motion {
         let plan = c.plan;
         let extended;
         let c = if plan.until_stopped && c.points.len() >= 2 {
-            // On past the head, along the path's last stretch, as far again as that stretch is
-            // long (horizontally: what is closed is moved on its support).
+            // On past the head, in the direction of the path's last stretch, as far again as the
+            // path is long (horizontally: what is closed is moved on its support). Only what is
+            // closed stops the hand; an arrow drawn over a drawer open less far than this one
+            // is shorter than the push this one needs, by up to that length.
             // The last stretch is measured back to a kept corner at least a quarter of the
             // path's length away: a quick hand's hook at the arrow's end is not its direction.
             let keep = simplify(&c.points, &[]);
@@ -251,7 +254,12 @@ impl Motion {
                 .find(|&p| horizontal(p, head) >= 0.25 * length)
                 .unwrap_or(c.points[0]);
             let mut points = c.points.clone();
-            points.push([2.0 * head[0] - back[0], 2.0 * head[1] - back[1], head[2]]);
+            let by = length / horizontal(head, back).max(1e-9);
+            points.push([
+                head[0] + by * (head[0] - back[0]),
+                head[1] + by * (head[1] - back[1]),
+                head[2],
+            ]);
             extended = Carried {
                 plan,
                 points,
@@ -648,6 +656,54 @@ mod tests {
         assert!((grasp_depth(0.15, 0.005, 0.0) - 0.01).abs() < 1e-12);
         assert!((grasp_depth(0.02, 0.005, 0.0) - (0.02 - FINGER_CLEARANCE)).abs() < 1e-12);
         assert_eq!(grasp_depth(0.01, 0.005, 0.0), 0.0);
+    }
+
+    /// "close": the hand takes the handle and goes on past the arrow's head, in the direction of
+    /// its last stretch (not of the hook at its very end), by as far again as the whole arrow is
+    /// long, level, before letting go: a drawer open twice as far as the sketched one shuts too.
+    #[test]
+    fn closing_goes_on_past_the_head_by_the_arrows_length_in_its_last_direction() {
+        let handle = [0.0, 0.5, 0.05];
+        // 20 cm along +y, then a 1 cm hook to the side at the head.
+        let mut points: Vec<[f64; 3]> = (0..=10)
+            .map(|i| [0.0, 0.5 + 0.02 * i as f64, 0.05])
+            .collect();
+        points.push([0.01, 0.7, 0.05]);
+        let mut plan = grasp_and_carry(Action::Move);
+        plan.until_stopped = true;
+        plan.stops[1].at = points.len() - 1;
+        let mut motion = Motion::new(None);
+        motion.floor = 0.0;
+        motion.add_path(&Carried {
+            plan: &plan,
+            points: points.clone(),
+            object_radius: 0.03,
+            on_things: vec![(0, handle)],
+            release_top: None,
+            grasp_depth: 0.0,
+        });
+        let held: Vec<[f64; 3]> = motion
+            .sparse
+            .iter()
+            .filter(|w| w.gripper == 1.0)
+            .map(|w| w.p)
+            .collect();
+        let last = *held.last().expect("the hand holds the handle");
+        let length = 0.2 + 0.01;
+        // The last stretch is measured back past the hook (the corner before it is nearer the
+        // head than a quarter of the length): from the tail, about +y.
+        let (back, head): ([f64; 2], [f64; 2]) = ([0.0, 0.5], [0.01, 0.7]);
+        let d = [head[0] - back[0], head[1] - back[1]];
+        let n = d[0].hypot(d[1]);
+        let expected = [head[0] + length * d[0] / n, head[1] + length * d[1] / n];
+        assert!(
+            (last[0] - expected[0]).abs() < 1e-9 && (last[1] - expected[1]).abs() < 1e-9,
+            "ends at {last:?}, not {expected:?}"
+        );
+        assert!(
+            held.iter().all(|p| (p[2] - 0.05).abs() < 1e-12),
+            "level: {held:?}"
+        );
     }
 
     #[test]
