@@ -606,6 +606,27 @@ mod tests {
         }
     }
 
+    /// The motion of one path carried as `points`, grasping the 3 cm thing at its tail, over a
+    /// floor at 0.
+    fn carried_motion(
+        plan: &PathPlan,
+        points: Vec<[f64; 3]>,
+        thing: [f64; 3],
+        grasp_depth: f64,
+    ) -> Motion {
+        let mut motion = Motion::new(None);
+        motion.floor = 0.0;
+        motion.add_path(&Carried {
+            plan,
+            points,
+            object_radius: 0.03,
+            on_things: vec![(0, thing)],
+            release_top: None,
+            grasp_depth,
+        });
+        motion
+    }
+
     /// The hand closes `grasp_depth` below the thing's centre and carries it along the path that
     /// much lower (the path is the thing's), to where it lets go.
     #[test]
@@ -614,16 +635,7 @@ mod tests {
         let points = vec![thing, [0.1, 0.5, 0.15], [0.2, 0.5, 0.15]];
         for action in [Action::Follow, Action::Move] {
             let plan = grasp_and_carry(action);
-            let mut motion = Motion::new(None);
-            motion.floor = 0.0;
-            motion.add_path(&Carried {
-                plan: &plan,
-                points: points.clone(),
-                object_radius: 0.03,
-                on_things: vec![(0, thing)],
-                release_top: None,
-                grasp_depth: 0.01,
-            });
+            let motion = carried_motion(&plan, points.clone(), thing, 0.01);
             let close = motion
                 .sparse
                 .iter()
@@ -672,16 +684,7 @@ mod tests {
         let mut plan = grasp_and_carry(Action::Move);
         plan.until_stopped = true;
         plan.stops[1].at = points.len() - 1;
-        let mut motion = Motion::new(None);
-        motion.floor = 0.0;
-        motion.add_path(&Carried {
-            plan: &plan,
-            points: points.clone(),
-            object_radius: 0.03,
-            on_things: vec![(0, handle)],
-            release_top: None,
-            grasp_depth: 0.0,
-        });
+        let motion = carried_motion(&plan, points, handle, 0.0);
         let held: Vec<[f64; 3]> = motion
             .sparse
             .iter()
