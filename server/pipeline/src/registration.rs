@@ -212,10 +212,11 @@ fn max_difference(a: [u8; 3], b: [u8; 3]) -> f64 {
 const FLAT_GRADIENT: f64 = 0.01;
 
 /// A small picture of where an image has edges: `w`×`h` cells, each the mean over its pixels of
-/// the logarithm of the luminance gradient's magnitude (central differences). Brighter or dimmer light scales every
-/// gradient by one factor, which the logarithm makes an offset that a correlation removes; so
-/// two pictures of one scene from about one place look alike under other light, where their
-/// luminance may not (a light from the other side darkens what it brightened).
+/// the logarithm of the luminance gradient's magnitude (central differences). Brighter or
+/// dimmer light scales every gradient by one factor, which the logarithm makes an offset that a
+/// correlation removes; so two pictures of one scene from about one place look alike under
+/// other light, where their luminance may not (a light from the other side darkens what it
+/// brightened).
 fn edge_thumbnail(img: &Rgb, w: usize, h: usize) -> Vec<f64> {
     let mut out = vec![0.0; w * h];
     let mut n = vec![0usize; w * h];

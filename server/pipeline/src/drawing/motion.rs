@@ -238,9 +238,9 @@ impl Motion {
         let extended;
         let c = if plan.until_stopped && c.points.len() >= 2 {
             // On past the head, in the direction of the path's last stretch, as far again as the
-            // path is long (horizontally: what is closed is moved on its support). Only what is
-            // closed stops the hand; an arrow drawn over a drawer open less far than this one
-            // is shorter than the push this one needs, by up to that length.
+            // path is long (horizontally: what is closed is moved on its support). The arrow was
+            // drawn for the sketched drawer; one open further needs a longer push, and only what
+            // is closed stops the hand.
             // The last stretch is measured back to a kept corner at least a quarter of the
             // path's length away: a quick hand's hook at the arrow's end is not its direction.
             let keep = simplify(&c.points, &[]);
