@@ -302,53 +302,14 @@ fn plan_runs_a_committed_task_fixture_from_files() {
 /// two held-out scenes of the lab the instruction was drawn in: seed 8 and seed 10, whose drawer
 /// is open further than the sketched one; and on seed 12 of the varied scenes, whose cameras
 /// moved so far that no view took the instruction image, under other light: the view from the
-/// instruction's side stands
-/// in for its camera, not the one from the other side, which drew the push along the cabinet's
-/// front. The handle is found where it is (not on the gripper's black fingers beside it), taken,
+/// instruction's side stands in for its camera, not the one from the other side, which drew the
+/// push along the cabinet's front. The handle is found where it is (not on the gripper's black fingers beside it), taken,
 /// and moved into the cabinet far enough for the front to shut (the eval allows 1 cm still open).
 #[test]
 fn closing_a_drawer_pushes_its_handle_until_the_front_is_shut() {
     use crossinstruct_scenes::Setting;
-    let instruction = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../fixtures/tasks/close-drawer/instruction.json");
     for (seed, setting) in [(8, Setting::Lab), (10, Setting::Lab), (12, Setting::Varied)] {
-        let scene = crossinstruct_scenes::generate_in(
-            crossinstruct_scenes::Task::CloseDrawer,
-            seed,
-            2,
-            setting,
-        );
-        let dir = std::env::temp_dir().join(format!(
-            "crossinstruct-drawer-{seed}-{}",
-            std::process::id()
-        ));
-        std::fs::create_dir_all(&dir).expect("scene dir");
-        for (i, png) in scene.render_png().iter().enumerate() {
-            std::fs::write(dir.join(format!("view{i}.png")), png).expect("view");
-        }
-        let (body, truth) = crossinstruct_scenes::fixtures::scene_json(&scene, "drawer");
-        std::fs::write(dir.join("scene.json"), body.to_string()).expect("scene.json");
-        let out_path = dir.join("plan.json");
-        let out = run(
-            &[
-                "plan",
-                "--instruction",
-                instruction.to_str().expect("utf-8 path"),
-                "--scene",
-                dir.join("scene.json").to_str().expect("utf-8 path"),
-                "--out",
-                out_path.to_str().expect("utf-8 path"),
-            ],
-            "",
-        );
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let plan = read_json(out_path);
-        let _ = std::fs::remove_dir_all(&dir);
-
+        let (plan, truth) = plan_generated(crossinstruct_scenes::Task::CloseDrawer, seed, setting);
         let point = |v: &Value| [0, 1, 2].map(|k| v[k].as_f64().expect("number"));
         let handle = truth["points"]
             .as_array()
@@ -414,21 +375,19 @@ fn closing_a_drawer_pushes_its_handle_until_the_front_is_shut() {
     }
 }
 
-/// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
-/// plan, and the file it was written to (the caller removes it).
-fn plan_task_fixture(task: &str) -> (Value, PathBuf) {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../fixtures/tasks")
-        .join(task);
-    let out_path =
-        std::env::temp_dir().join(format!("crossinstruct-{task}-{}.json", std::process::id()));
+/// `crossinstruct plan --instruction .. --scene .. --out ..`, which must succeed: the plan.
+fn plan_files(
+    instruction: &std::path::Path,
+    scene: &std::path::Path,
+    out_path: &std::path::Path,
+) -> Value {
     let out = run(
         &[
             "plan",
             "--instruction",
-            root.join("instruction.json").to_str().expect("utf-8 path"),
+            instruction.to_str().expect("utf-8 path"),
             "--scene",
-            root.join("scene/scene.json").to_str().expect("utf-8 path"),
+            scene.to_str().expect("utf-8 path"),
             "--out",
             out_path.to_str().expect("utf-8 path"),
         ],
@@ -439,7 +398,97 @@ fn plan_task_fixture(task: &str) -> (Value, PathBuf) {
         "stderr: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    (read_json(out_path.clone()), out_path)
+    read_json(out_path.to_path_buf())
+}
+
+/// `crossinstruct plan` with a task's committed instruction on one generated scene: the plan and
+/// the scene's truth.
+fn plan_generated(
+    task: crossinstruct_scenes::Task,
+    seed: u64,
+    setting: crossinstruct_scenes::Setting,
+) -> (Value, Value) {
+    let instruction = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!(
+        "../fixtures/tasks/{}/instruction.json",
+        task.name()
+    ));
+    let scene = crossinstruct_scenes::generate_in(task, seed, 2, setting);
+    let dir = std::env::temp_dir().join(format!(
+        "crossinstruct-{}-{seed}-{}",
+        task.name(),
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).expect("scene dir");
+    for (i, png) in scene.render_png().iter().enumerate() {
+        std::fs::write(dir.join(format!("view{i}.png")), png).expect("view");
+    }
+    let (body, truth) = crossinstruct_scenes::fixtures::scene_json(&scene, task.name());
+    std::fs::write(dir.join("scene.json"), body.to_string()).expect("scene.json");
+    let plan = plan_files(
+        &instruction,
+        &dir.join("scene.json"),
+        &dir.join("plan.json"),
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    (plan, truth)
+}
+
+/// "3×" along a thin red line, on seed 9 of the varied scenes: one view sees the line nearly
+/// end on, and its find of the arrow's end sits a little along the line from the other view's,
+/// so their rays meet 3 cm below the table and 2.6 cm to the side of the line. Lifted where the
+/// hand can reach — on the workspace's floor, nearest the pixels — the end is on the line, and
+/// the saw strokes keep to it: within the 1.5 cm the eval allows across it, wherever the hand is
+/// down on the line.
+#[test]
+fn sawing_keeps_to_the_line_where_one_view_sees_it_end_on() {
+    let (plan, truth) = plan_generated(
+        crossinstruct_scenes::Task::Saw,
+        9,
+        crossinstruct_scenes::Setting::Varied,
+    );
+    let line = truth["objects"]
+        .as_array()
+        .expect("objects")
+        .iter()
+        .find(|o| o["name"] == "line")
+        .expect("the line");
+    let number = |v: &Value| v.as_f64().expect("number");
+    let (s, c) = number(&line["yaw"]).sin_cos();
+    let (x0, y0) = (number(&line["position"][0]), number(&line["position"][1]));
+    let half = number(&line["shape"]["half"][0]);
+    let mut along_line = Vec::new();
+    for w in plan["waypoints"].as_array().expect("waypoints") {
+        let p = [0, 1, 2].map(|k| number(&w["mean"][k]));
+        let (dx, dy) = (p[0] - x0, p[1] - y0);
+        let (along, across) = (dx * c + dy * s, -dx * s + dy * c);
+        if p[2] <= 0.04 && along.abs() <= half {
+            along_line.push((along, across));
+        }
+    }
+    let worst = along_line.iter().map(|a| a.1.abs()).fold(0.0, f64::max);
+    assert!(worst <= 0.015, "{worst} m across the line: {along_line:?}");
+    let reach = along_line
+        .iter()
+        .map(|a| a.0)
+        .fold(f64::NEG_INFINITY, f64::max)
+        - along_line.iter().map(|a| a.0).fold(f64::INFINITY, f64::min);
+    assert!(reach >= half, "the strokes cover {reach} m of the line");
+}
+
+/// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
+/// plan, and the file it was written to (the caller removes it).
+fn plan_task_fixture(task: &str) -> (Value, PathBuf) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/tasks")
+        .join(task);
+    let out_path =
+        std::env::temp_dir().join(format!("crossinstruct-{task}-{}.json", std::process::id()));
+    let plan = plan_files(
+        &root.join("instruction.json"),
+        &root.join("scene/scene.json"),
+        &out_path,
+    );
+    (plan, out_path)
 }
 
 /// `crossinstruct export` on a plan from `crossinstruct plan`: nobody has approved it, so the
