@@ -73,7 +73,8 @@ pub fn lift_pixels(ctx: &Context<'_>, pixels: &[Option<PointedPixel>]) -> Option
 }
 
 /// [`lift_pixels`] with the position's covariance (m², row-major) under the configured pixel
-/// noise.
+/// noise: the unconstrained lift's, also for a point put onto the floor (an upper bound there;
+/// its one user, the grasp depth, is nil at the floor whatever it says).
 pub fn lift_pixels_gaussian(
     ctx: &Context<'_>,
     pixels: &[Option<PointedPixel>],
