@@ -475,6 +475,38 @@ fn sawing_keeps_to_the_line_where_one_view_sees_it_end_on() {
     assert!(reach >= half, "the strokes cover {reach} m of the line");
 }
 
+/// The distance (metres) from keypoint `k` of `plan` to the truth's named point `name`.
+fn keypoint_off(plan: &Value, k: usize, truth: &Value, name: &str) -> f64 {
+    let point = truth["points"]
+        .as_array()
+        .expect("points")
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no point {name}"));
+    let at = |v: &Value, i: usize| v[i].as_f64().expect("number");
+    let (p, q) = (&plan["keypoints"][k]["position"], &point["position"]);
+    (0..3)
+        .map(|i| (at(p, i) - at(q, i)).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// A ball on wood of about its colour, in the varied scenes (seeds 1 and 2): each view's search
+/// ranks wood grain, matched at a third of the ball's size, above the ball; the ball is what
+/// both views' searches found where the calibrations put one thing, and it is taken.
+#[test]
+fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [1, 2] {
+        let (plan, truth) = plan_generated(Task::BasketballInHoop, seed, Setting::Varied);
+        let off = keypoint_off(&plan, 0, &truth, "ball");
+        assert!(
+            off <= 0.02,
+            "seed {seed}: the ball's keypoint is {off} m off it"
+        );
+    }
+}
+
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
 /// plan, and the file it was written to (the caller removes it).
 fn plan_task_fixture(task: &str) -> (Value, PathBuf) {

@@ -216,7 +216,7 @@ const EPIPOLAR_SLACK: f64 = 3.0;
 
 /// Whether candidate `o` of view `v` and candidate `c` of the primary triangulate: `o` within
 /// [`EPIPOLAR_SLACK`] of `c`'s epipolar line, at a point inside the workspace box.
-fn consistent(
+pub(super) fn consistent(
     cameras: &[Camera],
     p: usize,
     c: &Candidate,

@@ -17,7 +17,8 @@
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
 //!    the other views, at the size its depth predicts — from where it matched and from its own
 //!    region's centroid, since a match a few pixels off a small thing has a line that misses
-//!    it; the best total wins. A find whose colour runs on far beyond the size of the thing's
+//!    it; the best total wins. A few best candidates of each view are followed, and every one
+//!    that another view's own search found too where the calibrations put it. A find whose colour runs on far beyond the size of the thing's
 //!    own region is part of something larger of that colour (the red arm, for a red lever), and
 //!    a find with none of a coloured thing's colour near it is something the patch merely
 //!    resembles (wood grain beside a brown block): both lose to the next peak on the line. So
@@ -542,12 +543,25 @@ fn point_one(
         // followed also from its own region's centroid, where the thing is placed in the end —
         // when that region is the thing's own: of a size the instruction bounds (`extent`), and
         // not part of something larger.
+        // A candidate that another view's own search found too, where the calibrations put it,
+        // is followed whatever its rank: two searches agreeing say more than either's score (a
+        // ball matched whole in both views, ranked in each below wood grain matched at a third
+        // of its size).
+        let workspace = ctx.input.scene.workspace.as_ref();
         let mut followed = vec![Vec::new(); candidates.len()];
         for &p in &primaries {
+            let agreed = |c: &Candidate| {
+                (0..candidates.len()).filter(|&v| v != p).any(|v| {
+                    candidates[v]
+                        .iter()
+                        .any(|o| choice::consistent(&ctx.cameras, p, c, v, o, workspace))
+                })
+            };
             followed[p] = candidates[p]
                 .iter()
-                .take(PER_PRIMARY)
-                .flat_map(|c| {
+                .enumerate()
+                .filter(|&(i, c)| i < PER_PRIMARY || agreed(c))
+                .flat_map(|(_, c)| {
                     let centred = (extent.is_some() && !larger(p, c))
                         .then(|| Candidate {
                             centred: true,
@@ -558,7 +572,12 @@ fn point_one(
                 })
                 .collect();
             // A bar's ends are what an anchor drawn at one is; they are few, and all followed.
-            followed[p].extend(candidates[p].iter().skip(PER_PRIMARY).filter(|c| c.centred));
+            followed[p].extend(
+                candidates[p]
+                    .iter()
+                    .skip(PER_PRIMARY)
+                    .filter(|c| c.centred && !agreed(c)),
+            );
         }
         // The searches along epipolar lines do not depend on what is passed over: made once.
         let lines = choice::line_searches(
