@@ -18,10 +18,11 @@
 //!    the other views, at the size its depth predicts — from where it matched and from its own
 //!    region's centroid, since a match a few pixels off a small thing has a line that misses
 //!    it; the best total wins. A few best candidates of each view are followed, and every one
-//!    that another view's own search found too where the calibrations put it. A find whose colour runs on far beyond the size of the thing's
-//!    own region is part of something larger of that colour (the red arm, for a red lever), and
-//!    a find with none of a coloured thing's colour near it is something the patch merely
-//!    resembles (wood grain beside a brown block): both lose to the next peak on the line. So
+//!    that another view's own search found too where the calibrations put it. A find whose
+//!    colour runs on far beyond the size of the thing's own region is part of something larger
+//!    of that colour (the red arm, for a red lever), and a find with none of a coloured thing's
+//!    colour near it is something the patch merely resembles (wood grain beside a brown block):
+//!    both lose to the next peak on the line. So
 //!    does a find in an unregistered view that the registered view explains as something that
 //!    stood still since the instruction (see [`still_lookalikes`]): the gripper's white fingers
 //!    in the second view, for a white mug whose epipolar line crosses them there.
