@@ -551,10 +551,17 @@ fn point_one(
         let workspace = ctx.input.scene.workspace.as_ref();
         let mut followed = vec![Vec::new(); candidates.len()];
         for &p in &primaries {
+            // (a partner among the few best of a view that is followed too is met from there)
             let agreed = |c: &Candidate| {
                 (0..candidates.len()).filter(|&v| v != p).any(|v| {
+                    let met_from_there = if primaries.contains(&v) {
+                        PER_PRIMARY
+                    } else {
+                        0
+                    };
                     candidates[v]
                         .iter()
+                        .skip(met_from_there)
                         .any(|o| choice::consistent(&ctx.cameras, p, c, v, o, workspace))
                 })
             };
