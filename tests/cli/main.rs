@@ -507,6 +507,24 @@ fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
     }
 }
 
+/// Four cups, each carried to the plate of its colour, on seed 17 of the varied scenes: the
+/// red plate's patch (an arrow's end) and the red cup's loop both land on the cup, where the
+/// plate's match is not of the plate's size, and so do the green ones; the plate's keypoint is
+/// the one that looks again (it used to be the cup's, the less sure, which then took the plate).
+#[test]
+fn of_two_keypoints_on_one_spot_the_one_found_at_the_wrong_size_looks_again() {
+    use crossinstruct_scenes::{Setting, Task};
+    let (plan, truth) = plan_generated(Task::CupsOnPlates, 17, Setting::Varied);
+    for (k, cup, plate) in [(0, "cup-red", "plate-red"), (2, "cup-green", "plate-green")] {
+        let (c, p) = (
+            keypoint_off(&plan, k, &truth, cup),
+            keypoint_off(&plan, k + 1, &truth, plate),
+        );
+        // (on the cup: its centre is 4 cm from its rim's edge)
+        assert!(c <= 0.04 && p <= 0.02, "{cup} {c} m, {plate} {p} m off");
+    }
+}
+
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
 /// plan, and the file it was written to (the caller removes it).
 fn plan_task_fixture(task: &str) -> (Value, PathBuf) {

@@ -6,7 +6,7 @@
 //! The primary candidate whose rays find the best matches wins: the sum of its own score and
 //! the other views' scores.
 
-use crossinstruct_core::camera::Camera;
+use crossinstruct_core::camera::{Camera, Ray};
 use crossinstruct_core::domain::Workspace;
 use nalgebra::{Point2, Point3};
 
@@ -298,6 +298,99 @@ pub fn line_searches(
     })
 }
 
+/// How far (as a factor) a thing's size in metres may differ from what the instruction shows
+/// of it: one thing's size in another layout (the generator's by up to 15 %), a stand-in
+/// camera's distance from the table (off by up to a sixth), the scale a match measures (within
+/// a tenth).
+const SIZE_SLACK: f64 = 1.5;
+
+/// How far (metres) a thing found in the scene may stand above or below where the instruction
+/// showed it: things rest where they stand, at their own height, and a match may sit off the
+/// thing's centre by about half its size.
+const HEIGHT_SLACK: f64 = 0.03;
+
+/// What the instruction says of a thing's size: the ray of the instruction camera through it
+/// (the thing lay somewhere along it, inside the workspace), and how many metres one
+/// instruction pixel spans at each distance along that ray.
+#[derive(Debug, Clone)]
+pub struct Size {
+    ray: Ray,
+    /// The ray's parameters where it is inside the workspace.
+    inside: (f64, f64),
+    /// Metres per instruction pixel, per metre along the ray.
+    metres_per_px_per_t: f64,
+}
+
+impl Size {
+    /// From the ray of `camera` through its pixel `uv`, where the instruction showed the thing;
+    /// one instruction pixel spans `px_per_px` pixels of `camera`.
+    pub fn from_instruction(
+        camera: &Camera,
+        uv: [f64; 2],
+        px_per_px: f64,
+        workspace: &Workspace,
+    ) -> Option<Size> {
+        let ray = camera.unproject(Point2::new(uv[0], uv[1]))?;
+        let inside = clip(ray.origin, ray.direction.into_inner(), workspace, 0.0)?;
+        let depth_per_t = camera.point_in_camera(&ray.at(1.0)).z;
+        (depth_per_t > 0.0).then_some(Size {
+            ray,
+            inside,
+            metres_per_px_per_t: depth_per_t / camera.fx * px_per_px,
+        })
+    }
+
+    /// The metres per instruction pixel where the instruction showed a thing that now stands at
+    /// height `z`: along its ray, where that ray is within [`HEIGHT_SLACK`] of `z` (all of it
+    /// inside the workspace, for a ray that runs level).
+    fn expected(&self, z: f64) -> [f64; 2] {
+        let (t0, t1) = self.inside;
+        let (oz, dz) = (self.ray.origin.z, self.ray.direction.z);
+        let (lo, hi) = if dz.abs() < 1e-9 {
+            (t0, t1)
+        } else {
+            let (a, b) = ((z - HEIGHT_SLACK - oz) / dz, (z + HEIGHT_SLACK - oz) / dz);
+            let (a, b) = (a.min(b).clamp(t0, t1), a.max(b).clamp(t0, t1));
+            (a, b)
+        };
+        [lo, hi].map(|t| t * self.metres_per_px_per_t)
+    }
+
+    /// Whether the thing the two best finds of `choice` triangulate to is as large as the
+    /// instruction shows it: the metres per instruction pixel at its depth, at the scale the
+    /// best find was matched at, against those where the instruction's ray passes at its
+    /// height. (A plate's patch matched on a cup's top is a third of the plate.)
+    pub fn admits(&self, cameras: &[Camera], choice: &[Option<Candidate>]) -> bool {
+        let mut seen: Vec<(usize, Candidate)> = choice
+            .iter()
+            .enumerate()
+            .filter_map(|(v, o)| Some((v, (*o)?)))
+            .collect();
+        seen.sort_by(|a, b| b.1.score.total_cmp(&a.1.score));
+        let [(primary, c), (v, o), ..] = seen[..] else {
+            return true;
+        };
+        let (Some(rp), Some(rv)) = (
+            cameras[primary].unproject(Point2::new(c.uv[0], c.uv[1])),
+            cameras[v].unproject(Point2::new(o.uv[0], o.uv[1])),
+        ) else {
+            return true;
+        };
+        let Some((s, t)) = rp.closest_approach(&rv) else {
+            return true;
+        };
+        let x = Point3::from((rp.at(s).coords + rv.at(t).coords) / 2.0);
+        let cam = &cameras[primary];
+        let depth = cam.point_in_camera(&x).z;
+        if depth <= 0.0 {
+            return true;
+        }
+        let found = c.scale * depth / cam.fx;
+        let [lo, hi] = self.expected(x.z);
+        (lo / SIZE_SLACK..=hi * SIZE_SLACK).contains(&found)
+    }
+}
+
 /// One place per view (or none), chosen jointly: for each primary view in `primaries` and each
 /// of its candidates to follow (`followed`, a few of its `candidates`), the best match along the
 /// epipolar segment in every other view (`lines`, from [`line_searches`]), or that view's own
@@ -463,6 +556,57 @@ mod tests {
         assert!(consistent(&cameras, 0, &c, 1, &at(&cameras[1], 0.65), None));
         assert!(!consistent(&cameras, 0, &c, 1, &at(&cameras[1], 2.0), None));
         assert!(!consistent(&cameras, 0, &c, 1, &at(&cameras[1], 0.3), None));
+    }
+
+    /// A ball of radius 3 cm on the table, shown in the instruction by a camera 0.9 m from it,
+    /// stands now somewhere else on the table, 0.7 m from one view and 1.2 m from another.
+    /// Found there at the scale its distances say (the instruction's 0.9 m over each view's),
+    /// it is as large as the instruction shows it, and within the slack (1.3 times either way)
+    /// still; at half or twice that scale it is not, nor at the right scale 30 cm up in the
+    /// air, where the instruction's ray passes nearer its camera (0.55 m), so that the ball
+    /// would look larger there than the find does.
+    #[test]
+    fn a_find_is_as_large_as_the_instruction_shows_its_thing_at_its_height() {
+        let up = nalgebra::Vector3::z();
+        let was = Point3::new(0.1, 0.5, 0.03);
+        let now = Point3::new(-0.15, 0.7, 0.03);
+        let camera = |from: Point3<f64>, to: Point3<f64>, distance: f64| {
+            let eye = to + (from - to).normalize() * distance;
+            Camera::look_at(640, 480, 560.0, eye, to, up).unwrap()
+        };
+        let instruction = camera(Point3::new(0.6, 0.0, 0.8), was, 0.9);
+        let views = [
+            camera(Point3::new(-0.5, 0.2, 0.6), now, 0.7),
+            camera(Point3::new(0.5, 1.4, 0.7), now, 1.2),
+        ];
+        let ws = Workspace {
+            min: [-0.5, 0.25, 0.0],
+            max: [0.5, 1.05, 0.55],
+        };
+        let q = instruction.project(&was).unwrap();
+        let size = Size::from_instruction(&instruction, [q.x, q.y], 1.0, &ws).unwrap();
+        let found = |at: Point3<f64>, factor: f64| {
+            let choice: Vec<Option<Candidate>> = views
+                .iter()
+                .map(|v| {
+                    let q = v.project(&at).unwrap();
+                    let depth = v.point_in_camera(&at).z;
+                    Some(Candidate {
+                        uv: [q.x, q.y],
+                        score: 1.0,
+                        // view pixels per instruction pixel: 560·R/depth over 560·R/0.9
+                        scale: factor * 0.9 / depth,
+                        unmoved: false,
+                        centred: false,
+                    })
+                })
+                .collect();
+            size.admits(&views, &choice)
+        };
+        assert!(found(now, 1.0));
+        assert!(found(now, 1.3) && found(now, 1.0 / 1.3));
+        assert!(!found(now, 2.0) && !found(now, 0.5));
+        assert!(!found(now + nalgebra::Vector3::new(0.0, 0.0, 0.3), 1.0));
     }
 
     #[test]

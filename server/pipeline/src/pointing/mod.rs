@@ -28,7 +28,11 @@
 //!    in the second view, for a white mug whose epipolar line crosses them there.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
-//!    view: a cup found on the far rim of a plate), the less sure one takes its next candidate.
+//!    view: a cup found on the far rim of a plate), one takes its next candidate: the one whose
+//!    find is not as large as the instruction shows its thing, from where the instruction
+//!    camera saw it (its depth times its matched scale, against where the instruction's ray
+//!    passes at the find's height: [`choice::Size`]), else the less sure. (Only then: a thing
+//!    partly hidden looks smaller, and a loose loop's patch can be matched at half its size.)
 
 pub mod choice;
 pub mod colour;
@@ -181,6 +185,10 @@ struct Found {
     /// Whether the anchor's point lies on a thing bounded in the instruction image.
     on_thing: bool,
     choice: Vec<Option<Candidate>>,
+    /// Whether the choice is of the size the instruction shows the thing (see
+    /// [`choice::Size`]); a thing partly hidden looks smaller, so this decides only which of
+    /// two keypoints on one spot is mistaken.
+    sized: bool,
 }
 
 /// The exemplar actually searched for: its instruction, centre and radius.
@@ -661,6 +669,29 @@ fn point_one(
             .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
             .collect()
     };
+    // Whether what was found is as large as the instruction shows the thing, from where the
+    // instruction camera saw it (the registered view's, or the view standing in for it, read
+    // at the same place of its picture). Only for a thing circled or of its own region, whose
+    // patch shows the thing at one depth; the patch at an arrow's end in the air holds
+    // whatever lies beyond it.
+    let sized = ctx
+        .input
+        .scene
+        .workspace
+        .as_ref()
+        .filter(|_| circled || thing.is_some())
+        .and_then(|ws| {
+            let (v, uv, px_per_px) = match &registered {
+                Some(r) => (r.view, r.to_view(e.uv), 1.0),
+                None => {
+                    let v = ctx.registration().most_alike(e.instruction)?;
+                    let k = f64::from(ctx.cameras[v].width) / full.w as f64;
+                    (v, [e.uv[0] * k, e.uv[1] * k], k)
+                }
+            };
+            choice::Size::from_instruction(&ctx.cameras[v], uv, px_per_px, ws)
+        })
+        .is_none_or(|size| size.admits(&ctx.cameras, &choice));
     let choice = choice
         .into_iter()
         .enumerate()
@@ -670,6 +701,7 @@ fn point_one(
         exemplar_uv,
         on_thing: thing.is_some() || bar_end.is_some(),
         choice,
+        sized,
     })
 }
 
@@ -881,7 +913,8 @@ impl Spot {
 }
 
 /// Two keypoints drawn at different places are different things: when two land on one spot,
-/// the one whose choice scored less is looked for again, anywhere but there.
+/// the one whose find there is not of its thing's size, else the one whose choice scored less,
+/// is looked for again, anywhere but there.
 fn keep_apart(
     ctx: &Context<'_>,
     levels: &Levels,
@@ -925,8 +958,15 @@ fn keep_apart(
                     continue;
                 }
                 if p.same_as(q) {
+                    // The one whose find is not of its thing's size is mistaken (a plate's patch
+                    // matched on a cup's top, a third of the plate); else the less sure.
                     let total = |f: &Found| f.choice.iter().flatten().map(|c| c.score).sum::<f64>();
-                    clash = Some(if total(a) < total(b) { (i, j) } else { (j, i) });
+                    let first_yields = match (a.sized, b.sized) {
+                        (false, true) => true,
+                        (true, false) => false,
+                        _ => total(a) < total(b),
+                    };
+                    clash = Some(if first_yields { (i, j) } else { (j, i) });
                     break 'outer;
                 }
             }
