@@ -214,6 +214,23 @@ pub fn along_line(
 /// epipolar line and still be the same thing.
 const EPIPOLAR_SLACK: f64 = 3.0;
 
+/// Where the rays of pixel `a` of one view and pixel `b` of another come nearest (the middle of
+/// their closest approach), and how far along each ray that is.
+fn meet(
+    cameras: &[Camera],
+    (va, a): (usize, [f64; 2]),
+    (vb, b): (usize, [f64; 2]),
+) -> Option<(Point3<f64>, f64, f64)> {
+    let ra = cameras[va].unproject(Point2::new(a[0], a[1]))?;
+    let rb = cameras[vb].unproject(Point2::new(b[0], b[1]))?;
+    let (s, t) = ra.closest_approach(&rb)?;
+    Some((
+        Point3::from((ra.at(s).coords + rb.at(t).coords) / 2.0),
+        s,
+        t,
+    ))
+}
+
 /// Whether candidate `o` of view `v` and candidate `c` of the primary triangulate: `o` within
 /// [`EPIPOLAR_SLACK`] of `c`'s epipolar line, at a point inside the workspace box.
 pub(super) fn consistent(
@@ -224,19 +241,12 @@ pub(super) fn consistent(
     o: &Candidate,
     workspace: Option<&Workspace>,
 ) -> bool {
-    let (Some(rp), Some(rv)) = (
-        cameras[p].unproject(Point2::new(c.uv[0], c.uv[1])),
-        cameras[v].unproject(Point2::new(o.uv[0], o.uv[1])),
-    ) else {
-        return false;
-    };
-    let Some((s, t)) = rp.closest_approach(&rv) else {
+    let Some((x, s, t)) = meet(cameras, (p, c.uv), (v, o.uv)) else {
         return false;
     };
     if s <= 0.0 || t <= 0.0 {
         return false;
     }
-    let x = Point3::from((rp.at(s).coords + rv.at(t).coords) / 2.0);
     let inside = workspace.is_none_or(|ws| ws.contains([x.x, x.y, x.z], WORKSPACE_MARGIN));
     let off = |cam: &Camera, uv: [f64; 2]| {
         cam.project(&x).map_or(f64::INFINITY, |q| {
@@ -370,16 +380,9 @@ impl Size {
         let [(primary, c), (v, o), ..] = seen[..] else {
             return true;
         };
-        let (Some(rp), Some(rv)) = (
-            cameras[primary].unproject(Point2::new(c.uv[0], c.uv[1])),
-            cameras[v].unproject(Point2::new(o.uv[0], o.uv[1])),
-        ) else {
+        let Some((x, _, _)) = meet(cameras, (primary, c.uv), (v, o.uv)) else {
             return true;
         };
-        let Some((s, t)) = rp.closest_approach(&rv) else {
-            return true;
-        };
-        let x = Point3::from((rp.at(s).coords + rv.at(t).coords) / 2.0);
         let cam = &cameras[primary];
         let depth = cam.point_in_camera(&x).z;
         if depth <= 0.0 {
