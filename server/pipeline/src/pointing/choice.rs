@@ -369,7 +369,8 @@ impl Size {
     /// Whether the thing the two best finds of `choice` triangulate to is as large as the
     /// instruction shows it: the metres per instruction pixel at its depth, at the scale the
     /// best find was matched at, against those where the instruction's ray passes at its
-    /// height. (A plate's patch matched on a cup's top is a third of the plate.)
+    /// height. (A plate's patch matched on a cup's top, at half the plate's size, is not the
+    /// plate.)
     pub fn admits(&self, cameras: &[Camera], choice: &[Option<Candidate>]) -> bool {
         let mut seen: Vec<(usize, Candidate)> = choice
             .iter()

@@ -22,10 +22,10 @@
 //!    colour runs on far beyond the size of the thing's own region is part of something larger
 //!    of that colour (the red arm, for a red lever), and a find with none of a coloured thing's
 //!    colour near it is something the patch merely resembles (wood grain beside a brown block):
-//!    both lose to the next peak on the line. So
-//!    does a find in an unregistered view that the registered view explains as something that
-//!    stood still since the instruction (see [`still_lookalikes`]): the gripper's white fingers
-//!    in the second view, for a white mug whose epipolar line crosses them there.
+//!    both lose to the next peak on the line. So does a find in an unregistered view that the
+//!    registered view explains as something that stood still since the instruction (see
+//!    [`still_lookalikes`]): the gripper's white fingers in the second view, for a white mug
+//!    whose epipolar line crosses them there.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
 //!    view: a cup found on the far rim of a plate), one takes its next candidate: the one whose
@@ -959,7 +959,7 @@ fn keep_apart(
                 }
                 if p.same_as(q) {
                     // The one whose find is not of its thing's size is mistaken (a plate's patch
-                    // matched on a cup's top, a third of the plate); else the less sure.
+                    // matched on a cup's top, at half the plate's size); else the less sure.
                     let total = |f: &Found| f.choice.iter().flatten().map(|c| c.score).sum::<f64>();
                     let first_yields = match (a.sized, b.sized) {
                         (false, true) => true,
