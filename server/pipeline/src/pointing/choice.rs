@@ -224,11 +224,7 @@ fn meet(
     let ra = cameras[va].unproject(Point2::new(a[0], a[1]))?;
     let rb = cameras[vb].unproject(Point2::new(b[0], b[1]))?;
     let (s, t) = ra.closest_approach(&rb)?;
-    Some((
-        Point3::from((ra.at(s).coords + rb.at(t).coords) / 2.0),
-        s,
-        t,
-    ))
+    Some((nalgebra::center(&ra.at(s), &rb.at(t)), s, t))
 }
 
 /// Whether candidate `o` of view `v` and candidate `c` of the primary triangulate: `o` within
@@ -360,8 +356,7 @@ impl Size {
             (t0, t1)
         } else {
             let (a, b) = ((z - HEIGHT_SLACK - oz) / dz, (z + HEIGHT_SLACK - oz) / dz);
-            let (a, b) = (a.min(b).clamp(t0, t1), a.max(b).clamp(t0, t1));
-            (a, b)
+            (a.min(b).clamp(t0, t1), a.max(b).clamp(t0, t1))
         };
         [lo, hi].map(|t| t * self.metres_per_px_per_t)
     }

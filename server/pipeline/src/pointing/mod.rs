@@ -673,13 +673,13 @@ fn point_one(
     // instruction camera saw it (the registered view's, or the view standing in for it, read
     // at the same place of its picture). Only for a thing circled or of its own region, whose
     // patch shows the thing at one depth; the patch at an arrow's end in the air holds
-    // whatever lies beyond it.
+    // whatever lies beyond it. (Only where keypoints are kept apart: the views read jointly.)
     let sized = ctx
         .input
         .scene
         .workspace
         .as_ref()
-        .filter(|_| circled || thing.is_some())
+        .filter(|_| consistent && (circled || thing.is_some()))
         .and_then(|ws| {
             let (v, uv, px_per_px) = match &registered {
                 Some(r) => (r.view, r.to_view(e.uv), 1.0),
