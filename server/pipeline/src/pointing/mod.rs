@@ -26,6 +26,10 @@
 //!    registered view explains as something that stood still since the instruction (see
 //!    [`still_lookalikes`]): the gripper's white fingers in the second view, for a white mug
 //!    whose epipolar line crosses them there.
+//!    A patch drawn on no thing (an arrow's end in the air, over bare table) that the
+//!    instruction image matches as well away from it is a texture, and a find no better than
+//!    that is the texture again, wherever the views show it (grain, wherever they show wood):
+//!    the end is not found, and the drawing stage carries it with the path's things.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
 //!    view: a cup found on the far rim of a plate), one takes its next candidate: the one whose
@@ -668,6 +672,31 @@ fn point_one(
             .iter()
             .map(|c| c.first().copied().filter(|c| c.score >= VISIBLE_THRESHOLD))
             .collect()
+    };
+    // A patch drawn on no thing (an arrow's end in the air or on bare table) that its own
+    // picture shows as well elsewhere is a texture, not a place: a find matched no better than
+    // that is the texture again wherever the views show it (wood grain), and says nothing of
+    // where the end is. The anchor is then not found, and the path carries it with its things.
+    let beside_thing = || {
+        region::colour_at(&full, e.uv, 0.35 * e.radius_px).is_some_and(|surface| {
+            region::other_thing(&full, e.uv, e.radius_px, surface, 3.0 * e.radius_px)
+                .is_some_and(|r| r.area >= exemplar::MIN_PIXELS)
+        })
+    };
+    let choice = if circled
+        || thing.is_some()
+        || bar_end.is_some()
+        || own_exemplar.is_some()
+        || beside_thing()
+    {
+        choice
+    } else {
+        let background = exemplar.background_level();
+        if choice.iter().flatten().all(|c| c.score <= background) {
+            vec![None; choice.len()]
+        } else {
+            choice
+        }
     };
     // Whether what was found is as large as the instruction shows the thing, from where the
     // instruction camera saw it (the registered view's, or the view standing in for it, read

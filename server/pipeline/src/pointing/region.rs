@@ -73,6 +73,34 @@ pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
     ))
 }
 
+/// A thing within the disc of `radius` around `at` apart from the surface of colour `surface`
+/// it lies on: the region of the commonest other colour there, bounded within `limit` (a peg's
+/// top just below a pen's point drawn above it). Only a colour, not a grey: the grain and the
+/// shadows of a surface are its own colour darker.
+pub fn other_thing(
+    img: &Prepared,
+    at: [f64; 2],
+    radius: f64,
+    surface: Hsv,
+    limit: f64,
+) -> Option<Region> {
+    let hsv = img.hsv();
+    let ((x0, x1), (y0, y1)) = img.disc_box(at, radius);
+    let others: Vec<Hsv> = (y0..=y1)
+        .flat_map(|y| (x0..=x1).map(move |x| (x, y)))
+        .filter(|&(x, y)| {
+            (x as f64 - at[0]).powi(2) + (y as f64 - at[1]).powi(2) <= radius * radius
+        })
+        .map(|(x, y)| hsv[y * img.w + x])
+        .filter(|&c| is_coloured(c) && !alike(c, surface))
+        .collect();
+    let seed = others
+        .iter()
+        .step_by((others.len() / 24).max(1))
+        .max_by_key(|&&c| others.iter().filter(|&&p| alike(c, p)).count())?;
+    grow(img, at, *seed, radius, limit, &|_, _| true)
+}
+
 /// The region of pixels alike to `colour`, 4-connected, grown from the pixel alike to it
 /// nearest to `seed` (within `reach`), allowed where `allowed` holds and within `limit` of the
 /// seed. `None` when no pixel near the seed has the colour, or the region reaches `limit` (it
@@ -451,6 +479,25 @@ mod tests {
         let orange = colour_at(&img, [20.0, 65.0], 3.0).unwrap();
         assert!(bar(&img, [20.0, 65.0], orange, 2.0, 100.0).is_none());
         assert!(bars(&img, orange, 5.0).is_empty());
+    }
+
+    #[test]
+    fn a_thing_beside_a_pens_point_on_the_surface_is_found_and_a_surfaces_grain_is_none() {
+        // The pen's point 8 px above the orange disc's top, on the grey surface.
+        let img = picture();
+        let grey = colour_at(&img, [40.0, 14.0], 4.0).unwrap();
+        let r = other_thing(&img, [40.0, 14.0], 12.0, grey, 36.0).expect("the disc");
+        assert!((r.centroid[0] - 40.0).abs() < 0.5 && (r.centroid[1] - 30.0).abs() < 0.5);
+        assert!((190..=215).contains(&r.area), "{r:?}");
+        assert!(other_thing(&img, [80.0, 60.0], 12.0, grey, 36.0).is_none());
+        // Brown wood whose grain is the same brown darker: no thing in it.
+        let wood = painted(|x, _| {
+            let shade = 0.65 + 0.35 * (0.5 + 0.5 * (x / 3.0).sin());
+            Some([160.0 * shade, 100.0 * shade, 50.0 * shade].map(|c| c as u8))
+        });
+        let brown = colour_at(&wood, [50.0, 40.0], 4.0).unwrap();
+        assert!(is_coloured(brown));
+        assert!(other_thing(&wood, [50.0, 40.0], 12.0, brown, 36.0).is_none());
     }
 
     #[test]

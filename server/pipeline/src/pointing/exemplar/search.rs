@@ -6,6 +6,7 @@
 
 use super::template::{coarse_ncc_at, template};
 use super::{CANDIDATES, Candidate, Exemplar, GRID_FLOOR, PATTERN_WEIGHT, Prepared, SCALES};
+use crate::reasoning::sketch::dist;
 
 impl Exemplar<'_> {
     /// The best [`CANDIDATES`] places of the exemplar in a view, coarse to fine, each scored
@@ -130,12 +131,57 @@ impl Exemplar<'_> {
         found.sort_by(|a, b| b.score.total_cmp(&a.score));
         found
     }
+
+    /// How well the patch matches its own picture away from itself (no window overlapping
+    /// it): what a texture (wood grain, bare table) scores anywhere, and a thing's patch
+    /// nowhere but on a look-alike. −∞ when nothing matches.
+    pub fn background_level(&self) -> f64 {
+        let (centre, radius) = (self.uv, self.radius);
+        let apart = |uv: [f64; 2], r: f64| dist(uv, centre) > radius + r;
+        self.search(self.full, self.coarse, &apart)
+            .iter()
+            .filter(|c| apart(c.uv, radius * c.scale))
+            .map(|c| c.score)
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::super::testing::picture;
     use super::*;
+
+    /// Vertical grey stripes 8 px apart, with a red square of side 10 at (75, 55) if `square`.
+    fn stripes(square: bool) -> Prepared {
+        let mut img = crate::imaging::Rgb::new(160, 120);
+        for y in 0..120 {
+            for x in 0..160 {
+                let v = (120.0 + 60.0 * (x as f64 * std::f64::consts::PI / 4.0).sin()) as u8;
+                let red = square && (75..85).contains(&x) && (55..65).contains(&y);
+                let c = if red { [220, 30, 30] } else { [v, v, v] };
+                let i = (y * 160 + x) * 3;
+                img.data[i..i + 3].copy_from_slice(&c);
+            }
+        }
+        Prepared::new(&img, 1)
+    }
+
+    /// A patch of a texture matches its own picture elsewhere about as well as itself; a patch
+    /// holding the one red square there matches nothing as well.
+    #[test]
+    fn a_texture_matches_its_own_picture_elsewhere_and_a_thing_does_not() {
+        let level = |square: bool| {
+            let img = stripes(square);
+            let mask = Mask::new([80.0, 60.0], 10.0, |_, _| true);
+            Exemplar::new(&img, &img, [80.0, 60.0], 10.0, mask).background_level()
+        };
+        let (texture, thing) = (level(false), level(true));
+        assert!(texture >= 0.9, "the stripes elsewhere: {texture}");
+        assert!(
+            thing <= texture - 0.3,
+            "the square: {thing}, the stripes: {texture}"
+        );
+    }
     use crate::pointing::exemplar::Mask;
 
     #[test]
