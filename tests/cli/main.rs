@@ -525,6 +525,40 @@ fn of_two_keypoints_on_one_spot_the_one_found_at_the_wrong_size_looks_again() {
     }
 }
 
+/// "lift" drawn from a circled block straight up into the air, on seeds 3 and 5 of the varied
+/// scenes. The arrow's end shows bare wood, which both views match somewhere (seed 5: two
+/// spots of grain whose rays meet 40 cm from the block); no better than the instruction
+/// matches its own wood elsewhere, the find says nothing, and the end goes up with the block.
+/// How far up comes from the block's size in the views against the instruction's (its own
+/// region's; the loose loop's patch matched at half of it, and the lift came out 7 cm).
+#[test]
+fn a_lift_drawn_into_the_air_goes_up_from_the_block_as_far_as_drawn() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [3, 5] {
+        let (plan, truth) = plan_generated(Task::LiftBlock, seed, Setting::Varied);
+        let block = truth["points"]
+            .as_array()
+            .expect("points")
+            .iter()
+            .find(|p| p["name"] == "block-2")
+            .expect("block-2");
+        let at = |v: &Value, i: usize| v[i].as_f64().expect("number");
+        let end = &plan["waypoints"]
+            .as_array()
+            .expect("waypoints")
+            .last()
+            .expect("a waypoint")["mean"];
+        let aside =
+            (at(end, 0) - at(&block["position"], 0)).hypot(at(end, 1) - at(&block["position"], 1));
+        let up = at(end, 2) - at(&block["position"], 2);
+        // (the eval wants the block 8 cm up; in the lab scenes the same sketch goes 10–15 cm)
+        assert!(
+            aside <= 0.03 && up >= 0.08,
+            "seed {seed}: the lift ends {aside} m aside and {up} m above the block"
+        );
+    }
+}
+
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
 /// plan, and the file it was written to (the caller removes it).
 fn plan_task_fixture(task: &str) -> (Value, PathBuf) {

@@ -37,6 +37,10 @@
 //!    camera saw it (its depth times its matched scale, against where the instruction's ray
 //!    passes at the find's height: [`choice::Size`]), else the less sure. (Only then: a thing
 //!    partly hidden looks smaller, and a loose loop's patch can be matched at half its size.)
+//!
+//! Each find is reported with the size ratio (view pixels per instruction pixel) of the
+//! thing's own region where it has one, else with the patch's matched scale; the drawing
+//! stage's stand-in camera scales instruction pixels by it.
 
 pub mod choice;
 pub mod colour;
@@ -189,6 +193,8 @@ struct Found {
     /// Whether the anchor's point lies on a thing bounded in the instruction image.
     on_thing: bool,
     choice: Vec<Option<Candidate>>,
+    /// Per view, the size ratio the thing's own region measured there (see `placed_sized`).
+    sizes: Vec<Option<f64>>,
     /// Whether the choice is of the size the instruction shows the thing (see
     /// [`choice::Size`]); a thing partly hidden looks smaller, so this decides only which of
     /// two keypoints on one spot is mistaken.
@@ -247,7 +253,12 @@ pub fn point_all(
                 })
             })
             .collect();
-        out.scales[i] = f.choice.iter().map(|c| c.map(|c| c.scale)).collect();
+        out.scales[i] = f
+            .choice
+            .iter()
+            .zip(&f.sizes)
+            .map(|(c, size)| c.map(|c| size.unwrap_or(c.scale)))
+            .collect();
         out.exemplar_uv[i] = Some(f.exemplar_uv);
         out.on_thing[i] = f.on_thing;
     }
@@ -477,18 +488,26 @@ fn point_one(
     });
     // Each view's place: the centroid of the thing's own region there, where one of about its
     // colour and size is at the match.
-    let placed = |v: usize, mut c: Candidate| -> Candidate {
-        let Some((colour, r)) = thing.filter(|_| !c.centred) else {
-            return c;
+    // With it, the size ratio that region measures (view pixels per instruction pixel), which
+    // the patch's matched scale is not for a loose loop: a patch holding the table around a
+    // block matches best at half the block's size.
+    let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<f64>) {
+        let Some((colour, r)) = thing else {
+            return (c, None);
         };
         let s = c.scale;
-        let expected = region_under(&c, r.centroid, e.uv);
+        // (a centred candidate is at its region's centroid already: there it is measured)
+        let expected = if c.centred {
+            c.uv
+        } else {
+            region_under(&c, r.centroid, e.uv)
+        };
         let size = r.area as f64 * s * s;
         // The matched scale can be short of the thing's (a patch that holds less of the table
         // around it can match better): the region may grow to twice the thing's size at the
         // instruction's scale, at least.
         let limit = (r.area as f64).sqrt() * s.max(1.0) * 2.0;
-        c.uv = match region::grow(
+        match region::grow(
             &view_full[v],
             expected,
             colour,
@@ -497,12 +516,16 @@ fn point_one(
             &|_, _| true,
         ) {
             Some(found) if (0.2 * size..=5.0 * size).contains(&(found.area as f64)) => {
-                found.centroid
+                c.uv = found.centroid;
+                (c, Some((found.area as f64 / r.area as f64).sqrt()))
             }
-            _ => expected,
-        };
-        c
+            _ => {
+                c.uv = expected;
+                (c, None)
+            }
+        }
     };
+    let placed = |v: usize, c: Candidate| placed_sized(v, c).0;
     // A find whose colour runs on far beyond the thing's own region (at the find's scale) is
     // part of something larger of that colour — the arm, for a red handle — not the thing.
     // (A circled thing's colour may fill its loop, up to where the loop was drawn: there, its
@@ -721,15 +744,19 @@ fn point_one(
             choice::Size::from_instruction(&ctx.cameras[v], uv, px_per_px, ws)
         })
         .is_none_or(|size| size.admits(&ctx.cameras, &choice));
-    let choice = choice
+    let (choice, sizes) = choice
         .into_iter()
         .enumerate()
-        .map(|(v, c)| c.map(|c| placed(v, c)))
-        .collect();
+        .map(|(v, c)| match c.map(|c| placed_sized(v, c)) {
+            Some((c, size)) => (Some(c), size),
+            None => (None, None),
+        })
+        .unzip();
     Some(Found {
         exemplar_uv,
         on_thing: thing.is_some() || bar_end.is_some(),
         choice,
+        sizes,
         sized,
     })
 }
