@@ -559,6 +559,25 @@ fn a_lift_drawn_into_the_air_goes_up_from_the_block_as_far_as_drawn() {
     }
 }
 
+/// A block circled loosely, on seeds 5 and 8 of the varied scenes: its patch, table and all,
+/// matches at half the block's size, and one view sees the block whole at 1.5 times the
+/// instruction's size. Its region there is the block (it was refused as too large for the
+/// matched scale, and the match's own place, 12 px up the block, put the keypoint 2.5–2.8 cm
+/// off).
+#[test]
+fn a_thing_is_placed_by_its_whole_region_when_the_loops_patch_matched_it_small() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [5, 8] {
+        let (plan, truth) = plan_generated(Task::InsertOnPeg, seed, Setting::Varied);
+        let off = keypoint_off(&plan, 0, &truth, "square-block");
+        // (the eval's grasp takes a block within 1.5 cm of its centre)
+        assert!(
+            off <= 0.01,
+            "seed {seed}: the block's keypoint is {off} m off it"
+        );
+    }
+}
+
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
 /// plan, and the file it was written to (the caller removes it).
 fn plan_task_fixture(task: &str) -> (Value, PathBuf) {

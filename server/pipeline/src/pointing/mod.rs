@@ -507,6 +507,9 @@ fn point_one(
         // around it can match better): the region may grow to twice the thing's size at the
         // instruction's scale, at least.
         let limit = (r.area as f64).sqrt() * s.max(1.0) * 2.0;
+        // (and its area is bounded at that scale too: a block matched at half its size, whose
+        // region is 1.5 times the instruction's, is the block)
+        let most = 5.0 * r.area as f64 * s.max(1.0).powi(2);
         match region::grow(
             &view_full[v],
             expected,
@@ -515,7 +518,7 @@ fn point_one(
             limit.max(1.5 * e.radius_px * s),
             &|_, _| true,
         ) {
-            Some(found) if (0.2 * size..=5.0 * size).contains(&(found.area as f64)) => {
+            Some(found) if (0.2 * size..=most).contains(&(found.area as f64)) => {
                 c.uv = found.centroid;
                 (c, Some((found.area as f64 / r.area as f64).sqrt()))
             }
