@@ -150,6 +150,7 @@ impl Exemplar<'_> {
 mod tests {
     use super::super::testing::picture;
     use super::*;
+    use crate::pointing::exemplar::Mask;
 
     /// Vertical grey stripes 8 px apart, with a red square of side 10 at (75, 55) if `square`.
     fn stripes(square: bool) -> Prepared {
@@ -182,7 +183,6 @@ mod tests {
             "the square: {thing}, the stripes: {texture}"
         );
     }
-    use crate::pointing::exemplar::Mask;
 
     #[test]
     fn a_masked_exemplar_finds_its_thing_and_not_its_neighbour() {
