@@ -475,6 +475,45 @@ fn sawing_keeps_to_the_line_where_one_view_sees_it_end_on() {
     assert!(reach >= half, "the strokes cover {reach} m of the line");
 }
 
+/// "3×" along the red line from one end to the other, on seed 11 of the varied scenes: the
+/// second view offers both of the line's ends to each anchor, and the tail took the head's end
+/// there (its rays then met 9 cm above the table, 14.5 cm from its own end). Two ends of bars
+/// that one view finds at one end are one spot, and the less sure looks again.
+#[test]
+fn the_two_ends_of_a_line_drawn_along_are_its_two_ends_in_every_view() {
+    let (plan, truth) = plan_generated(
+        crossinstruct_scenes::Task::Saw,
+        11,
+        crossinstruct_scenes::Setting::Varied,
+    );
+    let line = truth["objects"]
+        .as_array()
+        .expect("objects")
+        .iter()
+        .find(|o| o["name"] == "line")
+        .expect("the line");
+    let number = |v: &Value| v.as_f64().expect("number");
+    let (s, c) = number(&line["yaw"]).sin_cos();
+    let half = number(&line["shape"]["half"][0]);
+    let end = |sign: f64| {
+        [
+            number(&line["position"][0]) + sign * half * c,
+            number(&line["position"][1]) + sign * half * s,
+        ]
+    };
+    let off = |k: usize, e: [f64; 2]| {
+        let p = &plan["keypoints"][k]["position"];
+        (number(&p[0]) - e[0]).hypot(number(&p[1]) - e[1])
+    };
+    let (a, b) = (end(-1.0), end(1.0));
+    let paired = (off(0, a).max(off(1, b))).min(off(0, b).max(off(1, a)));
+    // (within a patch's reach of each end: the eval wants the strokes within 1.5 cm of the line)
+    assert!(
+        paired <= 0.03,
+        "the ends are found {paired} m off the line's ends"
+    );
+}
+
 /// The distance (metres) from keypoint `k` of `plan` to the truth's named point `name`.
 fn keypoint_off(plan: &Value, k: usize, truth: &Value, name: &str) -> f64 {
     let point = truth["points"]

@@ -32,11 +32,12 @@
 //!    the end is not found, and the drawing stage carries it with the path's things.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
-//!    view: a cup found on the far rim of a plate), one takes its next candidate: the one whose
-//!    find is not as large as the instruction shows its thing, from where the instruction
-//!    camera saw it (its depth times its matched scale, against where the instruction's ray
-//!    passes at the find's height: [`choice::Size`]), else the less sure. (Only then: a thing
-//!    partly hidden looks smaller, and a loose loop's patch can be matched at half its size.)
+//!    view: a cup found on the far rim of a plate; or, drawn at ends of bars, at one end in
+//!    any view), one takes its next candidate: the one whose find is not as large as the
+//!    instruction shows its thing, from where the instruction camera saw it (its depth times
+//!    its matched scale, against where the instruction's ray passes at the find's height:
+//!    [`choice::Size`]), else the less sure. (Only then: a thing partly hidden looks smaller,
+//!    and a loose loop's patch can be matched at half its size.)
 //!
 //! Each find is reported with the size ratio (view pixels per instruction pixel) of the
 //! thing's own region where it has one, else with the patch's matched scale; the drawing
@@ -195,6 +196,8 @@ struct Found {
     choice: Vec<Option<Candidate>>,
     /// Per view, the size ratio the thing's own region measured there (see `placed_sized`).
     sizes: Vec<Option<f64>>,
+    /// Whether the anchor is drawn at an end of a bar (and found at bars' ends).
+    bar_end: bool,
     /// Whether the choice is of the size the instruction shows the thing (see
     /// [`choice::Size`]); a thing partly hidden looks smaller, so this decides only which of
     /// two keypoints on one spot is mistaken.
@@ -658,7 +661,7 @@ fn point_one(
                 &penalty,
                 &|choice: &[Option<Candidate>]| {
                     avoid.is_empty() || {
-                        let mine = Spot::of(ctx, choice, e.radius_px);
+                        let mine = Spot::of(ctx, choice, e.radius_px, bar_end.is_some());
                         avoid.iter().all(|q| !mine.same_as(q))
                     }
                 },
@@ -760,6 +763,7 @@ fn point_one(
         on_thing: thing.is_some() || bar_end.is_some(),
         choice,
         sizes,
+        bar_end: bar_end.is_some(),
         sized,
     })
 }
@@ -933,29 +937,44 @@ fn region_under(c: &Candidate, centroid: [f64; 2], exemplar_uv: [f64; 2]) -> [f6
 
 /// Where a keypoint was found: its lifted position and, per view, its pixel and the radius
 /// (view pixels) of the patch that matched there.
+/// Where a view sees a find, and the radius of its patch there (pixels).
+type Seen = Option<([f64; 2], f64)>;
+
 struct Spot {
     position: Option<[f64; 3]>,
-    pixels: Vec<Option<([f64; 2], f64)>>,
+    pixels: Vec<Seen>,
+    /// Found at an end of a bar (see [`bar_ends`]).
+    bar_end: bool,
 }
 
 impl Spot {
-    fn of(ctx: &Context<'_>, choice: &[Option<Candidate>], radius_px: f64) -> Spot {
+    fn of(ctx: &Context<'_>, choice: &[Option<Candidate>], radius_px: f64, bar_end: bool) -> Spot {
         Spot {
             position: crate::lifting::lift_pixels(ctx, &pixels(choice)),
             pixels: choice
                 .iter()
                 .map(|c| c.map(|c| (c.uv, radius_px * c.scale)))
                 .collect(),
+            bar_end,
         }
     }
 
     /// One spot: within [`SAME_SPOT`] of each other, or — for a thing larger than that (a
     /// plate, and the cup drawn beside it found on its far rim) — one within the other's patch
-    /// in every view that sees both, two views at least.
+    /// in every view that sees both, two views at least. Two ends of bars are one end if one
+    /// view finds them at one end (the two ends of a line an arrow runs along, one view pairing
+    /// the wrong ends, whose rays then meet in the air).
     fn same_as(&self, other: &Spot) -> bool {
         if let (Some(p), Some(q)) = (self.position, other.position)
             && (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() < SAME_SPOT
         {
+            return true;
+        }
+        let one_end = |(a, b): (&Seen, &Seen)| {
+            a.zip(*b)
+                .is_some_and(|((a, ra), (b, rb))| dist(a, b) <= 0.5 * ra.min(rb))
+        };
+        if self.bar_end && other.bar_end && self.pixels.iter().zip(&other.pixels).any(one_end) {
             return true;
         }
         let both: Vec<bool> = self
@@ -987,7 +1006,7 @@ fn keep_apart(
             .as_ref()
             .map_or(0.0, |e| e.radius_px)
     };
-    let spot = |k: usize, f: &Found| Spot::of(ctx, &f.choice, radius(k));
+    let spot = |k: usize, f: &Found| Spot::of(ctx, &f.choice, radius(k), f.bar_end);
     let mut avoided: Vec<Vec<Spot>> = (0..found.len()).map(|_| Vec::new()).collect();
     for _ in 0..keypoints.len() {
         // (each keypoint's spot lifted once per round, not once per pair)
