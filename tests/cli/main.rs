@@ -446,16 +446,12 @@ fn sawing_keeps_to_the_line_where_one_view_sees_it_end_on() {
         9,
         crossinstruct_scenes::Setting::Varied,
     );
-    let line = truth["objects"]
-        .as_array()
-        .expect("objects")
-        .iter()
-        .find(|o| o["name"] == "line")
-        .expect("the line");
+    let Line {
+        centre: [x0, y0],
+        direction: [c, s],
+        half,
+    } = line_of(&truth);
     let number = |v: &Value| v.as_f64().expect("number");
-    let (s, c) = number(&line["yaw"]).sin_cos();
-    let (x0, y0) = (number(&line["position"][0]), number(&line["position"][1]));
-    let half = number(&line["shape"]["half"][0]);
     let mut along_line = Vec::new();
     for w in plan["waypoints"].as_array().expect("waypoints") {
         let p = [0, 1, 2].map(|k| number(&w["mean"][k]));
@@ -486,21 +482,13 @@ fn the_two_ends_of_a_line_drawn_along_are_its_two_ends_in_every_view() {
         11,
         crossinstruct_scenes::Setting::Varied,
     );
-    let line = truth["objects"]
-        .as_array()
-        .expect("objects")
-        .iter()
-        .find(|o| o["name"] == "line")
-        .expect("the line");
+    let Line {
+        centre,
+        direction,
+        half,
+    } = line_of(&truth);
     let number = |v: &Value| v.as_f64().expect("number");
-    let (s, c) = number(&line["yaw"]).sin_cos();
-    let half = number(&line["shape"]["half"][0]);
-    let end = |sign: f64| {
-        [
-            number(&line["position"][0]) + sign * half * c,
-            number(&line["position"][1]) + sign * half * s,
-        ]
-    };
+    let end = |sign: f64| [0, 1].map(|k| centre[k] + sign * half * direction[k]);
     let off = |k: usize, e: [f64; 2]| {
         let p = &plan["keypoints"][k]["position"];
         (number(&p[0]) - e[0]).hypot(number(&p[1]) - e[1])
@@ -512,6 +500,30 @@ fn the_two_ends_of_a_line_drawn_along_are_its_two_ends_in_every_view() {
         paired <= 0.03,
         "the ends are found {paired} m off the line's ends"
     );
+}
+
+/// The saw's line on the table, from a generated scene's truth: its centre, its direction
+/// (unit) and half its length (metres).
+struct Line {
+    centre: [f64; 2],
+    direction: [f64; 2],
+    half: f64,
+}
+
+fn line_of(truth: &Value) -> Line {
+    let line = truth["objects"]
+        .as_array()
+        .expect("objects")
+        .iter()
+        .find(|o| o["name"] == "line")
+        .expect("the line");
+    let number = |v: &Value| v.as_f64().expect("number");
+    let (s, c) = number(&line["yaw"]).sin_cos();
+    Line {
+        centre: [number(&line["position"][0]), number(&line["position"][1])],
+        direction: [c, s],
+        half: number(&line["shape"]["half"][0]),
+    }
 }
 
 /// The distance (metres) from keypoint `k` of `plan` to the truth's named point `name`.
