@@ -712,9 +712,11 @@ fn point_one(
                 .is_some_and(|r| r.area >= exemplar::MIN_PIXELS)
         })
     };
-    let choice = if circled
-        || thing.is_some()
-        || bar_end.is_some()
+    // (the instruction image is searched only when there is a find to judge)
+    let on_thing = thing.is_some() || bar_end.is_some();
+    let choice = if choice.iter().all(Option::is_none)
+        || circled
+        || on_thing
         || own_exemplar.is_some()
         || beside_thing()
     {
@@ -760,7 +762,7 @@ fn point_one(
         .unzip();
     Some(Found {
         exemplar_uv,
-        on_thing: thing.is_some() || bar_end.is_some(),
+        on_thing,
         choice,
         sizes,
         bar_end: bar_end.is_some(),
