@@ -3,13 +3,16 @@ only, and act with it:
 
     from load_policy import load_policy
     act = load_policy("refine-out/policy.safetensors")
-    residual = act(state)            # state: the refinement's state vector (see below)
+    action = act(state)              # state: the refinement's state vector (see below)
 
 The file holds the actor's layers `actor.{i}.weight` (in × out) and `actor.{i}.bias`, ReLU between
-layers and tanh on the output, and the state normalisation `state_mean`, `state_std`. The state is
-Meta-World's 39-number observation followed by the tracked plan waypoint (xyz), its gripper state
-(0 open, 1 closed) and the fraction of the plan done; the output is a residual in [-1, 1]^4 that is
-added to the plan's own tracking action `[dx, dy, dz, grip]` and clipped (server/refine/src/refine.rs).
+layers and tanh on the output, and the state normalisation `state_mean`, `state_std`. What the
+state is depends on the run's conditioning (its report's `conditioning`, server/refine/src/refine.rs):
+- `state`: Meta-World's 39-number observation alone; the output is the action `[dx, dy, dz, grip]`
+  in [-1, 1]^4 itself, to step the environment with (no plan needed).
+- `residual`: the observation followed by the tracked plan waypoint (xyz), its gripper state
+  (0 open, 1 closed) and the fraction of the plan done (44 numbers); the output is a residual
+  that is added to the plan's own tracking action and clipped.
 
     python3 load_policy.py policy.safetensors 0.1 0.2 ...   # prints the action for one state
 """

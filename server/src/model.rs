@@ -11,6 +11,7 @@ use crossinstruct_core::camera::CameraCalibration;
 use crossinstruct_core::domain::{Stroke, TextLabel, Workspace};
 use crossinstruct_core::plan::{Mode, Plan, Stage};
 use crossinstruct_pipeline::PlanOptions;
+use crossinstruct_refine::refine::Conditioning;
 use serde::{Deserialize, Serialize};
 
 use crate::ids::{ImageId, InstructionId, JobId, ReviewId, SceneId};
@@ -410,6 +411,11 @@ pub struct RefinementRequest {
     pub hidden: Option<usize>,
     /// Seed of the networks' initialisation, sampling and exploration (default 0).
     pub seed: Option<u64>,
+    /// What the learned policy acts on: `"residual"` (the observation and the layout's plan; its
+    /// action corrects the plan's own) or `"state"` (the observation alone, the whole action;
+    /// it needs no plan once trained). Default `"residual"`.
+    #[schema(value_type = Option<String>)]
+    pub conditioning: Option<Conditioning>,
 }
 
 /// A refinement's request with every default filled in: what the run uses.
@@ -430,10 +436,18 @@ pub struct RefinementSettings {
     pub eval_every: u64,
     pub hidden: usize,
     pub seed: u64,
+    /// Runs stored before the choice existed learned residuals on the plan.
+    #[serde(default = "residual")]
+    #[schema(value_type = String)]
+    pub conditioning: Conditioning,
 }
 
 fn unit_spread() -> f64 {
     1.0
+}
+
+fn residual() -> Conditioning {
+    Conditioning::Residual
 }
 
 /// One evaluation on the held-back layouts.

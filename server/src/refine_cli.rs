@@ -12,7 +12,7 @@ use crossinstruct_core::plan::Mode;
 use crossinstruct_pipeline::files::instruction_input;
 use crossinstruct_pipeline::{InstructionInput, Pipeline, PipelineConfig, PlanOptions};
 use crossinstruct_refine::output;
-use crossinstruct_refine::refine::{self, CurvePoint, Hooks};
+use crossinstruct_refine::refine::{self, Conditioning, CurvePoint, Hooks};
 
 use crate::model::RefinementRequest;
 use crate::refinement::{self, PipelinePlanner};
@@ -77,6 +77,10 @@ pub struct RefineArgs {
     /// Hidden layer width of every network.
     #[arg(long)]
     pub hidden: Option<usize>,
+    /// What the policy acts on: `residual` (the observation and the layout's plan; it corrects
+    /// the plan's action) or `state` (the observation alone; the whole action, no plan needed).
+    #[arg(long, value_parser = parse_conditioning)]
+    pub conditioning: Option<Conditioning>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Where to write report.json, curve.csv, curve.png, policy.safetensors and dataset.npz.
@@ -89,6 +93,14 @@ pub struct RefineArgs {
 
 #[derive(Debug, Clone)]
 pub struct SeedList(pub Vec<u64>);
+
+fn parse_conditioning(text: &str) -> Result<Conditioning, String> {
+    match text {
+        "residual" => Ok(Conditioning::Residual),
+        "state" => Ok(Conditioning::State),
+        _ => Err(format!("`{text}` is neither `residual` nor `state`")),
+    }
+}
 
 fn parse_seeds(text: &str) -> Result<SeedList, String> {
     let mut seeds = Vec::new();
@@ -182,6 +194,7 @@ pub fn refine(args: RefineArgs) -> anyhow::Result<()> {
         eval_every: args.eval_every,
         hidden: args.hidden,
         seed: Some(args.seed),
+        conditioning: args.conditioning,
     };
     let settings = refinement::resolve(request, None).map_err(|e| anyhow::anyhow!("{e}"))?;
     let setup = refinement::setup(&settings);

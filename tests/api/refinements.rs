@@ -118,6 +118,7 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
     assert_eq!(queued["settings"]["task"], "sweep-into-v3");
     assert_eq!(queued["settings"]["lambda"], 2.5);
     assert_eq!(queued["settings"]["spread"], 1.0);
+    assert_eq!(queued["settings"]["conditioning"], "residual");
     assert!(queued["policy_url"].is_null());
 
     // Followed over SSE from the start: progress, the curve as it grows, the final status.
@@ -290,6 +291,18 @@ async fn refinement_requests_that_cannot_run_are_refused_with_what_to_fix() {
         .post_json(&path, &json!({"task": "reach-v3", "speed": 3}))
         .await;
     assert_problem(r, 422, None).await;
+    let r = app
+        .post_json(
+            &path,
+            &json!({"task": "reach-v3", "conditioning": "sideways"}),
+        )
+        .await;
+    let problem = assert_problem(r, 422, None).await;
+    let detail = problem["detail"].as_str().unwrap_or_default();
+    assert!(
+        detail.contains("residual") && detail.contains("state"),
+        "{problem}"
+    );
     let r = app
         .post(&path)
         .header("content-type", "application/json")

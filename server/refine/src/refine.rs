@@ -3,15 +3,18 @@
 //! from them with TD3+BC, and compare in the same run, on held-back layouts, with the open-loop
 //! plan, BC alone, and TD3 from scratch on the same budget of simulator steps.
 //!
-//! **Residual actions.** The plan-seeded policy's action is a correction added to the plan's own
-//! action (the tracking controller on the plan the episode is given: the mean when evaluated),
-//! so a policy that outputs zero *is* the open-loop plan (see [`rollout`]).
-//!
-//! **State.** A plan-seeded policy sees what the simulator observes (Meta-World's 39-number
+//! **Two conditionings** ([`Conditioning`]). *Residual* (the default): the plan-seeded policy's
+//! action is a correction added to the plan's own action (the tracking controller on the plan
+//! the episode is given: the mean when evaluated), so a policy that outputs zero *is* the
+//! open-loop plan (see [`rollout`]); it sees what the simulator observes (Meta-World's 39-number
 //! observation: hand position, gripper opening, objects, goal) and where the plan is: the tracked
 //! waypoint (xyz), its gripper state and the fraction of the plan done (a [`Tracker`] runs beside
-//! the policy and advances as the hand reaches waypoints). TD3 from scratch sees the observation
-//! only: it has no plan. **Action:** Meta-World's `[dx, dy, dz, grip]` in [−1, 1] (a hand motion of
+//! the policy and advances as the hand reaches waypoints). It stays close to the plan, and so
+//! keeps the plan's mistakes on a layout the planner got wrong. *State*: the policy sees the
+//! observation alone and outputs the whole action, cloned from what the controller did in the
+//! demonstrations; once trained it needs no plan, and where the planner misread a held-back
+//! layout it acts on what the simulator observes of it instead. TD3 from scratch sees the
+//! observation only. **Action:** Meta-World's `[dx, dy, dz, grip]` in [−1, 1] (a hand motion of
 //! 1 cm per unit and the gripper). **Reward:** Meta-World's dense reward / 10 (so at most 1 a
 //! step); an episode ends at its first success (a terminal: no bootstrap) or after 500 steps (a
 //! time-out: bootstrapped). The success step earns what staying successful would have earned,
@@ -27,7 +30,8 @@
 //! offset is visible in the state — cloned, the policy undoes the controller's correction.)
 //! What varies across demonstrations is the plan relative to the scene, and the outcome: the
 //! critic learns which plans succeed where; (2) BC: the actor
-//! is pretrained on the dataset's actions (`bc_steps`) and evaluated: that is the `bc` rate;
+//! is pretrained on the actions of the demonstrations that succeeded (`bc_steps`) and evaluated:
+//! that is the `bc` rate;
 //! (3) the same agent is trained offline with TD3+BC (`offline_steps`), then (4) online for
 //! `online_steps` simulator steps (one update per step, Gaussian exploration noise), with the
 //! dataset kept in the replay buffer; (5) TD3 from scratch gets the same `online_steps`,
@@ -76,6 +80,29 @@ fn axis_sigma(w: &Waypoint) -> f64 {
         .sqrt()
 }
 
+/// What the plan-seeded policy sees and what it outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Conditioning {
+    /// The observation and where the layout's plan is; the action is a residual on the plan's
+    /// own tracking action. Every layout it acts on must be planned first, and it inherits that
+    /// plan's mistakes: a correction larger than the plan's own action is out of its reach.
+    Residual,
+    /// The observation alone; the action is the whole action, learned from what the tracking
+    /// controller did in the demonstrations. Once trained it needs no plan: it acts on what the
+    /// simulator observes of a layout (objects and goal), as TD3 from scratch does.
+    State,
+}
+
+impl Conditioning {
+    pub fn state_dim(self) -> usize {
+        match self {
+            Conditioning::Residual => PLAN_STATE_DIM,
+            Conditioning::State => OBSERVATION_DIM,
+        }
+    }
+}
+
 /// Plans one layout from its renders (the server plugs the planning pipeline in here).
 pub trait Planner {
     fn plan(&mut self, seed: u64, layout: &ResetAnswer) -> Result<Vec<Waypoint>, String>;
@@ -102,6 +129,7 @@ pub struct Setup {
     pub exploration: f64,
     /// TD3+BC's settings; `alpha` is the BC weight (λ's α).
     pub config: Config,
+    pub conditioning: Conditioning,
     /// Renders the planner gets of each layout.
     pub cameras: Vec<String>,
     pub size: u32,
@@ -123,6 +151,7 @@ impl Setup {
             eval_every: 5000,
             exploration: 0.1,
             config: Config::default(),
+            conditioning: Conditioning::Residual,
             cameras: vec!["corner4".into(), "corner".into()],
             size: 480,
         }
@@ -154,6 +183,8 @@ pub struct Report {
     pub task: String,
     pub train_seeds: Vec<u64>,
     pub eval_seeds: Vec<u64>,
+    /// What the learned policies acted on.
+    pub conditioning: Conditioning,
     pub open_loop: f64,
     pub bc: f64,
     pub td3_bc: f64,
@@ -276,9 +307,12 @@ fn rollout(
     let limit = u64::from(reset.max_steps).min(budget);
     let mut observation = reset.observation;
     let mut reference = plan.map(|p| Tracker::new(Target::from_plan(p), Gains::default()));
+    // Under `Conditioning::State` a demonstration's plan drives the controller but is not part
+    // of the state, and the recorded action is the controller's whole action.
+    let shown = setup.conditioning == Conditioning::Residual;
     let mut steps = 0u64;
     while steps < limit {
-        let state = features(&observation, reference.as_ref());
+        let state = features(&observation, reference.as_ref().filter(|_| shown));
         // The plan's own action; following the plan is exactly that action (residual zero),
         // and a plan followed to its end ends the episode.
         let following = matches!(driver, Driver::Plan);
@@ -302,10 +336,14 @@ fn rollout(
             }
             Driver::Random { rng } => std::array::from_fn(|_| rng.random_range(-1.0..1.0)),
         };
-        let residual: [f64; 4] = std::array::from_fn(|k| (action[k] - base[k]).clamp(-1.0, 1.0));
+        let residual: [f64; 4] = if shown {
+            std::array::from_fn(|k| (action[k] - base[k]).clamp(-1.0, 1.0))
+        } else {
+            action
+        };
         let answer = sidecar.step(action)?;
         steps += 1;
-        let next = features(&answer.observation, reference.as_ref());
+        let next = features(&answer.observation, reference.as_ref().filter(|_| shown));
         if let Some(replay) = record.as_deref_mut() {
             let reward = if answer.success {
                 success_reward(setup.config.discount)
@@ -507,7 +545,12 @@ pub fn run(
     hooks.baseline("open_loop", open_loop);
 
     // The dataset from p(τ).
-    let mut dataset = Replay::new(PLAN_STATE_DIM, ACTION_DIM);
+    let state_dim = setup.conditioning.state_dim();
+    let residual = setup.conditioning == Conditioning::Residual;
+    let mut dataset = Replay::new(state_dim, ACTION_DIM);
+    // Behaviour cloning copies the demonstrations that succeeded: a draw that missed (or a
+    // training layout the planner got wrong) is a lesson for the critic, not one to imitate.
+    let mut succeeded = Replay::new(state_dim, ACTION_DIM);
     let mut summary = DatasetSummary {
         sigma_mm: 0.0,
         episodes: 0,
@@ -542,15 +585,20 @@ pub fn run(
                 .zip(trajectory)
                 .map(|(w, xyz)| Waypoint { mean: *xyz, ..*w })
                 .collect();
+            let mut episode = Replay::new(state_dim, ACTION_DIM);
             let run = rollout(
                 sidecar,
                 setup,
                 *seed,
                 Some(&drawn),
                 Driver::Plan,
-                Some(&mut dataset),
+                Some(&mut episode),
                 u64::MAX,
             )?;
+            dataset.extend(&episode);
+            if run.success {
+                succeeded.extend(&episode);
+            }
             summary.episodes += 1;
             summary.successful_episodes += usize::from(run.success);
         }
@@ -559,13 +607,16 @@ pub fn run(
     summary.sigma_mm = 1000.0 * sigmas.iter().sum::<f64>() / sigmas.len().max(1) as f64;
 
     // BC, then TD3+BC offline, then online.
-    let normaliser = Normaliser::fit(&dataset.states, PLAN_STATE_DIM);
-    let mut agent = Agent::new(PLAN_STATE_DIM, ACTION_DIM, normaliser.clone(), setup.config)?;
+    let normaliser = Normaliser::fit(&dataset.states, state_dim);
+    let mut agent = Agent::new(state_dim, ACTION_DIM, normaliser.clone(), setup.config)?;
     hooks.progress(0.25, "behaviour cloning on the demonstrations");
-    repeat(setup.bc_steps, hooks, || {
-        agent.bc_update(&dataset).map(drop)
-    })?;
-    let bc = evaluate(sidecar, setup, &agent, &eval_plans, true, hooks)?;
+    let cloned = if succeeded.len() >= setup.config.batch_size {
+        &succeeded
+    } else {
+        &dataset
+    };
+    repeat(setup.bc_steps, hooks, || agent.bc_update(cloned).map(drop))?;
+    let bc = evaluate(sidecar, setup, &agent, &eval_plans, residual, hooks)?;
     hooks.baseline("bc", bc);
     hooks.progress(
         0.3,
@@ -575,7 +626,7 @@ pub fn run(
         ),
     );
     repeat(setup.offline_steps, hooks, || {
-        agent.update(&dataset).map(drop)
+        agent.update_towards(&dataset, Some(cloned)).map(drop)
     })?;
     let mut curve = Vec::new();
     let mut point =
@@ -589,7 +640,7 @@ pub fn run(
             hooks.curve_point(&p);
             curve.push(p);
         };
-    let rate = evaluate(sidecar, setup, &agent, &eval_plans, true, hooks)?;
+    let rate = evaluate(sidecar, setup, &agent, &eval_plans, residual, hooks)?;
     point("td3_bc", 0, setup.offline_steps, rate, hooks);
 
     let mut replay = dataset.clone();
@@ -600,7 +651,8 @@ pub fn run(
         &mut replay,
         &train.plans,
         &eval_plans,
-        true,
+        Learner::Seeded { residual },
+        Some(cloned),
         &mut rng,
         hooks,
         (0.35, 0.7),
@@ -612,7 +664,7 @@ pub fn run(
     // TD3 from scratch: the observation only, no demonstrations, the same online budget.
     let scratch_states: Vec<f32> = dataset
         .states
-        .chunks_exact(PLAN_STATE_DIM)
+        .chunks_exact(state_dim)
         .flat_map(|row| row[..OBSERVATION_DIM].to_vec())
         .collect();
     let scratch_config = Config {
@@ -633,7 +685,8 @@ pub fn run(
         &mut scratch_replay,
         &train.plans,
         &eval_plans,
-        false,
+        Learner::Scratch,
+        None,
         &mut rng,
         hooks,
         (0.7, 1.0),
@@ -647,6 +700,7 @@ pub fn run(
             task: setup.task.clone(),
             train_seeds: setup.train_seeds.clone(),
             eval_seeds: setup.eval_seeds.clone(),
+            conditioning: setup.conditioning,
             open_loop,
             bc,
             td3_bc,
@@ -662,6 +716,14 @@ pub fn run(
     })
 }
 
+/// Who learns online: the agent seeded by the demonstrations (acting on the layout's plan when
+/// `residual`), or TD3 from scratch.
+#[derive(Clone, Copy)]
+enum Learner {
+    Seeded { residual: bool },
+    Scratch,
+}
+
 /// Online training for `setup.online_steps` simulator steps; returns the final success rate.
 #[allow(clippy::too_many_arguments)]
 fn online(
@@ -671,22 +733,22 @@ fn online(
     replay: &mut Replay,
     train_plans: &[(u64, Vec<Waypoint>)],
     eval_plans: &[(u64, Option<Vec<Waypoint>>)],
-    with_plan: bool,
+    learner: Learner,
+    demonstrations: Option<&Replay>,
     rng: &mut ChaCha8Rng,
     hooks: &mut dyn Hooks,
     (from, to): (f64, f64),
     point: &mut dyn FnMut(u64, u64, f64, &mut dyn Hooks),
 ) -> Result<f64, RefineError> {
-    let name = if with_plan {
-        "TD3+BC"
-    } else {
-        "TD3 from scratch"
+    let with_plan = matches!(learner, Learner::Seeded { residual: true });
+    let name = match learner {
+        Learner::Seeded { .. } => "TD3+BC",
+        Learner::Scratch => "TD3 from scratch",
     };
     // From scratch, the first steps explore with uniformly random actions (as TD3 does).
-    let warmup = if with_plan {
-        0
-    } else {
-        (setup.online_steps / 10).min(10_000)
+    let warmup = match learner {
+        Learner::Seeded { .. } => 0,
+        Learner::Scratch => (setup.online_steps / 10).min(10_000),
     };
     let mut steps = 0u64;
     let mut updates = 0u64;
@@ -721,7 +783,9 @@ fn online(
         steps += run.steps;
         // One update per simulator step, after the episode (the policy is fixed within one).
         if steps >= warmup && replay.len() >= setup.config.batch_size {
-            repeat(run.steps, hooks, || agent.update(replay).map(drop))?;
+            repeat(run.steps, hooks, || {
+                agent.update_towards(replay, demonstrations).map(drop)
+            })?;
             updates += run.steps;
         }
         hooks.progress(

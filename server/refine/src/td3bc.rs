@@ -231,6 +231,20 @@ impl Replay {
         self.timeouts.push(false);
     }
 
+    /// Appends every transition of `other` (of the same dimensions).
+    pub fn extend(&mut self, other: &Replay) {
+        debug_assert_eq!(
+            (other.state_dim, other.action_dim),
+            (self.state_dim, self.action_dim)
+        );
+        self.states.extend_from_slice(&other.states);
+        self.actions.extend_from_slice(&other.actions);
+        self.rewards.extend_from_slice(&other.rewards);
+        self.next_states.extend_from_slice(&other.next_states);
+        self.not_done.extend_from_slice(&other.not_done);
+        self.timeouts.extend_from_slice(&other.timeouts);
+    }
+
     /// Marks the last transition as the end of an episode that ran out of steps.
     pub fn mark_timeout(&mut self) {
         if let Some(last) = self.timeouts.last_mut() {
@@ -384,8 +398,19 @@ impl Agent {
         Ok(())
     }
 
-    /// One TD3(+BC) update from a minibatch of `replay`.
+    /// One TD3(+BC) update from a minibatch of `replay` (the BC term on the same minibatch).
     pub fn update(&mut self, replay: &Replay) -> Result<UpdateStats> {
+        self.update_towards(replay, None)
+    }
+
+    /// One TD3+BC update whose BC term holds the actor near `demonstrations` (a minibatch of
+    /// their own) while the critics and the Q term learn from `replay`: online, the replay also
+    /// holds the agent's own exploring episodes, which are not actions to imitate.
+    pub fn update_towards(
+        &mut self,
+        replay: &Replay,
+        demonstrations: Option<&Replay>,
+    ) -> Result<UpdateStats> {
         let batch = self.sample(replay)?;
         let critic_loss = self.critic_step(&batch)?;
         self.updates += 1;
@@ -397,7 +422,13 @@ impl Agent {
             .updates
             .is_multiple_of(u64::from(self.config.policy_delay.max(1)))
         {
-            stats.actor_loss = Some(self.actor_step(&batch)?);
+            let imitated = match demonstrations {
+                Some(demos) if self.config.alpha.is_some() && !demos.is_empty() => {
+                    Some(self.sample(demos)?)
+                }
+                _ => None,
+            };
+            stats.actor_loss = Some(self.actor_step(&batch, imitated.as_ref())?);
             self.soft_update_targets()?;
         }
         Ok(stats)
@@ -434,7 +465,7 @@ impl Agent {
 
     /// The actor's step: up the first critic, held near the data by the BC term (TD3+BC), or
     /// up the critic alone (TD3).
-    fn actor_step(&mut self, batch: &Batch) -> Result<f32> {
+    fn actor_step(&mut self, batch: &Batch, imitated: Option<&Batch>) -> Result<f32> {
         let cfg = self.config;
         let pi = self.actor.forward(&batch.states)?;
         let q = self.critics[0].forward(&Tensor::cat(&[&batch.states, &pi], D::Minus1)?)?;
@@ -443,7 +474,12 @@ impl Agent {
                 // λ normalises the Q term to the scale of the BC term; it is not trained.
                 let scale: f32 = q.abs()?.mean_all()?.to_scalar()?;
                 let lambda = alpha / f64::from(scale.max(1e-6));
-                let bc = (&pi - &batch.actions)?.sqr()?.mean_all()?;
+                let bc = match imitated {
+                    Some(demos) => (self.actor.forward(&demos.states)? - &demos.actions)?,
+                    None => (&pi - &batch.actions)?,
+                }
+                .sqr()?
+                .mean_all()?;
                 ((q.mean_all()? * -lambda)? + bc)?
             }
             None => q.mean_all()?.neg()?,

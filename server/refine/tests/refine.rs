@@ -10,7 +10,8 @@ use std::time::Duration;
 use crossinstruct_core::trajectory::Waypoint;
 use crossinstruct_refine::output;
 use crossinstruct_refine::refine::{
-    self, CurvePoint, Hooks, PLAN_STATE_DIM, Planner, RefineError, Setup,
+    self, Conditioning, CurvePoint, Hooks, OBSERVATION_DIM, PLAN_STATE_DIM, Planner, RefineError,
+    Setup,
 };
 use crossinstruct_refine::sidecar::{Limits, ResetAnswer, Sidecar, SidecarCommand};
 use crossinstruct_refine::td3bc::{Config, Policy};
@@ -252,4 +253,43 @@ fn a_cancelled_refinement_stops_between_episodes() {
     sidecar
         .reset("point-v0", 0, &[], 64)
         .expect("still serving");
+}
+
+#[test]
+fn a_state_policy_learns_the_controllers_whole_action_and_needs_no_plan_to_act() {
+    let mut sidecar = fake();
+    let setup = Setup {
+        conditioning: Conditioning::State,
+        bc_steps: 400,
+        offline_steps: 0,
+        online_steps: 60,
+        eval_every: 60,
+        ..small_setup()
+    };
+    let outcome = refine::run(
+        &mut sidecar,
+        &mut StraightLine { n: 8 },
+        &setup,
+        &mut Recorded::default(),
+    )
+    .unwrap_or_else(|e| panic!("refinement: {e}"));
+    let report = &outcome.report;
+    // The observation alone is the state, and what is recorded is the controller's action: the
+    // goal lies +10 cm in x and −10 cm in z of the hand's start, so the hand is driven that way.
+    assert_eq!(outcome.dataset.state_dim, OBSERVATION_DIM);
+    let actions = &outcome.dataset.actions;
+    let mean =
+        |k: usize| actions.iter().skip(k).step_by(4).sum::<f32>() / (actions.len() / 4) as f32;
+    assert!(
+        mean(0) > 0.1 && mean(2) < -0.1,
+        "dx {} dz {}",
+        mean(0),
+        mean(2)
+    );
+    assert!(mean(1).abs() < 0.5 * mean(0), "dy {}", mean(1));
+    // Layout 999 has no plan: the open loop fails there, but a policy of the observation alone
+    // acts on it like on any other (every layout of the fake has the same goal), so cloned from
+    // the demonstrations it reaches the goal on all three held-back layouts.
+    assert_eq!(report.open_loop, 2.0 / 3.0);
+    assert_eq!(report.bc, 1.0, "{report:?}");
 }

@@ -128,3 +128,48 @@ fn training_is_reproducible_and_a_saved_policy_acts_as_the_agent_did() {
         );
     }
 }
+
+#[test]
+fn the_bc_term_holds_the_actor_to_the_demonstrations_not_to_the_replays_other_episodes() {
+    let demonstrations = dataset(200, 3);
+    // The replay also holds as many episodes of an explorer that always pushes the other way.
+    let mut replay = demonstrations.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..200 {
+        let goal: f32 = rng.random_range(-0.6..0.6);
+        let mut x = 0.0f32;
+        for t in 0..HORIZON {
+            let next = step(x, -1.0);
+            replay.push(
+                &[x, goal],
+                &[-1.0],
+                -(next - goal).abs(),
+                &[next, goal],
+                t + 1 == HORIZON,
+            );
+            x = next;
+        }
+    }
+    let demo = evaluate(|s| (3.0 * (s[1] + BIAS - s[0])).clamp(-1.0, 1.0));
+    // A BC weight this large makes both learners imitators: what differs is whom they imitate.
+    let train = |towards: Option<&Replay>| {
+        let mut a = agent(&replay, Some(0.01));
+        for _ in 0..1500 {
+            a.update_towards(&replay, towards).expect("update");
+        }
+        evaluate(|s| a.act(s).expect("act")[0])
+    };
+    let held = train(Some(&demonstrations));
+    let mixed = train(None);
+    eprintln!(
+        "final distance: demonstrations {demo:.3}, held to them {held:.3}, to the replay {mixed:.3}"
+    );
+    assert!(
+        (held - demo).abs() < 0.1,
+        "held {held} vs demonstrations {demo}"
+    );
+    assert!(
+        mixed > held + 0.1,
+        "imitating the whole replay {mixed} vs {held}"
+    );
+}

@@ -147,6 +147,7 @@ pub fn resolve(
         eval_every,
         hidden,
         seed: request.seed.unwrap_or(defaults.config.seed),
+        conditioning: request.conditioning.unwrap_or(defaults.conditioning),
     })
 }
 
@@ -164,6 +165,7 @@ pub fn setup(settings: &RefinementSettings) -> Setup {
     setup.eval_every = settings.eval_every;
     setup.config.hidden = settings.hidden;
     setup.config.seed = settings.seed;
+    setup.conditioning = settings.conditioning;
     setup
 }
 
