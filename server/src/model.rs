@@ -387,25 +387,25 @@ pub struct PlanExportSchema {
 pub struct RefinementRequest {
     /// The Meta-World v3 task; default: the task of a scene made by `crossinstruct sim scene`.
     pub task: Option<String>,
-    /// Training layouts (simulator seeds), planned and sampled for the dataset (default 101–110).
+    /// Training layouts (simulator seeds), planned and sampled for the dataset (default 101–150).
     pub seeds: Option<Vec<u64>>,
     /// Held-back layouts every method is evaluated on (default 201–220); none may be a
     /// training layout.
     pub eval_seeds: Option<Vec<u64>>,
-    /// Online simulator steps, for TD3+BC and for TD3 from scratch alike (default 20000).
+    /// Online simulator steps, for TD3+BC and for TD3 from scratch alike (default 10000).
     pub steps: Option<u64>,
     /// Trajectories drawn from p(τ) per training layout, besides the mean (default 10).
     pub samples: Option<usize>,
     /// The draws' spread relative to p(τ) as lifted: each waypoint's σ is multiplied by it
     /// (default 1; at most 10).
     pub spread: Option<f64>,
-    /// TD3+BC's α, the normaliser of the BC weight λ (default 2.5).
+    /// TD3+BC's α, the normaliser of the BC weight λ (default 0.1).
     pub lambda: Option<f64>,
     /// Behaviour-cloning updates before anything else (default 3000).
     pub bc_steps: Option<u64>,
-    /// Offline TD3+BC updates on the dataset before going online (default 3000).
+    /// Offline TD3+BC updates on the dataset before going online (default 1000).
     pub offline_steps: Option<u64>,
-    /// Online steps between evaluations on the held-back layouts (default 5000).
+    /// Online steps between evaluations on the held-back layouts (default 2500).
     pub eval_every: Option<u64>,
     /// Width of both hidden layers of every network (default 256).
     pub hidden: Option<usize>,
@@ -413,7 +413,7 @@ pub struct RefinementRequest {
     pub seed: Option<u64>,
     /// What the learned policy acts on: `"residual"` (the observation and the layout's plan; its
     /// action corrects the plan's own) or `"state"` (the observation alone, the whole action;
-    /// it needs no plan once trained). Default `"residual"`.
+    /// it needs no plan once trained). Default `"state"`.
     #[schema(value_type = Option<String>)]
     pub conditioning: Option<Conditioning>,
 }

@@ -51,7 +51,7 @@ pub struct RefineArgs {
     #[arg(long)]
     pub instruction: Option<PathBuf>,
     /// Training layouts (ranges and lists: 101-110,125).
-    #[arg(long, default_value = "101-110", value_parser = parse_seeds)]
+    #[arg(long, default_value = "101-150", value_parser = parse_seeds)]
     pub seeds: SeedList,
     /// Held-back layouts every method is evaluated on.
     #[arg(long, default_value = "201-220", value_parser = parse_seeds)]
@@ -77,8 +77,9 @@ pub struct RefineArgs {
     /// Hidden layer width of every network.
     #[arg(long)]
     pub hidden: Option<usize>,
-    /// What the policy acts on: `residual` (the observation and the layout's plan; it corrects
-    /// the plan's action) or `state` (the observation alone; the whole action, no plan needed).
+    /// What the policy acts on: `state` (the default: the observation alone; the whole action, no
+    /// plan needed) or `residual` (the observation and the layout's plan; it corrects the plan's
+    /// action).
     #[arg(long, value_parser = parse_conditioning)]
     pub conditioning: Option<Conditioning>,
     #[arg(long, default_value_t = 0)]

@@ -116,9 +116,9 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
     let queued: Value = r.json().await.expect("refinement");
     assert_eq!(queued["n"], 1);
     assert_eq!(queued["settings"]["task"], "sweep-into-v3");
-    assert_eq!(queued["settings"]["lambda"], 2.5);
+    assert_eq!(queued["settings"]["lambda"], 0.1);
     assert_eq!(queued["settings"]["spread"], 1.0);
-    assert_eq!(queued["settings"]["conditioning"], "residual");
+    assert_eq!(queued["settings"]["conditioning"], "state");
     assert!(queued["policy_url"].is_null());
 
     // Followed over SSE from the start: progress, the curve as it grows, the final status.
@@ -171,7 +171,8 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
     assert_eq!(report["eval_seeds"], json!([201]));
     assert_eq!(report["dataset"]["episodes"], 2, "the mean and one sample");
 
-    // The policy: safetensors with the actor and the state normalisation (44 numbers).
+    // The policy: safetensors with the actor and the state normalisation (by default a policy of
+    // the observation alone: Meta-World's 39 numbers).
     let policy = app
         .get(r["policy_url"].as_str().expect("policy url"))
         .send()
@@ -189,8 +190,8 @@ async fn a_refinement_runs_in_meta_world_streams_its_curve_and_serves_its_policy
     let bytes = policy.bytes().await.expect("bytes");
     let header_len = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
     let header: Value = serde_json::from_slice(&bytes[8..8 + header_len]).expect("header JSON");
-    assert_eq!(header["state_mean"]["shape"], json!([44]));
-    assert_eq!(header["actor.0.weight"]["shape"], json!([44, 16]));
+    assert_eq!(header["state_mean"]["shape"], json!([39]));
+    assert_eq!(header["actor.0.weight"]["shape"], json!([39, 16]));
     let dataset = app
         .get(r["dataset_url"].as_str().expect("dataset url"))
         .send()

@@ -786,6 +786,7 @@ fn refine_runs_the_experiment_on_meta_world_and_writes_its_report_curve_policy_a
     let report = read_json(json_path);
     assert_eq!(report, read_json(dir.join("report.json")));
     assert_eq!(report["task"], "shelf-place-v3");
+    assert_eq!(report["conditioning"], "state");
     for name in ["open_loop", "bc", "td3", "td3_bc"] {
         let rate = report[name].as_f64().unwrap_or(-1.0);
         assert!((0.0..=1.0).contains(&rate), "{name}: {report}");

@@ -90,6 +90,7 @@ fn small_setup() -> Setup {
             ..Config::default()
         },
         cameras: Vec::new(),
+        conditioning: Conditioning::Residual,
         ..Setup::for_task("point-v0")
     }
 }

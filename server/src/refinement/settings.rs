@@ -172,17 +172,19 @@ pub fn setup(settings: &RefinementSettings) -> Setup {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crossinstruct_refine::refine::Conditioning;
 
     #[test]
     fn defaults_come_from_the_scene_and_the_experiment() {
         let s = resolve(RefinementRequest::default(), Some("sweep-into-v3")).expect("valid");
         assert_eq!(s.task, "sweep-into-v3");
-        assert_eq!(s.seeds, (101..=110).collect::<Vec<_>>());
+        assert_eq!(s.seeds, (101..=150).collect::<Vec<_>>());
         assert_eq!(s.eval_seeds, (201..=220).collect::<Vec<_>>());
-        assert_eq!(s.lambda, 2.5);
+        assert_eq!(s.lambda, 0.1);
+        assert_eq!(s.conditioning, Conditioning::State);
         let setup = setup(&s);
         assert_eq!(setup.online_steps, s.steps);
-        assert_eq!(setup.config.alpha, Some(2.5));
+        assert_eq!(setup.config.alpha, Some(0.1));
     }
 
     #[test]
