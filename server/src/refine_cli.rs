@@ -80,7 +80,7 @@ pub struct RefineArgs {
     /// What the policy acts on: `state` (the default: the observation alone; the whole action, no
     /// plan needed) or `residual` (the observation and the layout's plan; it corrects the plan's
     /// action).
-    #[arg(long, value_parser = parse_conditioning)]
+    #[arg(long)]
     pub conditioning: Option<Conditioning>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -94,14 +94,6 @@ pub struct RefineArgs {
 
 #[derive(Debug, Clone)]
 pub struct SeedList(pub Vec<u64>);
-
-fn parse_conditioning(text: &str) -> Result<Conditioning, String> {
-    match text {
-        "residual" => Ok(Conditioning::Residual),
-        "state" => Ok(Conditioning::State),
-        _ => Err(format!("`{text}` is neither `residual` nor `state`")),
-    }
-}
 
 fn parse_seeds(text: &str) -> Result<SeedList, String> {
     let mut seeds = Vec::new();

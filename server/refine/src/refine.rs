@@ -95,6 +95,19 @@ pub enum Conditioning {
     State,
 }
 
+impl std::str::FromStr for Conditioning {
+    type Err = String;
+
+    /// The names the API uses: `state`, `residual`.
+    fn from_str(text: &str) -> Result<Conditioning, String> {
+        match text {
+            "residual" => Ok(Conditioning::Residual),
+            "state" => Ok(Conditioning::State),
+            _ => Err(format!("`{text}` is neither `state` nor `residual`")),
+        }
+    }
+}
+
 impl Conditioning {
     pub fn state_dim(self) -> usize {
         match self {

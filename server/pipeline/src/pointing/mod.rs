@@ -937,11 +937,11 @@ fn region_under(c: &Candidate, centroid: [f64; 2], exemplar_uv: [f64; 2]) -> [f6
     ]
 }
 
-/// Where a keypoint was found: its lifted position and, per view, its pixel and the radius
-/// (view pixels) of the patch that matched there.
 /// Where a view sees a find, and the radius of its patch there (pixels).
 type Seen = Option<([f64; 2], f64)>;
 
+/// Where a keypoint was found: its lifted position and, per view, its pixel and the radius
+/// (view pixels) of the patch that matched there.
 struct Spot {
     position: Option<[f64; 3]>,
     pixels: Vec<Seen>,
