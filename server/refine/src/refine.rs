@@ -36,7 +36,10 @@
 //! (3) the same agent is trained offline with TD3+BC (`offline_steps`), then (4) online for
 //! `online_steps` simulator steps (one update per step, Gaussian exploration noise), with the
 //! dataset kept in the replay buffer; (5) TD3 from scratch gets the same `online_steps`,
-//! starting with uniformly random actions. Every `eval_every` steps both are evaluated on the
+//! starting with uniformly random actions. Online, a policy that needs no plan meets a fresh
+//! layout every episode (`fresh_layouts_from`), as a learner does from an environment's resets:
+//! what it has not seen in 50 demonstrated layouts it can meet there; a residual policy trains
+//! on the training layouts, whose plans it acts on. Every `eval_every` steps both are evaluated on the
 //! held-back layouts: the learning curve.
 
 use std::time::Instant;
@@ -141,6 +144,11 @@ pub struct Setup {
     pub eval_every: u64,
     /// σ of the Gaussian exploration noise on actions, online.
     pub exploration: f64,
+    /// Where online episodes run under `State` (TD3+BC and TD3 from scratch alike): `Some(first)`,
+    /// a fresh layout every episode (`first`, `first + 1`, …), as an environment's resets give a
+    /// learner; `None`, the planned training layouts in turn. Under `Residual` both train on the
+    /// training layouts: the residual policy acts on their plans.
+    pub fresh_layouts_from: Option<u64>,
     /// TD3+BC's settings; `alpha` is the BC weight (λ's α).
     pub config: Config,
     pub conditioning: Conditioning,
@@ -170,6 +178,7 @@ impl Setup {
             online_steps: 10_000,
             eval_every: 2500,
             exploration: 0.1,
+            fresh_layouts_from: Some(1001),
             config: Config {
                 alpha: Some(0.1),
                 ..Config::default()
@@ -214,6 +223,8 @@ pub struct Report {
     pub td3: f64,
     pub dataset: DatasetSummary,
     pub curve: Vec<CurvePoint>,
+    /// The first of the fresh layouts online episodes ran on (none: the training layouts).
+    pub online_layouts_from: Option<u64>,
     /// Layouts the planner could not plan (left out of training, failures in `open_loop`).
     pub unplanned: Vec<(u64, String)>,
     pub online_steps: u64,
@@ -730,6 +741,7 @@ pub fn run(
             td3,
             dataset: summary,
             curve,
+            online_layouts_from: setup.fresh_layouts_from.filter(|_| !residual),
             unplanned,
             online_steps: setup.online_steps,
             elapsed_seconds: began.elapsed().as_secs_f64(),
@@ -773,6 +785,11 @@ fn online(
         Learner::Seeded { .. } => 0,
         Learner::Scratch => (setup.online_steps / 10).min(10_000),
     };
+    // (under `Residual` TD3 from scratch trains where the plan-seeded policy does, for the same
+    // layouts)
+    let fresh = setup
+        .fresh_layouts_from
+        .filter(|_| setup.conditioning == Conditioning::State);
     let mut steps = 0u64;
     let mut updates = 0u64;
     let mut next_eval = setup.eval_every.max(1);
@@ -783,8 +800,11 @@ fn online(
             return Err(RefineError::Cancelled);
         }
         let (seed, plan) = &train_plans[episode % train_plans.len()];
+        let (seed, plan) = match fresh {
+            Some(first) => (first + episode as u64, None),
+            None => (*seed, with_plan.then_some(plan.as_slice())),
+        };
         episode += 1;
-        let plan = with_plan.then_some(plan.as_slice());
         let before = replay.len();
         let mut episode_rng = ChaCha8Rng::seed_from_u64(rng.random());
         let driver = if steps < warmup {
@@ -801,7 +821,7 @@ fn online(
         // Episodes are cut at the next evaluation and at the budget (a time-out, bootstrapped),
         // so every method gets exactly the same steps and the curve its points where asked.
         let left = setup.online_steps.min(next_eval) - steps;
-        let run = rollout(sidecar, setup, *seed, plan, driver, Some(replay), left)?;
+        let run = rollout(sidecar, setup, seed, plan, driver, Some(replay), left)?;
         debug_assert_eq!(replay.len() - before, run.steps as usize);
         steps += run.steps;
         // One update per simulator step, after the episode (the policy is fixed within one).

@@ -1,4 +1,5 @@
-"""A scripted stand-in for sim/sidecar.py, for the client's tests: `python3 fake_sidecar.py MODE`.
+"""A scripted stand-in for sim/sidecar.py, for the client's tests:
+`python3 fake_sidecar.py MODE [RESETS]` (RESETS: a file each reset's seed is appended to).
 
 good     a point hand that moves 1 cm per unit of action; success within 2 cm of the goal
 garbage  answers hello, then writes a line that is not JSON
@@ -57,6 +58,9 @@ for line in sys.stdin:
             continue
         tcp = [0.0, 0.6, 0.2]
         steps = 0
+        if len(sys.argv) > 2:
+            with open(sys.argv[2], "a") as log:
+                log.write(f"{req['seed']}\n")
         say({"ok": True, "observation": observation(), "views": [],
              "workspace": {"min": [-0.5, 0.4, 0.05], "max": [0.5, 1.0, 0.3]}, "max_steps": 200})
     elif op == "step":

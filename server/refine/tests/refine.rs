@@ -17,8 +17,16 @@ use crossinstruct_refine::sidecar::{Limits, ResetAnswer, Sidecar, SidecarCommand
 use crossinstruct_refine::td3bc::{Config, Policy};
 
 fn fake() -> Sidecar {
+    fake_logging(None)
+}
+
+/// The fake, appending each reset's seed to `resets` when given.
+fn fake_logging(resets: Option<&std::path::Path>) -> Sidecar {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fake_sidecar.py");
-    let command = SidecarCommand::new("python3").arg(script).arg("good");
+    let mut command = SidecarCommand::new("python3").arg(script).arg("good");
+    if let Some(path) = resets {
+        command = command.arg(path);
+    }
     let limits = Limits {
         step: Duration::from_secs(5),
         ..Limits::default()
@@ -293,4 +301,60 @@ fn a_state_policy_learns_the_controllers_whole_action_and_needs_no_plan_to_act()
     // the demonstrations it reaches the goal on all three held-back layouts.
     assert_eq!(report.open_loop, 2.0 / 3.0);
     assert_eq!(report.bc, 1.0, "{report:?}");
+}
+
+#[test]
+fn online_a_state_policy_meets_a_fresh_layout_every_episode_and_a_residual_one_its_training_layouts()
+ {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let resets_of = |conditioning: Conditioning| {
+        let log = dir.path().join(format!("{conditioning:?}.log"));
+        let mut sidecar = fake_logging(Some(&log));
+        let setup = Setup {
+            conditioning,
+            ..small_setup()
+        };
+        let outcome = refine::run(
+            &mut sidecar,
+            &mut StraightLine { n: 8 },
+            &setup,
+            &mut Recorded::default(),
+        )
+        .unwrap_or_else(|e| panic!("refinement: {e}"));
+        let seeds: Vec<u64> = std::fs::read_to_string(&log)
+            .expect("the fake logged its resets")
+            .lines()
+            .map(|l| l.parse().expect("a seed"))
+            .collect();
+        (outcome.report, seeds)
+    };
+    let (report, seeds) = resets_of(Conditioning::State);
+    assert_eq!(report.online_layouts_from, Some(1001));
+    let fresh: Vec<u64> = seeds.iter().copied().filter(|&s| s >= 1001).collect();
+    // TD3+BC's episodes, then TD3's, each on 1001, 1002, … (the same layouts for both).
+    let first_run: Vec<u64> = fresh
+        .iter()
+        .copied()
+        .take_while({
+            let mut last = 1000;
+            move |&s| std::mem::replace(&mut last, s) < s
+        })
+        .collect();
+    assert!(first_run.len() >= 2, "{seeds:?}");
+    assert_eq!(
+        first_run,
+        (1001..1001 + first_run.len() as u64).collect::<Vec<_>>()
+    );
+    assert!(
+        fresh.len() > first_run.len(),
+        "TD3 trains on them too: {seeds:?}"
+    );
+
+    let (report, seeds) = resets_of(Conditioning::Residual);
+    assert_eq!(report.online_layouts_from, None);
+    let training_or_held_back = [101, 102, 201, 202, 999];
+    assert!(
+        seeds.iter().all(|s| training_or_held_back.contains(s)),
+        "{seeds:?}"
+    );
 }
