@@ -83,6 +83,17 @@ impl Hooks for Recorded {
     }
 }
 
+/// The experiment on the fake with the 8-step straight line as the planner; it must succeed.
+fn straight_line_refinement(sidecar: &mut Sidecar, setup: &Setup) -> refine::Outcome {
+    refine::run(
+        sidecar,
+        &mut StraightLine { n: 8 },
+        setup,
+        &mut Recorded::default(),
+    )
+    .unwrap_or_else(|e| panic!("refinement: {e}"))
+}
+
 fn small_setup() -> Setup {
     Setup {
         train_seeds: vec![101, 102],
@@ -275,13 +286,7 @@ fn a_state_policy_learns_the_controllers_whole_action_and_needs_no_plan_to_act()
         eval_every: 60,
         ..small_setup()
     };
-    let outcome = refine::run(
-        &mut sidecar,
-        &mut StraightLine { n: 8 },
-        &setup,
-        &mut Recorded::default(),
-    )
-    .unwrap_or_else(|e| panic!("refinement: {e}"));
+    let outcome = straight_line_refinement(&mut sidecar, &setup);
     let report = &outcome.report;
     // The observation alone is the state, and what is recorded is the controller's action: the
     // goal lies +10 cm in x and −10 cm in z of the hand's start, so the hand is driven that way.
@@ -314,13 +319,7 @@ fn online_a_state_policy_meets_a_fresh_layout_every_episode_and_a_residual_one_i
             conditioning,
             ..small_setup()
         };
-        let outcome = refine::run(
-            &mut sidecar,
-            &mut StraightLine { n: 8 },
-            &setup,
-            &mut Recorded::default(),
-        )
-        .unwrap_or_else(|e| panic!("refinement: {e}"));
+        let outcome = straight_line_refinement(&mut sidecar, &setup);
         let seeds: Vec<u64> = std::fs::read_to_string(&log)
             .expect("the fake logged its resets")
             .lines()
