@@ -37,10 +37,10 @@
 //! `online_steps` simulator steps (one update per step, Gaussian exploration noise), with the
 //! dataset kept in the replay buffer; (5) TD3 from scratch gets the same `online_steps`,
 //! starting with uniformly random actions. Online, a policy that needs no plan meets a fresh
-//! layout every episode (`fresh_layouts_from`), as a learner does from an environment's resets:
-//! what it has not seen in 50 demonstrated layouts it can meet there; a residual policy trains
-//! on the training layouts, whose plans it acts on. Every `eval_every` steps both are evaluated on the
-//! held-back layouts: the learning curve.
+//! layout every episode (`fresh_layouts_from`; never a held-back one), as a learner does from an
+//! environment's resets: what it has not seen in 50 demonstrated layouts it can meet there; a
+//! residual policy trains on the training layouts, whose plans it acts on. Every `eval_every`
+//! steps both are evaluated on the held-back layouts: the learning curve.
 
 use std::time::Instant;
 
@@ -145,8 +145,9 @@ pub struct Setup {
     /// σ of the Gaussian exploration noise on actions, online.
     pub exploration: f64,
     /// Where online episodes run under `State` (TD3+BC and TD3 from scratch alike): `Some(first)`,
-    /// a fresh layout every episode (`first`, `first + 1`, …), as an environment's resets give a
-    /// learner; `None`, the planned training layouts in turn. Under `Residual` both train on the
+    /// a fresh layout every episode (`first`, `first + 1`, …, passing over the held-back
+    /// layouts), as an environment's resets give a learner; `None`, the planned training layouts
+    /// in turn. Under `Residual` both train on the
     /// training layouts: the residual policy acts on their plans.
     pub fresh_layouts_from: Option<u64>,
     /// TD3+BC's settings; `alpha` is the BC weight (λ's α).
@@ -790,6 +791,7 @@ fn online(
     let fresh = setup
         .fresh_layouts_from
         .filter(|_| setup.conditioning == Conditioning::State);
+    let mut next_fresh = fresh.unwrap_or(0);
     let mut steps = 0u64;
     let mut updates = 0u64;
     let mut next_eval = setup.eval_every.max(1);
@@ -801,7 +803,14 @@ fn online(
         }
         let (seed, plan) = &train_plans[episode % train_plans.len()];
         let (seed, plan) = match fresh {
-            Some(first) => (first + episode as u64, None),
+            Some(_) => {
+                // (a held-back layout trained on would no longer be held back)
+                while setup.eval_seeds.contains(&next_fresh) {
+                    next_fresh += 1;
+                }
+                next_fresh += 1;
+                (next_fresh - 1, None)
+            }
             None => (*seed, with_plan.then_some(plan.as_slice())),
         };
         episode += 1;

@@ -312,20 +312,33 @@ fn a_state_policy_learns_the_controllers_whole_action_and_needs_no_plan_to_act()
 fn online_a_state_policy_meets_a_fresh_layout_every_episode_and_a_residual_one_its_training_layouts()
  {
     let dir = tempfile::tempdir().expect("temp dir");
+    // Layout 1002 is held back: no learner may train on it.
+    let held_back = [201, 202, 1002];
     let resets_of = |conditioning: Conditioning| {
         let log = dir.path().join(format!("{conditioning:?}.log"));
         let mut sidecar = fake_logging(Some(&log));
         let setup = Setup {
             conditioning,
+            eval_seeds: held_back.to_vec(),
             ..small_setup()
         };
         let outcome = straight_line_refinement(&mut sidecar, &setup);
-        let seeds: Vec<u64> = std::fs::read_to_string(&log)
+        let mut seeds: Vec<u64> = std::fs::read_to_string(&log)
             .expect("the fake logged its resets")
             .lines()
             .map(|l| l.parse().expect("a seed"))
             .collect();
-        (outcome.report, seeds)
+        // (planning and every evaluation reset the held-back layouts in order; what is left
+        // is training)
+        let mut training = Vec::new();
+        while !seeds.is_empty() {
+            if seeds.starts_with(&held_back) {
+                seeds.drain(..held_back.len());
+            } else {
+                training.push(seeds.remove(0));
+            }
+        }
+        (outcome.report, training)
     };
     let (report, seeds) = resets_of(Conditioning::State);
     assert_eq!(report.online_layouts_from, Some(1001));
@@ -340,10 +353,11 @@ fn online_a_state_policy_meets_a_fresh_layout_every_episode_and_a_residual_one_i
         })
         .collect();
     assert!(first_run.len() >= 2, "{seeds:?}");
-    assert_eq!(
-        first_run,
-        (1001..1001 + first_run.len() as u64).collect::<Vec<_>>()
-    );
+    let expected: Vec<u64> = (1001..)
+        .filter(|s| !held_back.contains(s))
+        .take(first_run.len())
+        .collect();
+    assert_eq!(first_run, expected);
     assert!(
         fresh.len() > first_run.len(),
         "TD3 trains on them too: {seeds:?}"
@@ -351,9 +365,5 @@ fn online_a_state_policy_meets_a_fresh_layout_every_episode_and_a_residual_one_i
 
     let (report, seeds) = resets_of(Conditioning::Residual);
     assert_eq!(report.online_layouts_from, None);
-    let training_or_held_back = [101, 102, 201, 202, 999];
-    assert!(
-        seeds.iter().all(|s| training_or_held_back.contains(s)),
-        "{seeds:?}"
-    );
+    assert!(seeds.iter().all(|s| [101, 102].contains(s)), "{seeds:?}");
 }
