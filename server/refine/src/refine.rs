@@ -147,8 +147,8 @@ pub struct Setup {
     /// Where online episodes run under `State` (TD3+BC and TD3 from scratch alike): `Some(first)`,
     /// a fresh layout every episode (`first`, `first + 1`, …, passing over the held-back
     /// layouts), as an environment's resets give a learner; `None`, the planned training layouts
-    /// in turn. Under `Residual` both train on the
-    /// training layouts: the residual policy acts on their plans.
+    /// in turn. Under `Residual` both train on the training layouts: the residual policy acts on
+    /// their plans (see [`Setup::online_layouts_from`]).
     pub fresh_layouts_from: Option<u64>,
     /// TD3+BC's settings; `alpha` is the BC weight (λ's α).
     pub config: Config,
@@ -188,6 +188,14 @@ impl Setup {
             cameras: vec!["corner4".into(), "corner".into()],
             size: 480,
         }
+    }
+
+    /// The first fresh layout online episodes run on, if they run on fresh layouts: only under
+    /// `State` (under `Residual` TD3 from scratch trains where the plan-seeded policy does, on
+    /// the same layouts).
+    pub fn online_layouts_from(&self) -> Option<u64> {
+        self.fresh_layouts_from
+            .filter(|_| self.conditioning == Conditioning::State)
     }
 }
 
@@ -742,7 +750,7 @@ pub fn run(
             td3,
             dataset: summary,
             curve,
-            online_layouts_from: setup.fresh_layouts_from.filter(|_| !residual),
+            online_layouts_from: setup.online_layouts_from(),
             unplanned,
             online_steps: setup.online_steps,
             elapsed_seconds: began.elapsed().as_secs_f64(),
@@ -786,12 +794,10 @@ fn online(
         Learner::Seeded { .. } => 0,
         Learner::Scratch => (setup.online_steps / 10).min(10_000),
     };
-    // (under `Residual` TD3 from scratch trains where the plan-seeded policy does, for the same
-    // layouts)
-    let fresh = setup
-        .fresh_layouts_from
-        .filter(|_| setup.conditioning == Conditioning::State);
-    let mut next_fresh = fresh.unwrap_or(0);
+    // (a held-back layout trained on would no longer be held back)
+    let mut fresh = setup
+        .online_layouts_from()
+        .map(|first| (first..).filter(|s| !setup.eval_seeds.contains(s)));
     let mut steps = 0u64;
     let mut updates = 0u64;
     let mut next_eval = setup.eval_every.max(1);
@@ -801,17 +807,12 @@ fn online(
         if hooks.cancelled() {
             return Err(RefineError::Cancelled);
         }
-        let (seed, plan) = &train_plans[episode % train_plans.len()];
-        let (seed, plan) = match fresh {
-            Some(_) => {
-                // (a held-back layout trained on would no longer be held back)
-                while setup.eval_seeds.contains(&next_fresh) {
-                    next_fresh += 1;
-                }
-                next_fresh += 1;
-                (next_fresh - 1, None)
+        let (seed, plan) = match fresh.as_mut().and_then(Iterator::next) {
+            Some(seed) => (seed, None),
+            None => {
+                let (seed, plan) = &train_plans[episode % train_plans.len()];
+                (*seed, with_plan.then_some(plan.as_slice()))
             }
-            None => (*seed, with_plan.then_some(plan.as_slice())),
         };
         episode += 1;
         let before = replay.len();
