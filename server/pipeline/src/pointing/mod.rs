@@ -57,7 +57,7 @@ use futures::future::BoxFuture;
 use serde_json::{Value, json};
 
 use crate::PipelineError;
-use crate::backend::{Context, KeypointSpec, Pointer, PointingOut};
+use crate::backend::{Context, KeypointSpec, Pointer, PointingOut, Role};
 use crate::reasoning::sketch::{dist, loop_slack, within_loop};
 use colour::{COLOUR_WEIGHT, ColourRegions, colour_fraction, colour_range};
 use exemplar::{Candidate, Exemplar, Mask, Prepared};
@@ -336,13 +336,56 @@ fn point_one(
         levels.get(ctx, false, e.instruction, 1),
         levels.get(ctx, false, e.instruction, factor),
     );
+    // An anchor drawn at an end of a bar of one colour (a stroke along a line, from one end of
+    // it to the other) is that end. A patch there matches anywhere along the bar in a view,
+    // so each view offers the ends of its bars of that colour instead (see `bar_ends`). How far
+    // in from the end the anchor was drawn comes along. (The colour is what the pen's point
+    // lies on: a line is thinner than the patch.)
+    let bar_end = region::coloured_near(&full, e.uv, BAR_PEN_PX).and_then(|colour| {
+        let b = region::bar(&full, e.uv, colour, BAR_PEN_PX, BAR_REACH * e.radius_px)?;
+        let t = b.offset_of(e.uv);
+        let [lo, hi] = b.along;
+        // (a bar the patch holds whole is matched whole)
+        if b.length() < BAR_LENGTH * e.radius_px {
+            return None;
+        }
+        let inset = if hi - t <= e.radius_px {
+            hi - t
+        } else if t - lo <= e.radius_px {
+            t - lo
+        } else {
+            return None;
+        };
+        Some((colour, b.length(), inset.max(0.0)))
+    });
     // The thing's own region in the instruction image: a thing is placed by it, not by the
     // patch around it (see `region`).
+    let outline = spec
+        .hints
+        .exemplar
+        .as_ref()
+        .and_then(|x| x.outline.as_deref());
     let thing = region::colour_at(&full, e.uv, 0.35 * e.radius_px).and_then(|colour| {
-        // A circled thing is bounded by its loop; what an arrow's end lies on may be larger
-        // than the patch (a mat), but not much (the table).
-        let limit = if circled { 1.2 } else { 3.0 } * e.radius_px;
-        let r = region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop)?;
+        // A circled thing is bounded by its loop, so its region reaches no farther from the
+        // loop's centre than the loop does (an oval loop farther along its length than its
+        // mean radius); what an arrow's end lies on may be larger than the patch (a mat), but
+        // not much (the table).
+        let limit = match outline {
+            Some(o) => o
+                .iter()
+                .map(|&p| dist(p, e.uv))
+                .fold(1.2 * e.radius_px, f64::max),
+            None => 3.0 * e.radius_px,
+        };
+        let reach = 0.35 * e.radius_px;
+        // What an arrow ends in may be larger still (a bin): a region that ends inside the
+        // picture is a thing, where the table runs out of it. (Not at a bar's end: there the
+        // thing is the end, not the whole bar.)
+        let into = !circled && spec.hints.role == Role::Target && bar_end.is_none();
+        let r = region::grow(&full, e.uv, colour, reach, limit, &in_loop).or_else(|| {
+            into.then(|| region::within_picture(&full, e.uv, colour, reach))
+                .flatten()
+        })?;
         (r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
     });
     let exemplar_uv = thing.map_or(e.uv, |(_, r)| r.centroid);
@@ -385,28 +428,6 @@ fn point_one(
         .filter(|_| circled && unmoved.is_some())
         .map(|own| Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain).with_own_pixels(&own));
     let followed_whole: Vec<&Exemplar> = unmoved.iter().chain(&circled_unmoved).collect();
-    // An anchor drawn at an end of a bar of one colour (a stroke along a line, from one end of
-    // it to the other) is that end. A patch there matches anywhere along the bar in a view,
-    // so each view offers the ends of its bars of that colour instead (see `bar_ends`). How far
-    // in from the end the anchor was drawn comes along. (The colour is what the pen's point
-    // lies on: a line is thinner than the patch.)
-    let bar_end = region::coloured_near(&full, e.uv, BAR_PEN_PX).and_then(|colour| {
-        let b = region::bar(&full, e.uv, colour, BAR_PEN_PX, BAR_REACH * e.radius_px)?;
-        let t = b.offset_of(e.uv);
-        let [lo, hi] = b.along;
-        // (a bar the patch holds whole is matched whole)
-        if b.length() < BAR_LENGTH * e.radius_px {
-            return None;
-        }
-        let inset = if hi - t <= e.radius_px {
-            hi - t
-        } else if t - lo <= e.radius_px {
-            t - lo
-        } else {
-            return None;
-        };
-        Some((colour, b.length(), inset.max(0.0)))
-    });
     let colour = spec
         .hints
         .colour
@@ -513,14 +534,17 @@ fn point_one(
         // (and its area is bounded at that scale too: a block matched at half its size, whose
         // region is 1.5 times the instruction's, is the block)
         let most = 5.0 * r.area as f64 * s.max(1.0).powi(2);
-        match region::grow(
-            &view_full[v],
-            expected,
-            colour,
-            0.35 * e.radius_px * s,
-            limit.max(1.5 * e.radius_px * s),
-            &|_, _| true,
-        ) {
+        let reach = 0.35 * e.radius_px * s;
+        let limit = limit.max(1.5 * e.radius_px * s);
+        // Where nothing of the colour is where the centroid would lie (a large thing matched
+        // off its middle, a bin by one rim), the region under the match itself is the thing's.
+        let grown = region::grow(&view_full[v], expected, colour, reach, limit, &|_, _| true)
+            .or_else(|| {
+                region::lacks(&view_full[v], expected, colour, reach)
+                    .then(|| region::grow(&view_full[v], c.uv, colour, reach, limit, &|_, _| true))
+                    .flatten()
+            });
+        match grown {
             Some(found) if (0.2 * size..=most).contains(&(found.area as f64)) => {
                 c.uv = found.centroid;
                 (c, Some((found.area as f64 / r.area as f64).sqrt()))
@@ -661,7 +685,13 @@ fn point_one(
                 &penalty,
                 &|choice: &[Option<Candidate>]| {
                     avoid.is_empty() || {
-                        let mine = Spot::of(ctx, choice, e.radius_px, bar_end.is_some());
+                        // (judged where the find is placed in the end, as the spot avoided was)
+                        let placed: Vec<Option<Candidate>> = choice
+                            .iter()
+                            .enumerate()
+                            .map(|(v, c)| c.map(|c| placed(v, c)))
+                            .collect();
+                        let mine = Spot::of(ctx, &placed, e.radius_px, bar_end.is_some());
                         avoid.iter().all(|q| !mine.same_as(q))
                     }
                 },

@@ -119,6 +119,37 @@ pub fn grow(
     }
 }
 
+/// The region of `colour` at `seed` (as [`grow`], with no limit) when it ends inside the
+/// picture: a thing larger than a patch (a bin an arrow ends in), not the surface everything
+/// stands on, which runs out of the picture. `None` when it reaches the picture's border.
+pub fn within_picture(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> Option<Region> {
+    let (w, h) = (img.w as i64, img.h as i64);
+    let inside = |x: i64, y: i64| x > 0 && y > 0 && x < w - 1 && y < h - 1;
+    // A pixel at the border is not allowed: a region that would take one stops short of it,
+    // and one that stopped so is told by a neighbour at the border of its colour.
+    let mut pixels = Vec::new();
+    let grown = grow_from(
+        img,
+        seed,
+        colour,
+        reach,
+        f64::INFINITY,
+        &inside,
+        Some(&mut pixels),
+    );
+    let Grown::Region(r) = grown else {
+        return None;
+    };
+    let at_border = pixels.iter().any(|&(x, y)| {
+        [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)]
+            .into_iter()
+            .any(|(qx, qy)| {
+                !inside(qx, qy) && hsv_at(img, qx, qy).is_some_and(|c| alike(c, colour))
+            })
+    });
+    (!at_border).then_some(r)
+}
+
 /// What growing a region from a seed came to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Grown {
@@ -498,6 +529,22 @@ mod tests {
         let brown = colour_at(&wood, [50.0, 40.0], 4.0).unwrap();
         assert!(is_coloured(brown));
         assert!(other_thing(&wood, [50.0, 40.0], 12.0, brown, 36.0).is_none());
+    }
+
+    #[test]
+    fn a_region_ending_inside_the_picture_is_a_thing_and_the_surface_is_none() {
+        // The orange disc ends inside the picture; the grey surface runs out of it.
+        let img = picture();
+        let orange = colour_at(&img, [41.0, 31.0], 4.0).unwrap();
+        let r = within_picture(&img, [38.0, 29.0], orange, 3.0).expect("the disc");
+        assert!((r.centroid[0] - 40.0).abs() < 0.3 && (r.centroid[1] - 30.0).abs() < 0.3);
+        let grey = colour_at(&img, [80.0, 60.0], 5.0).unwrap();
+        assert!(within_picture(&img, [80.0, 60.0], grey, 3.0).is_none());
+        // A disc cut by the picture's edge does not end inside it.
+        let cut = painted(|x, y| {
+            ((x - 5.0).powi(2) + (y - 40.0).powi(2) <= 100.0).then_some([250, 130, 20])
+        });
+        assert!(within_picture(&cut, [6.0, 40.0], orange, 3.0).is_none());
     }
 
     #[test]
