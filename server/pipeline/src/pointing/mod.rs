@@ -497,6 +497,19 @@ fn point_one(
                             &allowed,
                         );
                     }
+                    if let Some((colour, r)) = thing.filter(|(c, _)| region::is_coloured(*c))
+                        && bar_end.is_none()
+                    {
+                        regions_like(
+                            exemplar,
+                            &view_full[v],
+                            &mut found,
+                            colour,
+                            r,
+                            e.uv,
+                            &allowed,
+                        );
+                    }
                     for c in &mut found {
                         c.score += bonus(v, c.uv, exemplar.radius * c.scale);
                     }
@@ -944,6 +957,54 @@ fn bar_ends(
             }
         }
     }
+}
+
+/// How many of a view's regions of a thing's colour are offered as candidates, the best scored.
+const REGIONS_OFFERED: usize = 4;
+
+/// The view's regions of the colour of a thing with its own region (`region`, instruction
+/// pixels, around the patch at `patch_uv`), each a candidate at its centroid scored by the patch
+/// at the scale its size says, besides the patch's own matches: a small thing on a textured
+/// surface (an orange ball on wood) can be matched less well than the texture, whose grain
+/// the patch around the thing holds too, so the search alone may not reach it. A region is
+/// offered at sizes [`BAR_SCALES`] allows (view pixels per instruction pixel); the
+/// [`REGIONS_OFFERED`] best are kept.
+fn regions_like(
+    exemplar: &Exemplar,
+    view: &Prepared,
+    found: &mut Vec<Candidate>,
+    colour: region::Hsv,
+    region: region::Region,
+    patch_uv: [f64; 2],
+    allowed: &dyn Fn([f64; 2], f64) -> bool,
+) {
+    let area = region.area as f64;
+    let areas = BAR_SCALES[0].powi(2) * area..=BAR_SCALES[1].powi(2) * area;
+    let mut offered: Vec<Candidate> = region::regions_of(view, colour, areas)
+        .into_iter()
+        .filter_map(|r| {
+            let s = (r.area as f64 / area).sqrt();
+            let uv = r.centroid;
+            if !allowed(uv, exemplar.radius * s) {
+                return None;
+            }
+            // (the patch is centred where it was drawn, the region's centroid is the thing's)
+            let at = [
+                uv[0] + (patch_uv[0] - region.centroid[0]) * s,
+                uv[1] + (patch_uv[1] - region.centroid[1]) * s,
+            ];
+            let score = exemplar.score_at(view, at, s)?;
+            Some(Candidate {
+                uv,
+                score,
+                scale: s,
+                unmoved: false,
+                centred: true,
+            })
+        })
+        .collect();
+    offered.sort_by(|a, b| b.score.total_cmp(&a.score));
+    found.extend(offered.into_iter().take(REGIONS_OFFERED));
 }
 
 /// Whether `p` lies on bar `b` as a match of a patch of `radius` on it would: within the

@@ -277,9 +277,42 @@ pub fn grow_pixels(
     }
 }
 
+/// Every region of `colour` in the image (its connected regions, 4-connected) whose area is
+/// within `areas`.
+pub fn regions_of(
+    img: &Prepared,
+    colour: Hsv,
+    areas: std::ops::RangeInclusive<f64>,
+) -> Vec<Region> {
+    components(img, colour, *areas.start())
+        .into_iter()
+        .filter(|pixels| areas.contains(&(pixels.len() as f64)))
+        .map(|pixels| {
+            let n = pixels.len() as f64;
+            let (sx, sy) = pixels
+                .iter()
+                .fold((0.0, 0.0), |a, &(x, y)| (a.0 + x as f64, a.1 + y as f64));
+            Region {
+                centroid: [sx / n, sy / n],
+                area: pixels.len(),
+            }
+        })
+        .collect()
+}
+
 /// Every bar of `colour` in the image at least `min_length` pixels long: its connected
 /// regions (4-connected) that are bars.
 pub fn bars(img: &Prepared, colour: Hsv, min_length: f64) -> Vec<Bar> {
+    // (a bar of that length has at least that many pixels)
+    components(img, colour, min_length)
+        .into_iter()
+        .filter_map(|pixels| bar_of(&pixels))
+        .filter(|b| b.length() >= min_length)
+        .collect()
+}
+
+/// The pixels of every connected region (4-connected) of `colour` with at least `min_pixels`.
+fn components(img: &Prepared, colour: Hsv, min_pixels: f64) -> Vec<Vec<(i64, i64)>> {
     let hsv = img.hsv();
     let (w, h) = (img.w, img.h);
     let mut seen = vec![false; w * h];
@@ -313,12 +346,8 @@ pub fn bars(img: &Prepared, colour: Hsv, min_length: f64) -> Vec<Bar> {
                 visit(i - w);
             }
         }
-        // (a bar of that length has at least that many pixels)
-        if pixels.len() as f64 >= min_length
-            && let Some(b) = bar_of(&pixels)
-            && b.length() >= min_length
-        {
-            found.push(b);
+        if pixels.len() as f64 >= min_pixels {
+            found.push(pixels);
         }
     }
     found
@@ -545,6 +574,25 @@ mod tests {
             ((x - 5.0).powi(2) + (y - 40.0).powi(2) <= 100.0).then_some([250, 130, 20])
         });
         assert!(within_picture(&cut, [6.0, 40.0], orange, 3.0).is_none());
+    }
+
+    #[test]
+    fn the_regions_of_a_colour_are_its_connected_parts_of_the_sizes_asked() {
+        // The line picture: a red line (about 200 px) and an orange disc (about 200 px).
+        let img = line_picture();
+        let orange = colour_at(&img, [20.0, 65.0], 3.0).unwrap();
+        let found = regions_of(&img, orange, 100.0..=400.0);
+        assert_eq!(found.len(), 1, "{found:?}");
+        let r = found[0];
+        assert!((r.centroid[0] - 20.0).abs() < 0.3 && (r.centroid[1] - 65.0).abs() < 0.3);
+        // Outside the sizes asked, none; the red line is not orange.
+        assert!(regions_of(&img, orange, 300.0..=900.0).is_empty());
+        let red = coloured_near(&img, [50.0, 38.0], 3.0).unwrap();
+        let lines = regions_of(&img, red, 100.0..=400.0);
+        assert_eq!(lines.len(), 1);
+        assert!(
+            (lines[0].centroid[0] - 50.0).abs() < 1.0 && (lines[0].centroid[1] - 35.0).abs() < 1.0
+        );
     }
 
     #[test]
