@@ -12,7 +12,12 @@
 //!    anchor drawn at an end of a thin bar of one colour (a stroke along a line on the table)
 //!    is that end: a patch there matches anywhere along the bar, so in each view the ends of
 //!    the bars of that colour ([`region::bars`]) stand in for the matches along them, and a
-//!    find with none of the colour near it is something else.
+//!    find with none of the colour near it is something else. A thing with its own region of a
+//!    colour also has each view's regions of that colour, of a size the scales allow, offered
+//!    at their centroids ([`regions_like`]): a small thing on a texture the patch around it
+//!    holds too (a ball on wood) can be matched less well than the texture. What an arrow ends
+//!    in is a thing however large its region, if the region ends inside the picture (a bin;
+//!    the table runs out of it: [`region::within_picture`]).
 //! 3. **Joint choice** ([`choice`]): each candidate of the primary view (the registered one,
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
 //!    the other views, at the size its depth predicts — from where it matched and from its own
