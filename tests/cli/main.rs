@@ -558,6 +558,24 @@ fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
     }
 }
 
+/// The hoop, circled, in the varied scenes (seeds 11 and 14): a red ring around nothing,
+/// whose loop's centre shows the backboard behind it. Taken for what its hole shows, it was
+/// found on the backboard's edge or the post, 12–28 cm off; it is the ring, whose centroid
+/// lies in its hole, and the ball is let go there.
+#[test]
+fn a_circled_ring_is_found_at_its_hole_not_on_what_shows_through_it() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [11, 14] {
+        let (plan, truth) = plan_generated(Task::BasketballInHoop, seed, Setting::Varied);
+        let off = keypoint_off(&plan, 1, &truth, "hoop");
+        // (the eval wants the ball let go within 5.5 cm of the ring's centre)
+        assert!(
+            off <= 0.02,
+            "seed {seed}: the hoop's keypoint is {off} m off its centre"
+        );
+    }
+}
+
 /// Four cups, each carried to the plate of its colour, on seed 17 of the varied scenes: the
 /// red plate's patch (an arrow's end) and the red cup's loop both land on the cup, where the
 /// plate's match is not of the plate's size, and so do the green ones; the plate's keypoint is

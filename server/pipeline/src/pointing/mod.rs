@@ -17,7 +17,10 @@
 //!    at their centroids ([`regions_like`]): a small thing on a texture the patch around it
 //!    holds too (a ball on wood) can be matched less well than the texture. What an arrow ends
 //!    in is a thing however large its region, if the region ends inside the picture (a bin;
-//!    the table runs out of it: [`region::within_picture`]).
+//!    the table runs out of it: [`region::within_picture`]). A circled ring (a hoop) is the
+//!    ring, not what its hole shows behind it ([`region::ring_around`]): its region is the
+//!    ring's pieces, whose centroid lies in the hole, and in a view it is placed and judged
+//!    by the ring of its colour around a find ([`region::ring_of`]).
 //! 3. **Joint choice** ([`choice`]): each candidate of the primary view (the registered one,
 //!    else every view in turn) is followed along its epipolar segment inside the workspace in
 //!    the other views, at the size its depth predicts — from where it matched and from its own
@@ -393,6 +396,18 @@ fn point_one(
         })?;
         (r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
     });
+    // A circled ring (a hoop) is the thing, not what its hole shows behind it: its region is
+    // the ring's, whose centroid lies in the hole, and its colour lies as far from that
+    // centroid as the hole is wide (`hole`, instruction pixels; none for a solid thing).
+    let ring = outline.and_then(|o| {
+        let reach = o.iter().map(|&p| dist(p, e.uv)).fold(e.radius_px, f64::max);
+        region::ring_around(&full, e.uv, reach, 2.0 * reach)
+            .filter(|(_, r, _)| r.area >= exemplar::MIN_PIXELS)
+    });
+    let (thing, hole) = match ring {
+        Some((colour, r, hole)) => (Some((colour, r)), hole),
+        None => (thing, 0.0),
+    };
     let exemplar_uv = thing.map_or(e.uv, |(_, r)| r.centroid);
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
@@ -533,6 +548,21 @@ fn point_one(
     // With it, the size ratio that region measures (view pixels per instruction pixel), which
     // the patch's matched scale is not for a loose loop: a patch holding the table around a
     // block matches best at half the block's size.
+    // A ring's pieces are one thing, around its hole: in a view, the ring of its colour around
+    // a place, met within the hole's width at the find's scale (and a little more: a ring seen
+    // from nearer its axis is rounder), no wider across than twice that.
+    let ring_in = |v: usize, at: [f64; 2], colour: region::Hsv, s: f64| {
+        let reach = (0.35 * e.radius_px + 1.5 * hole) * s;
+        region::ring_of(
+            &view_full[v],
+            at,
+            colour,
+            reach,
+            2.5 * reach,
+            region::RING_MET / 2,
+        )
+        .map(|(r, _)| r)
+    };
     let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<f64>) {
         let Some((colour, r)) = thing else {
             return (c, None);
@@ -552,16 +582,20 @@ fn point_one(
         // (and its area is bounded at that scale too: a block matched at half its size, whose
         // region is 1.5 times the instruction's, is the block)
         let most = 5.0 * r.area as f64 * s.max(1.0).powi(2);
-        let reach = 0.35 * e.radius_px * s;
+        let reach = (0.35 * e.radius_px + hole) * s;
         let limit = limit.max(1.5 * e.radius_px * s);
         // Where nothing of the colour is where the centroid would lie (a large thing matched
         // off its middle, a bin by one rim), the region under the match itself is the thing's.
-        let grown = region::grow(&view_full[v], expected, colour, reach, limit, &|_, _| true)
-            .or_else(|| {
-                region::lacks(&view_full[v], expected, colour, reach)
-                    .then(|| region::grow(&view_full[v], c.uv, colour, reach, limit, &|_, _| true))
-                    .flatten()
-            });
+        let grown = if hole > 0.0 {
+            ring_in(v, expected, colour, s)
+        } else {
+            region::grow(&view_full[v], expected, colour, reach, limit, &|_, _| true)
+        };
+        let grown = grown.or_else(|| {
+            region::lacks(&view_full[v], expected, colour, reach)
+                .then(|| region::grow(&view_full[v], c.uv, colour, reach, limit, &|_, _| true))
+                .flatten()
+        });
         match grown {
             Some(found) if (0.2 * size..=most).contains(&(found.area as f64)) => {
                 c.uv = found.centroid;
@@ -588,14 +622,16 @@ fn point_one(
     // too (a bar the loop cuts across goes on beyond it: its size is not known).
     let extent = extent.filter(|(colour, r)| {
         let limit = LARGER * (r.area as f64).sqrt();
-        !region::runs_beyond(&full, r.centroid, *colour, 0.35 * e.radius_px, limit)
+        let reach = 0.35 * e.radius_px + hole;
+        !region::runs_beyond(&full, r.centroid, *colour, reach, limit)
     });
     let larger = |v: usize, c: &Candidate| {
         extent.is_some_and(|(colour, r)| {
             let s = c.scale;
             let at = region_under(c, r.centroid, e.uv);
             let limit = LARGER * (r.area as f64).sqrt() * s.max(1.0);
-            region::runs_beyond(&view_full[v], at, colour, 0.35 * e.radius_px * s, limit)
+            let reach = (0.35 * e.radius_px + hole) * s;
+            region::runs_beyond(&view_full[v], at, colour, reach, limit)
         })
     };
     // A coloured thing keeps its hue and saturation in every view, whatever the shading: a
@@ -606,7 +642,12 @@ fn point_one(
         let reach = LACKING_REACH * e.radius_px * c.scale;
         thing.is_some_and(|(colour, r)| {
             let at = region_under(c, r.centroid, e.uv);
-            region::is_coloured(colour) && region::lacks(&view_full[v], at, colour, reach)
+            region::is_coloured(colour)
+                && if hole > 0.0 {
+                    ring_in(v, at, colour, c.scale).is_none()
+                } else {
+                    region::lacks(&view_full[v], at, colour, reach)
+                }
         }) || bar_end.is_some_and(|(colour, ..)| region::lacks(&view_full[v], c.uv, colour, reach))
     };
     let penalty = |v: usize, c: &Candidate| {

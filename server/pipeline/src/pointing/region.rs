@@ -249,6 +249,110 @@ impl Bar {
     }
 }
 
+/// How many directions out from a loop's centre a ring is looked for in, and how many must
+/// meet it.
+const RING_RAYS: usize = 16;
+pub const RING_MET: usize = 12;
+
+/// A ring around `centre`: the pixels of one colour met first along most rays out from it
+/// (within `reach`), where the centre itself shows something else — what is seen through the
+/// ring's hole, behind it — and that end within `limit` of where a ray met them (a thing, not
+/// the surface around it). Returned with its colour and how far its pixels come to its
+/// centroid (the hole's radius): a ring's centroid lies in its hole, where a hoop's ball goes.
+pub fn ring_around(
+    img: &Prepared,
+    centre: [f64; 2],
+    reach: f64,
+    limit: f64,
+) -> Option<(Hsv, Region, f64)> {
+    let hits: Vec<Hsv> = (0..RING_RAYS)
+        .filter_map(|k| {
+            ray_hit(centre, k, reach, |x, y| {
+                hsv_at(img, x, y).filter(|&c| is_coloured(c))
+            })
+        })
+        .map(|(_, c)| c)
+        .collect();
+    let colour = *hits
+        .iter()
+        .max_by_key(|&&c| hits.iter().filter(|&&h| alike(c, h)).count())?;
+    if hits.iter().filter(|&&h| alike(colour, h)).count() < RING_MET
+        || nearest_alike(img, centre, colour, 2.0, &|_, _| true).is_some()
+    {
+        return None;
+    }
+    let (region, hole) = ring_of(img, centre, colour, reach, limit, RING_MET)?;
+    let off = (region.centroid[0] - centre[0]).hypot(region.centroid[1] - centre[1]);
+    (off <= hole).then_some((colour, region, hole))
+}
+
+/// The ring of `colour` around `centre` (see [`ring_around`]): every piece of that colour met
+/// along the rays out from it within `reach`, when at least `met` rays meet one (a ring a post
+/// stands in front of is seen in pieces), each ending within `limit` of where a ray met it.
+/// Returned with its hole's radius.
+pub fn ring_of(
+    img: &Prepared,
+    centre: [f64; 2],
+    colour: Hsv,
+    reach: f64,
+    limit: f64,
+    met: usize,
+) -> Option<(Region, f64)> {
+    let hits: Vec<(i64, i64)> = (0..RING_RAYS)
+        .filter_map(|k| {
+            ray_hit(centre, k, reach, |x, y| {
+                hsv_at(img, x, y).filter(|&c| alike(c, colour))
+            })
+        })
+        .map(|(p, _)| p)
+        .collect();
+    if hits.len() < met {
+        return None;
+    }
+    let mut pixels: std::collections::HashSet<(i64, i64)> = std::collections::HashSet::new();
+    for &(x, y) in &hits {
+        if pixels.contains(&(x, y)) {
+            continue;
+        }
+        let mut piece = Vec::new();
+        let at = [x as f64, y as f64];
+        match grow_from(img, at, colour, 0.5, limit, &|_, _| true, Some(&mut piece)) {
+            Grown::Region(_) => pixels.extend(piece),
+            Grown::NoColour | Grown::Larger => return None,
+        }
+    }
+    let n = pixels.len() as f64;
+    let (sx, sy) = pixels
+        .iter()
+        .fold((0.0, 0.0), |a, &(x, y)| (a.0 + x as f64, a.1 + y as f64));
+    let centroid = [sx / n, sy / n];
+    let hole = pixels
+        .iter()
+        .map(|&(x, y)| (x as f64 - centroid[0]).hypot(y as f64 - centroid[1]))
+        .fold(f64::INFINITY, f64::min);
+    let region = Region {
+        centroid,
+        area: pixels.len(),
+    };
+    Some((region, hole))
+}
+
+/// The first pixel along ray `k` of [`RING_RAYS`] out from `centre`, within `reach`, where
+/// `hit` says something, with what it says.
+fn ray_hit<T>(
+    centre: [f64; 2],
+    k: usize,
+    reach: f64,
+    hit: impl Fn(i64, i64) -> Option<T>,
+) -> Option<((i64, i64), T)> {
+    let a = std::f64::consts::TAU * k as f64 / RING_RAYS as f64;
+    (1..=reach.ceil() as i64).find_map(|t| {
+        let x = (centre[0] + t as f64 * a.cos()).round() as i64;
+        let y = (centre[1] + t as f64 * a.sin()).round() as i64;
+        hit(x, y).map(|c| ((x, y), c))
+    })
+}
+
 /// The region of `colour` at `seed` (as [`grow`]) when it is a bar.
 pub fn bar(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> Option<Bar> {
     bar_of(&grow_pixels(img, seed, colour, reach, limit)?)
@@ -605,5 +709,50 @@ mod tests {
         assert!(!lacks(&img, [51.0, 30.0], orange, 3.5));
         assert!(lacks(&img, [54.0, 30.0], orange, 3.5));
         assert!(lacks(&img, [80.0, 60.0], orange, 3.5));
+    }
+
+    /// A red ring (an ellipse band, radii 22 × 12 to 26 × 16) around (50, 40) on the grey
+    /// surface, and, when `post`, a grey post 4 px wide standing in front of it, cutting it in
+    /// two.
+    fn ring_picture(post: bool) -> Prepared {
+        painted(|x, y| {
+            let e = |a: f64, b: f64| ((x - 50.0) / a).powi(2) + ((y - 40.0) / b).powi(2);
+            let on_post = post && (x - 60.0).abs() <= 2.0;
+            (e(22.0, 12.0) > 1.0 && e(26.0, 16.0) <= 1.0 && !on_post).then_some([200, 25, 25])
+        })
+    }
+
+    #[test]
+    fn a_ring_around_a_loops_centre_is_found_with_its_hole_and_its_centroid_in_it() {
+        for post in [false, true] {
+            let img = ring_picture(post);
+            let (colour, r, hole) = ring_around(&img, [51.0, 41.0], 40.0, 80.0)
+                .unwrap_or_else(|| panic!("the ring (post {post})"));
+            assert!(is_coloured(colour));
+            // (its pieces are one ring: the post takes 4 px of each side's band)
+            assert!(
+                (r.centroid[0] - 50.0).abs() < 1.0 && (r.centroid[1] - 40.0).abs() < 0.5,
+                "post {post}: {r:?}"
+            );
+            // The hole's least radius is the inner ellipse's short one.
+            assert!((hole - 12.0).abs() <= 1.0, "post {post}: hole {hole}");
+            // In another picture of it, the ring is found by its colour around its hole.
+            let (again, _) = ring_of(&img, [49.0, 39.0], colour, 30.0, 80.0, RING_MET / 2)
+                .expect("the ring again");
+            assert!((again.centroid[0] - r.centroid[0]).abs() < 0.5, "{again:?}");
+        }
+    }
+
+    #[test]
+    fn a_solid_thing_a_surface_and_a_place_beside_a_ring_are_no_ring() {
+        // The orange disc: its centre shows its own colour.
+        assert!(ring_around(&picture(), [40.0, 30.0], 20.0, 40.0).is_none());
+        // A grey thing on orange wood: what is around it runs on beyond the limit.
+        let on_wood = painted(|x, y| {
+            ((x - 50.0).powi(2) + (y - 40.0).powi(2) > 100.0).then_some([190, 110, 40])
+        });
+        assert!(ring_around(&on_wood, [50.0, 40.0], 30.0, 60.0).is_none());
+        // A place off the ring, outside it: most rays meet nothing of it.
+        assert!(ring_around(&ring_picture(false), [88.0, 40.0], 40.0, 80.0).is_none());
     }
 }
