@@ -628,6 +628,24 @@ fn a_lift_drawn_into_the_air_goes_up_from_the_block_as_far_as_drawn() {
     }
 }
 
+/// "pull" drawn from the marked block of a tower out into the air, on seeds 4 and 10 of the
+/// varied scenes: the arrow's end, on bare wood, is matched on wood 40 cm from the tower in
+/// both views, a little better than the instruction's own wood matches away from the end (more
+/// wood in a view, other scales: by chance). Such a find is the texture again, and the pull goes
+/// out with the block as drawn, far enough for the eval's check.
+#[test]
+fn a_pull_drawn_into_the_air_is_not_sent_to_wood_matched_a_little_better_elsewhere() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [4, 10] {
+        let (plan, _) = plan_generated(Task::Jenga, seed, Setting::Varied);
+        let scene = crossinstruct_scenes::generate_in(Task::Jenga, seed, 2, Setting::Varied);
+        let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
+            serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
+        let outcome = crossinstruct_scenes::check(&scene, &waypoints);
+        assert!(outcome.success, "seed {seed}: {}", outcome.reason);
+    }
+}
+
 /// A block circled loosely, on seeds 5 and 8 of the varied scenes: its patch, table and all,
 /// matches at half the block's size, and one view sees the block whole at 1.5 times the
 /// instruction's size. Its region there is the block (it was refused as too large for the

@@ -37,7 +37,9 @@
 //!    A patch drawn on no thing (an arrow's end in the air, over bare table) that the
 //!    instruction image matches as well away from it is a texture, and a find no better than
 //!    that is the texture again, wherever the views show it (grain, wherever they show wood):
-//!    the end is not found, and the drawing stage carries it with the path's things.
+//!    the end is not found, and the drawing stage carries it with the path's things. ("No
+//!    better" allows for chance: a find must close half the gap from that level to a perfect
+//!    match, since a view holding more of the texture holds a slightly better match of it.)
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
 //!    view: a cup found on the far rim of a plate; or, drawn at ends of bars, at one end in
@@ -97,6 +99,9 @@ const BAR_SCALES: [f64; 2] = [0.4, 2.5];
 const BAR_PEN_PX: f64 = 5.0;
 /// How close (metres) two keypoints' positions may be before they count as one spot.
 const SAME_SPOT: f64 = 0.05;
+/// How much of the gap between a texture's best match elsewhere in its own picture and a
+/// perfect match a find of it must close to be a place rather than the texture again.
+const TEXTURE_MARGIN: f64 = 0.5;
 
 #[derive(Default)]
 pub struct BuiltinPointer;
@@ -811,8 +816,12 @@ fn point_one(
     {
         choice
     } else {
+        // (the background is the best of one picture's matches; another picture of the same
+        // texture, more of it or at other scales, holds a match a little better by chance: a
+        // find must close at least half the gap from there to a perfect match to say more)
         let background = exemplar.background_level();
-        if choice.iter().flatten().all(|c| c.score <= background) {
+        let level = background + TEXTURE_MARGIN * (1.0 - background);
+        if choice.iter().flatten().all(|c| c.score <= level) {
             vec![None; choice.len()]
         } else {
             choice
