@@ -334,15 +334,33 @@ pub fn instruction_body(image_id: &str, title: &str) -> Value {
     })
 }
 
+/// [`png`] with a red disc of radius 5 at (40, 30), where the instruction's arrow ends: the
+/// one thing the pointer can find (a gradient matches itself everywhere, a texture); both
+/// cameras of the small scene see a point of the world plane z = 0 there at about that pixel.
+fn small_png(seed: u8) -> Vec<u8> {
+    let img = image::RgbImage::from_fn(64, 48, |x, y| {
+        let (dx, dy) = (x as f64 - 40.0, y as f64 - 30.0);
+        if dx.hypot(dy) <= 5.0 {
+            image::Rgb([220, 30, 30])
+        } else {
+            image::Rgb([(x as u8).wrapping_add(seed), y as u8, seed])
+        }
+    });
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .expect("encode png");
+    out.into_inner()
+}
+
 /// A small image, an instruction on it and a two-view scene of it: enough to submit jobs.
 pub async fn small_setup(app: &TestApp) -> (String, String) {
-    let image = app.upload_png(png(64, 48, 1)).await;
+    let image = app.upload_png(small_png(1)).await;
     let r = app
         .post_json("/api/instructions", &instruction_body(&image, "small"))
         .await;
     assert_eq!(r.status(), 201);
     let ins: Value = r.json().await.expect("json");
-    let image2 = app.upload_png(png(64, 48, 2)).await;
+    let image2 = app.upload_png(small_png(2)).await;
     let scene = json!({"name": "small", "views": [
         {"image_id": image, "camera": camera(64, 48)},
         {"image_id": image2, "camera": camera_beside(64, 48)}
