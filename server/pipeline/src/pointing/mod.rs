@@ -373,23 +373,19 @@ fn point_one(
     });
     // The thing's own region in the instruction image: a thing is placed by it, not by the
     // patch around it (see `region`).
-    let outline = spec
+    // (how far the loop, if circled, reaches from its centre)
+    let loop_reach = spec
         .hints
         .exemplar
         .as_ref()
-        .and_then(|x| x.outline.as_deref());
+        .and_then(|x| x.outline.as_deref())
+        .map(|o| o.iter().map(|&p| dist(p, e.uv)).fold(0.0, f64::max));
     let thing = region::colour_at(&full, e.uv, 0.35 * e.radius_px).and_then(|colour| {
         // A circled thing is bounded by its loop, so its region reaches no farther from the
         // loop's centre than the loop does (an oval loop farther along its length than its
         // mean radius); what an arrow's end lies on may be larger than the patch (a mat), but
         // not much (the table).
-        let limit = match outline {
-            Some(o) => o
-                .iter()
-                .map(|&p| dist(p, e.uv))
-                .fold(1.2 * e.radius_px, f64::max),
-            None => 3.0 * e.radius_px,
-        };
+        let limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
         let reach = 0.35 * e.radius_px;
         // What an arrow ends in may be larger still (a bin): a region that ends inside the
         // picture is a thing, where the table runs out of it. (Not at a bar's end: there the
@@ -404,11 +400,12 @@ fn point_one(
     // A circled ring (a hoop) is the thing, not what its hole shows behind it: its region is
     // the ring's, whose centroid lies in the hole, and its colour lies as far from that
     // centroid as the hole is wide (`hole`, instruction pixels; none for a solid thing).
-    let ring = outline.and_then(|o| {
-        let reach = o.iter().map(|&p| dist(p, e.uv)).fold(e.radius_px, f64::max);
+    let ring = loop_reach.and_then(|l| {
+        let reach = l.max(e.radius_px);
         region::ring_around(&full, e.uv, reach, 2.0 * reach)
             .filter(|(_, r, _)| r.area >= exemplar::MIN_PIXELS)
     });
+    let is_ring = ring.is_some();
     let (thing, hole) = match ring {
         Some((colour, r, hole)) => (Some((colour, r)), hole),
         None => (thing, 0.0),
@@ -548,11 +545,6 @@ fn point_one(
             .map(|h| h.join().unwrap_or_default())
             .collect()
     });
-    // Each view's place: the centroid of the thing's own region there, where one of about its
-    // colour and size is at the match.
-    // With it, the size ratio that region measures (view pixels per instruction pixel), which
-    // the patch's matched scale is not for a loose loop: a patch holding the table around a
-    // block matches best at half the block's size.
     // A ring's pieces are one thing, around its hole: in a view, the ring of its colour around
     // a place, met within the hole's width at the find's scale (and a little more: a ring seen
     // from nearer its axis is rounder), no wider across than twice that.
@@ -568,6 +560,11 @@ fn point_one(
         )
         .map(|(r, _)| r)
     };
+    // Each view's place: the centroid of the thing's own region there, where one of about its
+    // colour and size is at the match.
+    // With it, the size ratio that region measures (view pixels per instruction pixel), which
+    // the patch's matched scale is not for a loose loop: a patch holding the table around a
+    // block matches best at half the block's size.
     let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<f64>) {
         let Some((colour, r)) = thing else {
             return (c, None);
@@ -591,7 +588,7 @@ fn point_one(
         let limit = limit.max(1.5 * e.radius_px * s);
         // Where nothing of the colour is where the centroid would lie (a large thing matched
         // off its middle, a bin by one rim), the region under the match itself is the thing's.
-        let grown = if hole > 0.0 {
+        let grown = if is_ring {
             ring_in(v, expected, colour, s)
         } else {
             region::grow(&view_full[v], expected, colour, reach, limit, &|_, _| true)
@@ -648,7 +645,7 @@ fn point_one(
         thing.is_some_and(|(colour, r)| {
             let at = region_under(c, r.centroid, e.uv);
             region::is_coloured(colour)
-                && if hole > 0.0 {
+                && if is_ring {
                     ring_in(v, at, colour, c.scale).is_none()
                 } else {
                     region::lacks(&view_full[v], at, colour, reach)

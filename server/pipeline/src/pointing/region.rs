@@ -150,6 +150,20 @@ pub fn within_picture(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -
     (!at_border).then_some(r)
 }
 
+/// The region these pixels make: their centroid and how many they are.
+fn region_of<'a>(pixels: impl IntoIterator<Item = &'a (i64, i64)>) -> Region {
+    let (mut n, mut sx, mut sy) = (0usize, 0.0, 0.0);
+    for &(x, y) in pixels {
+        n += 1;
+        sx += x as f64;
+        sy += y as f64;
+    }
+    Region {
+        centroid: [sx / n as f64, sy / n as f64],
+        area: n,
+    }
+}
+
 /// What growing a region from a seed came to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Grown {
@@ -321,19 +335,12 @@ pub fn ring_of(
             Grown::NoColour | Grown::Larger => return None,
         }
     }
-    let n = pixels.len() as f64;
-    let (sx, sy) = pixels
-        .iter()
-        .fold((0.0, 0.0), |a, &(x, y)| (a.0 + x as f64, a.1 + y as f64));
-    let centroid = [sx / n, sy / n];
+    let region = region_of(&pixels);
+    let [cx, cy] = region.centroid;
     let hole = pixels
         .iter()
-        .map(|&(x, y)| (x as f64 - centroid[0]).hypot(y as f64 - centroid[1]))
+        .map(|&(x, y)| (x as f64 - cx).hypot(y as f64 - cy))
         .fold(f64::INFINITY, f64::min);
-    let region = Region {
-        centroid,
-        area: pixels.len(),
-    };
     Some((region, hole))
 }
 
@@ -391,16 +398,7 @@ pub fn regions_of(
     components(img, colour, *areas.start())
         .into_iter()
         .filter(|pixels| areas.contains(&(pixels.len() as f64)))
-        .map(|pixels| {
-            let n = pixels.len() as f64;
-            let (sx, sy) = pixels
-                .iter()
-                .fold((0.0, 0.0), |a, &(x, y)| (a.0 + x as f64, a.1 + y as f64));
-            Region {
-                centroid: [sx / n, sy / n],
-                area: pixels.len(),
-            }
-        })
+        .map(|pixels| region_of(&pixels))
         .collect()
 }
 
