@@ -863,3 +863,37 @@ fn refine_without_an_instruction_for_the_task_says_how_to_sketch_one() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("9-3"));
 }
+
+/// The yellow cup and the yellow plate, on seeds 4 and 5 of the varied scenes: the cup's patch
+/// matched the plate (lit otherwise, the cup's own yellow had drifted) and the plate's the cup.
+/// A cup stands and a plate lies, from any camera looking down at a slant: the cup seen lying
+/// in every view is the plate, and every cup goes on its plate (before, the yellow one did not).
+#[test]
+fn a_cup_is_not_taken_for_a_plate_of_its_colour() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [4, 5] {
+        let (plan, _) = plan_generated(Task::CupsOnPlates, seed, Setting::Varied);
+        let scene = crossinstruct_scenes::generate_in(Task::CupsOnPlates, seed, 2, Setting::Varied);
+        let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
+            serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
+        let outcome = crossinstruct_scenes::check(&scene, &waypoints);
+        assert!(outcome.success, "seed {seed}: {}", outcome.reason);
+    }
+}
+
+/// The red cup, circled under the gripper in the instruction, on seeds 13 and 15 of the varied
+/// scenes: its loop holds the gripper's fingertips too, and the whole loop's patch was matched
+/// where fingers and red are (3 and 5 cm off). The cup is its red region and a rim around it.
+#[test]
+fn a_circled_thing_is_matched_by_its_own_outline_not_by_what_else_its_loop_holds() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [13, 15] {
+        let (plan, truth) = plan_generated(Task::CupsOnPlates, seed, Setting::Varied);
+        let off = keypoint_off(&plan, 0, &truth, "cup-red");
+        // (the eval's grasp takes a cup within about its radius, 2.4 cm)
+        assert!(
+            off <= 0.01,
+            "seed {seed}: the red cup's keypoint is {off} m off it"
+        );
+    }
+}

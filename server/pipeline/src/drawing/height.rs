@@ -44,9 +44,10 @@ pub fn top_of(ctx: &Context<'_>, pixels: &[Option<PointedPixel>], at: [f64; 3]) 
 /// `uv` in one view.
 fn silhouette_bound(img: &Prepared, camera: &Camera, uv: [f64; 2], at: [f64; 3]) -> Option<f64> {
     let colour = region::colour_at(img, uv, 3.0)?;
-    let pixels: HashSet<(i64, i64)> = region::grow_pixels(img, uv, colour, 3.0, REGION_LIMIT_PX)?
-        .into_iter()
-        .collect();
+    let pixels: HashSet<(i64, i64)> =
+        region::grow_pixels(img, uv, colour, 3.0, REGION_LIMIT_PX, &|_, _| true)?
+            .into_iter()
+            .collect();
     if pixels.len() < MIN_PIXELS {
         return None;
     }

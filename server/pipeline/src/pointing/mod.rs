@@ -5,7 +5,8 @@
 //! 1. **Exemplar.** The instruction-image patch under the sketch's anchor (inside its loop when
 //!    it was circled), masked to what moved when the instruction is registered to a view
 //!    ([`crate::registration`]), so the robot's gripper and arm — which did not move — never
-//!    stand in for the thing.
+//!    stand in for the thing. Unregistered, a circled thing of its own colour is that region
+//!    and a rim around it, not all its loop holds (the fingertips above a cup).
 //! 2. **Candidates** in each view by masked NCC over scales ([`exemplar`]); in a registered
 //!    view, only where the scene changed (or where the thing was, if it did not move). A colour
 //!    word in the label adds the share of that colour under a candidate ([`colour`]). An
@@ -33,7 +34,11 @@
 //!    both lose to the next peak on the line. So does a find in an unregistered view that the
 //!    registered view explains as something that stood still since the instruction (see
 //!    [`still_lookalikes`]): the gripper's white fingers in the second view, for a white mug
-//!    whose epipolar line crosses them there.
+//!    whose epipolar line crosses them there. A thing the instruction shows standing (a cup,
+//!    longer along the world's vertical than across) is not a choice every view sees lying (a
+//!    plate of its colour, foreshortened), nor the other way round
+//!    ([`region::stand_otherwise`]; a thing much longer than wide, lying with its length
+//!    towards a camera, looks standing from there: a bar is not judged so).
 //!    A patch drawn on no thing (an arrow's end in the air, over bare table) that the
 //!    instruction image matches as well away from it is a texture, and a find no better than
 //!    that is the texture again, wherever the views show it (grain, wherever they show wood):
@@ -411,6 +416,25 @@ fn point_one(
         None => (thing, 0.0),
     };
     let exemplar_uv = thing.map_or(e.uv, |(_, r)| r.centroid);
+    // A circled thing of its own colour is that region and its outline against a rim of what is
+    // around it, not all its loop holds: a loop round a cup under the gripper holds the
+    // gripper's fingertips too, which would be matched wherever fingers are. (As the exemplar
+    // of a registered instruction is what moved, with a rim.)
+    let outlined = thing
+        .filter(|(colour, _)| circled && !is_ring && region::is_coloured(*colour))
+        .and_then(|(colour, _)| {
+            let limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
+            let pixels: std::collections::HashSet<(i64, i64)> =
+                region::grow_pixels(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop)?
+                    .into_iter()
+                    .collect();
+            let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
+            let near = |x: i64, y: i64| {
+                (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))))
+            };
+            let mask = Mask::new(e.uv, e.radius_px, |x, y| in_loop(x, y) && near(x, y));
+            (mask.count >= exemplar::MIN_PIXELS).then_some(mask)
+        });
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
     // in front of or behind it (the gripper's fingers before a handle).
@@ -428,7 +452,13 @@ fn point_one(
             )
         }
         _ => (
-            Exemplar::new(&full, &coarse, e.uv, e.radius_px, plain.clone()),
+            Exemplar::new(
+                &full,
+                &coarse,
+                e.uv,
+                e.radius_px,
+                outlined.unwrap_or_else(|| plain.clone()),
+            ),
             None,
             None,
         ),
@@ -565,16 +595,16 @@ fn point_one(
     // With it, the size ratio that region measures (view pixels per instruction pixel), which
     // the patch's matched scale is not for a loose loop: a patch holding the table around a
     // block matches best at half the block's size.
-    let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<f64>) {
-        let Some((colour, r)) = thing else {
-            return (c, None);
-        };
+    // (where a find puts the thing's region, and the region of its colour there when it is of
+    // the thing's size)
+    let grown_at = |v: usize, c: &Candidate| -> Option<([f64; 2], Option<region::Region>)> {
+        let (colour, r) = thing?;
         let s = c.scale;
         // (a centred candidate is at its region's centroid already: there it is measured)
         let expected = if c.centred {
             c.uv
         } else {
-            region_under(&c, r.centroid, e.uv)
+            region_under(c, r.centroid, e.uv)
         };
         let size = r.area as f64 * s * s;
         // The matched scale can be short of the thing's (a patch that holds less of the table
@@ -598,18 +628,59 @@ fn point_one(
                 .then(|| region::grow(&view_full[v], c.uv, colour, reach, limit, &|_, _| true))
                 .flatten()
         });
+        let grown = grown.filter(|found| (0.2 * size..=most).contains(&(found.area as f64)));
+        Some((expected, grown))
+    };
+    let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<f64>) {
+        let (Some((_, r)), Some((expected, grown))) = (thing, grown_at(v, &c)) else {
+            return (c, None);
+        };
         match grown {
-            Some(found) if (0.2 * size..=most).contains(&(found.area as f64)) => {
+            Some(found) => {
                 c.uv = found.centroid;
                 (c, Some((found.area as f64 / r.area as f64).sqrt()))
             }
-            _ => {
+            None => {
                 c.uv = expected;
                 (c, None)
             }
         }
     };
     let placed = |v: usize, c: Candidate| placed_sized(v, c).0;
+    // A thing seen standing in the instruction (a cup) is not a thing seen lying in the views (a
+    // plate of its colour), nor the other way round: a choice that every view it is found in
+    // sees the other way is something else. (Its picture is upright; a view's vertical is where
+    // its calibration puts the world's. A ring's region is not a thing's outline, and a bar's
+    // length may point along a view's vertical or across it.)
+    // (A tight loop cuts a thing's outline: its shape is its whole region's, where the loop is
+    // all that bounds it.)
+    let upright = thing
+        .filter(|(colour, _)| {
+            !is_ring
+                && bar_end.is_none()
+                && region::bar(&full, e.uv, *colour, BAR_PEN_PX, BAR_REACH * e.radius_px).is_none()
+        })
+        .and_then(|(colour, r)| {
+            let limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
+            let whole = circled
+                .then(|| region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &|_, _| true))
+                .flatten()
+                .unwrap_or(r);
+            whole.uprightness([0.0, 1.0])
+        });
+    let other_way = |choice: &[Option<Candidate>]| {
+        upright.is_some_and(|want| {
+            let mut seen = choice.iter().enumerate().filter_map(|(v, c)| {
+                let (_, r) = grown_at(v, c.as_ref()?)?;
+                let r = r?;
+                r.uprightness(vertical_at(&ctx.cameras[v], r.centroid)?)
+            });
+            let first = seen.next();
+            first.is_some_and(|f| {
+                region::stand_otherwise(want, f) && seen.all(|u| region::stand_otherwise(want, u))
+            })
+        })
+    };
     // A find whose colour runs on far beyond the thing's own region (at the find's scale) is
     // part of something larger of that colour — the arm, for a red handle — not the thing.
     // (A circled thing's colour may fill its loop, up to where the loop was drawn: there, its
@@ -725,7 +796,7 @@ fn point_one(
             &bonus,
         );
         // `passed_over`: places (view, pixel, radius) that show something else.
-        let choose = |passed_over: &[(usize, [f64; 2], f64)]| {
+        let choose = |passed_over: &[(usize, [f64; 2], f64)], upright: bool| {
             let penalty = |v: usize, c: &Candidate| {
                 let elsewhere = passed_over
                     .iter()
@@ -745,18 +816,29 @@ fn point_one(
                 &lines,
                 &penalty,
                 &|choice: &[Option<Candidate>]| {
-                    avoid.is_empty() || {
-                        // (judged where the find is placed in the end, as the spot avoided was)
-                        let placed: Vec<Option<Candidate>> = choice
-                            .iter()
-                            .enumerate()
-                            .map(|(v, c)| c.map(|c| placed(v, c)))
-                            .collect();
-                        let mine = Spot::of(ctx, &placed, e.radius_px, bar_end.is_some());
-                        avoid.iter().all(|q| !mine.same_as(q))
-                    }
+                    (!upright || !other_way(choice))
+                        && (avoid.is_empty() || {
+                            // (judged where the find is placed in the end, as the spot avoided was)
+                            let placed: Vec<Option<Candidate>> = choice
+                                .iter()
+                                .enumerate()
+                                .map(|(v, c)| c.map(|c| placed(v, c)))
+                                .collect();
+                            let mine = Spot::of(ctx, &placed, e.radius_px, bar_end.is_some());
+                            avoid.iter().all(|q| !mine.same_as(q))
+                        })
                 },
             )
+        };
+        // (judged by posture where any choice passes it: a thing seen another way in every view
+        // is better placed than not at all)
+        let choose = |passed_over: &[(usize, [f64; 2], f64)]| {
+            let choice = choose(passed_over, true);
+            if upright.is_some() && choice.iter().all(Option::is_none) {
+                choose(passed_over, false)
+            } else {
+                choice
+            }
         };
         // A find explained as something that stood still is passed over, and so is the next one
         // (a look-alike as large as the gripper offers several finds), a few times at most; only
@@ -1065,6 +1147,18 @@ fn on_bar(b: &region::Bar, radius: f64, p: [f64; 2]) -> bool {
     let t = b.offset_of(p);
     let q = b.at(t);
     dist(p, q) <= radius && t >= b.along[0] - radius && t <= b.along[1] + radius
+}
+
+/// The image direction of the world's vertical at pixel `uv` of `camera`'s picture (the
+/// vertical through any point on the pixel's ray runs through it that way).
+fn vertical_at(camera: &crossinstruct_core::camera::Camera, uv: [f64; 2]) -> Option<[f64; 2]> {
+    let ray = camera.unproject(nalgebra::Point2::new(uv[0], uv[1]))?;
+    let p = ray.at_height(0.0, 0.05).unwrap_or_else(|| ray.at(1.0));
+    let (a, b) = (
+        camera.project(&p)?,
+        camera.project(&(p + nalgebra::Vector3::new(0.0, 0.0, 0.02)))?,
+    );
+    Some([b.x - a.x, b.y - a.y])
 }
 
 /// Where a match `c` of the exemplar centred at `exemplar_uv` puts the thing's region whose

@@ -10,11 +10,80 @@ use super::exemplar::Prepared;
 /// Hue (degrees), saturation and value.
 pub type Hsv = (f64, f64, f64);
 
-/// A grown region: its centroid (pixels of the image) and how many pixels it has.
+/// A grown region: its centroid (pixels of the image), how many pixels it has, and their
+/// spread about the centroid (the mean of dx², dy² and dx·dy).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Region {
     pub centroid: [f64; 2],
     pub area: usize,
+    pub spread: [f64; 3],
+}
+
+/// How many times as long along the world's vertical as across one region must be to another
+/// for the two to be a thing standing and a thing lying (a cup and a plate): a thing taller
+/// than wide is seen longer along the vertical than across from any camera looking down at a
+/// slant, a flat thing shorter (foreshortened); a cube may be either, 0.9-1.35 times from 30-60°
+/// above and any side, well within this of itself.
+const POSTURE_FACTOR: f64 = 1.8;
+
+impl Region {
+    /// How many times as long along `up` (the image direction of the world's vertical at it) as
+    /// across the region is (standard deviations of its pixels).
+    pub fn uprightness(&self, up: [f64; 2]) -> Option<f64> {
+        let [sxx, syy, sxy] = self.spread;
+        let norm = up[0].hypot(up[1]);
+        if norm <= 0.0 || !norm.is_finite() {
+            return None;
+        }
+        let (ux, uy) = (up[0] / norm, up[1] / norm);
+        let along = ux * ux * sxx + 2.0 * ux * uy * sxy + uy * uy * syy;
+        let across = uy * uy * sxx - 2.0 * ux * uy * sxy + ux * ux * syy;
+        // (a pixel's own width, variance 1/12, is the least spread either way)
+        Some(((along + 1.0 / 12.0) / (across + 1.0 / 12.0)).sqrt())
+    }
+}
+
+/// Whether regions this upright (see [`Region::uprightness`]) are one thing standing and another
+/// lying: one longer along the vertical than across, the other shorter, by [`POSTURE_FACTOR`].
+pub fn stand_otherwise(a: f64, b: f64) -> bool {
+    (a >= 1.0) != (b >= 1.0) && a.max(b) >= POSTURE_FACTOR * a.min(b)
+}
+
+/// Sums over a region's pixels, for its [`Region`].
+#[derive(Default)]
+struct Moments {
+    n: usize,
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    syy: f64,
+    sxy: f64,
+}
+
+impl Moments {
+    fn add(&mut self, x: i64, y: i64) {
+        let (x, y) = (x as f64, y as f64);
+        self.n += 1;
+        self.sx += x;
+        self.sy += y;
+        self.sxx += x * x;
+        self.syy += y * y;
+        self.sxy += x * y;
+    }
+
+    fn region(&self) -> Region {
+        let n = self.n as f64;
+        let (cx, cy) = (self.sx / n, self.sy / n);
+        Region {
+            centroid: [cx, cy],
+            area: self.n,
+            spread: [
+                (self.sxx / n - cx * cx).max(0.0),
+                (self.syy / n - cy * cy).max(0.0),
+                self.sxy / n - cx * cy,
+            ],
+        }
+    }
 }
 
 /// Saturation below which a colour is a grey, and value below which it is black.
@@ -152,16 +221,11 @@ pub fn within_picture(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -
 
 /// The region these pixels make: their centroid and how many they are.
 fn region_of<'a>(pixels: impl IntoIterator<Item = &'a (i64, i64)>) -> Region {
-    let (mut n, mut sx, mut sy) = (0usize, 0.0, 0.0);
+    let mut m = Moments::default();
     for &(x, y) in pixels {
-        n += 1;
-        sx += x as f64;
-        sy += y as f64;
+        m.add(x, y);
     }
-    Region {
-        centroid: [sx / n as f64, sy / n as f64],
-        area: n,
-    }
+    m.region()
 }
 
 /// What growing a region from a seed came to.
@@ -362,7 +426,7 @@ fn ray_hit<T>(
 
 /// The region of `colour` at `seed` (as [`grow`]) when it is a bar.
 pub fn bar(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64, limit: f64) -> Option<Bar> {
-    bar_of(&grow_pixels(img, seed, colour, reach, limit)?)
+    bar_of(&grow_pixels(img, seed, colour, reach, limit, &|_, _| true)?)
 }
 
 /// The pixels of the region of `colour` at `seed` (as [`grow`]).
@@ -372,17 +436,10 @@ pub fn grow_pixels(
     colour: Hsv,
     reach: f64,
     limit: f64,
+    allowed: &dyn Fn(i64, i64) -> bool,
 ) -> Option<Vec<(i64, i64)>> {
     let mut pixels = Vec::new();
-    match grow_from(
-        img,
-        seed,
-        colour,
-        reach,
-        limit,
-        &|_, _| true,
-        Some(&mut pixels),
-    ) {
+    match grow_from(img, seed, colour, reach, limit, allowed, Some(&mut pixels)) {
         Grown::Region(_) => Some(pixels),
         Grown::NoColour | Grown::Larger => None,
     }
@@ -514,17 +571,15 @@ fn grow_from(
     let mut seen = std::collections::HashSet::new();
     seen.insert(start);
     let mut stack = vec![start];
-    let (mut n, mut cx, mut cy) = (0usize, 0.0, 0.0);
+    let mut m = Moments::default();
     while let Some((x, y)) = stack.pop() {
         if ((x - sx).pow(2) + (y - sy).pow(2)) as f64 > limit * limit {
             return Grown::Larger;
         }
-        n += 1;
+        m.add(x, y);
         if let Some(p) = pixels.as_deref_mut() {
             p.push((x, y));
         }
-        cx += x as f64;
-        cy += y as f64;
         for (qx, qy) in [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)] {
             if !seen.contains(&(qx, qy))
                 && allowed(qx, qy)
@@ -535,10 +590,7 @@ fn grow_from(
             }
         }
     }
-    Grown::Region(Region {
-        centroid: [cx / n as f64, cy / n as f64],
-        area: n,
-    })
+    Grown::Region(m.region())
 }
 
 #[cfg(test)]
@@ -752,5 +804,52 @@ mod tests {
         assert!(ring_around(&on_wood, [50.0, 40.0], 30.0, 60.0).is_none());
         // A place off the ring, outside it: most rays meet nothing of it.
         assert!(ring_around(&ring_picture(false), [88.0, 40.0], 40.0, 80.0).is_none());
+    }
+}
+
+#[cfg(test)]
+mod posture_tests {
+    use super::*;
+
+    /// The region of `pixels`, as a grown region would be.
+    fn region(pixels: impl Iterator<Item = (i64, i64)>) -> Region {
+        let pixels: Vec<(i64, i64)> = pixels.collect();
+        region_of(&pixels)
+    }
+
+    #[test]
+    fn a_regions_uprightness_is_its_spread_along_the_vertical_over_its_spread_across() {
+        // n pixels in a row spread with variance (n² − 1)/12; with a pixel's own width, n²/12:
+        // a block 12 wide and 30 tall is 2.5 times as long along the vertical, exactly.
+        let block = region((0..12).flat_map(|x| (0..30).map(move |y| (x + 7, y + 3))));
+        let up = block.uprightness([0.0, -1.0]).expect("upright");
+        assert!((up - 2.5).abs() < 1e-9, "{up}");
+        // Seen along the other axis it is as much shorter; which way the vertical points is
+        // all that matters, not its sign or length.
+        let across = block.uprightness([3.0, 0.0]).expect("across");
+        assert!((across - 0.4).abs() < 1e-9, "{across}");
+        // A disc's spread is a quarter of its radius squared every way: a round thing seen
+        // from above is neither.
+        let disc = region(
+            (-20i64..=20)
+                .flat_map(|x| (-20i64..=20).map(move |y| (x, y)))
+                .filter(|(x, y)| x * x + y * y <= 400),
+        );
+        let slanted = disc.uprightness([1.0, 1.0]).expect("slanted");
+        assert!((slanted - 1.0).abs() < 0.01, "{slanted}");
+        assert!(disc.uprightness([0.0, 0.0]).is_none());
+    }
+
+    #[test]
+    fn a_cup_and_a_plate_stand_otherwise_and_a_cube_from_two_sides_does_not() {
+        // A cup seen from 45° above (1.6) and a plate (0.6); a cup partly hidden (1.25) and a
+        // plate seen from nearer its axis (0.7).
+        assert!(stand_otherwise(1.6, 0.6) && stand_otherwise(0.6, 1.6));
+        assert!(stand_otherwise(1.25, 0.69));
+        // A cube from two sides (0.95 and 1.35); two cups; a plate and a disc seen nearly from
+        // above (0.6 and 1.05: less than the factor apart).
+        assert!(!stand_otherwise(0.95, 1.35));
+        assert!(!stand_otherwise(1.2, 1.6));
+        assert!(!stand_otherwise(0.6, 1.05));
     }
 }
