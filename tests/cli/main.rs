@@ -897,3 +897,23 @@ fn a_circled_thing_is_matched_by_its_own_outline_not_by_what_else_its_loop_holds
         );
     }
 }
+
+/// "3×" along a red line, on seeds 15 and 16 of the varied scenes, whose two views look at the
+/// line from opposite sides. Seed 15: one view sees the line nearly end on, so its ends look
+/// shorter there than their depth says, and the true pairing of ends failed the size test;
+/// a bar's end is sized by the bar's length, which says nothing of depth. Seed 16: one end's
+/// sight lines cross the other end's 11 cm above the table, and that pairing met as well as
+/// the true one; paired together, the other ends then meet 16 cm below it, so it is not taken.
+/// Before, the strokes were drawn in the air (no stroke along the line).
+#[test]
+fn a_lines_ends_are_paired_across_views_together_whatever_their_foreshortening() {
+    use crossinstruct_scenes::{Setting, Task};
+    for seed in [15, 16] {
+        let (plan, _) = plan_generated(Task::Saw, seed, Setting::Varied);
+        let scene = crossinstruct_scenes::generate_in(Task::Saw, seed, 2, Setting::Varied);
+        let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
+            serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
+        let outcome = crossinstruct_scenes::check(&scene, &waypoints);
+        assert!(outcome.success, "seed {seed}: {}", outcome.reason);
+    }
+}

@@ -147,6 +147,7 @@ pub fn along_line(
                         scale,
                         unmoved: c.unmoved,
                         centred: false,
+                        foreshortened: false,
                     });
                 }
             }
@@ -198,6 +199,7 @@ pub fn along_line(
                     scale,
                     unmoved: c.unmoved,
                     centred: false,
+                    foreshortened: false,
                 });
             match refined {
                 Some(r) if r.score > value => r,
@@ -251,8 +253,11 @@ pub(super) fn consistent(
     };
     // One thing looks as large in two views as their focal lengths over its distances say: a
     // find on the line at another size is something else there (what hides the thing, say).
+    // (Not a bar's end, sized by the bar's length, which depends on which way it points.)
     let predicted = (cameras[v].fx / t) / (cameras[p].fx / s);
-    let sized = ((o.scale / c.scale) / predicted).ln().abs() <= SCALE_SLACK.ln();
+    let sized = c.foreshortened
+        || o.foreshortened
+        || ((o.scale / c.scale) / predicted).ln().abs() <= SCALE_SLACK.ln();
     inside
         && sized
         && off(&cameras[p], c.uv) <= EPIPOLAR_SLACK
@@ -547,6 +552,7 @@ mod tests {
                 scale,
                 unmoved: false,
                 centred: false,
+                foreshortened: false,
             }
         };
         let (c, o) = (at(&cameras[0], 1.0), at(&cameras[1], 0.5));
@@ -555,6 +561,21 @@ mod tests {
         assert!(consistent(&cameras, 0, &c, 1, &at(&cameras[1], 0.65), None));
         assert!(!consistent(&cameras, 0, &c, 1, &at(&cameras[1], 2.0), None));
         assert!(!consistent(&cameras, 0, &c, 1, &at(&cameras[1], 0.3), None));
+        // An end of a bar is sized by the bar's length, which one view may see end on: its
+        // scale says nothing of its depth, and only the sight lines decide.
+        let end = Candidate {
+            foreshortened: true,
+            ..at(&cameras[1], 2.0)
+        };
+        assert!(consistent(&cameras, 0, &c, 1, &end, None));
+        let beside = Candidate {
+            uv: [
+                end.uv[0] + 3.0 * EPIPOLAR_SLACK,
+                end.uv[1] + 3.0 * EPIPOLAR_SLACK,
+            ],
+            ..end
+        };
+        assert!(!consistent(&cameras, 0, &c, 1, &beside, None));
     }
 
     /// A ball of radius 3 cm on the table, shown in the instruction by a camera 0.9 m from it,
@@ -597,6 +618,7 @@ mod tests {
                         scale: factor * 0.9 / depth,
                         unmoved: false,
                         centred: false,
+                        foreshortened: false,
                     })
                 })
                 .collect();

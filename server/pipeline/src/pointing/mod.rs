@@ -13,7 +13,9 @@
 //!    anchor drawn at an end of a thin bar of one colour (a stroke along a line on the table)
 //!    is that end: a patch there matches anywhere along the bar, so in each view the ends of
 //!    the bars of that colour ([`region::bars`]) stand in for the matches along them, and a
-//!    find with none of the colour near it is something else. A thing with its own region of a
+//!    find with none of the colour near it is something else. Across views, a bar's ends are
+//!    paired together (the other ends must meet too), and not by their size: a bar's length
+//!    depends on which way it points from each camera. A thing with its own region of a
 //!    colour also has each view's regions of that colour, of a size the scales allow, offered
 //!    at their centroids ([`regions_like`]): a small thing on a texture the patch around it
 //!    holds too (a ball on wood) can be matched less well than the texture. What an arrow ends
@@ -535,6 +537,7 @@ fn point_one(
                                 scale,
                                 unmoved: true,
                                 centred: false,
+                                foreshortened: false,
                             });
                         }
                     }
@@ -746,6 +749,40 @@ fn point_one(
         // ball matched whole in both views, ranked in each below wood grain matched at a third
         // of its size).
         let workspace = ctx.input.scene.workspace.as_ref();
+        // A bar's ends are paired across views together: a choice of one end in each view pairs
+        // the bars' other ends too, and those must meet where the calibrations put one point in
+        // the workspace. (A line seen from two sides has one end's sight lines cross the other
+        // end's in the air: either pairing meets, but only one pairs both ends.)
+        let bars_in: Vec<Vec<(region::Bar, f64)>> = match bar_end {
+            Some((colour, length, _)) => view_full
+                .iter()
+                .map(|view| bars_like(view, colour, length))
+                .collect(),
+            None => Vec::new(),
+        };
+        let other_end = |v: usize, c: &Candidate| {
+            let (b, _) = bars_in
+                .get(v)?
+                .iter()
+                .find(|(b, s)| on_bar(b, exemplar.radius * s, c.uv))?;
+            let t = b.offset_of(c.uv);
+            let [lo, hi] = b.along;
+            Some(Candidate {
+                uv: b.at(if t - lo < hi - t { hi } else { lo }),
+                foreshortened: true,
+                ..*c
+            })
+        };
+        let ends_crossed = |choice: &[Option<Candidate>]| {
+            let mut found = choice
+                .iter()
+                .enumerate()
+                .filter_map(|(v, c)| Some((v, other_end(v, c.as_ref()?)?)));
+            let Some((p, first)) = found.next() else {
+                return false;
+            };
+            found.any(|(v, o)| !choice::consistent(&ctx.cameras, p, &first, v, &o, workspace))
+        };
         let mut followed = vec![Vec::new(); candidates.len()];
         for &p in &primaries {
             // (a partner among the few best of a view that is followed too is met from there)
@@ -796,7 +833,7 @@ fn point_one(
             &bonus,
         );
         // `passed_over`: places (view, pixel, radius) that show something else.
-        let choose = |passed_over: &[(usize, [f64; 2], f64)], upright: bool| {
+        let choose = |passed_over: &[(usize, [f64; 2], f64)], strict: bool| {
             let penalty = |v: usize, c: &Candidate| {
                 let elsewhere = passed_over
                     .iter()
@@ -816,7 +853,7 @@ fn point_one(
                 &lines,
                 &penalty,
                 &|choice: &[Option<Candidate>]| {
-                    (!upright || !other_way(choice))
+                    (!strict || (!other_way(choice) && !ends_crossed(choice)))
                         && (avoid.is_empty() || {
                             // (judged where the find is placed in the end, as the spot avoided was)
                             let placed: Vec<Option<Candidate>> = choice
@@ -830,11 +867,11 @@ fn point_one(
                 },
             )
         };
-        // (judged by posture where any choice passes it: a thing seen another way in every view
-        // is better placed than not at all)
+        // (judged by posture and by a bar's other ends where any choice passes: a thing seen
+        // another way in every view, or a bar with an end hidden, is better placed than not)
         let choose = |passed_over: &[(usize, [f64; 2], f64)]| {
             let choice = choose(passed_over, true);
-            if upright.is_some() && choice.iter().all(Option::is_none) {
+            if (upright.is_some() || bar_end.is_some()) && choice.iter().all(Option::is_none) {
                 choose(passed_over, false)
             } else {
                 choice
@@ -1060,14 +1097,7 @@ fn bar_ends(
     inset: f64,
     allowed: &dyn Fn([f64; 2], f64) -> bool,
 ) {
-    let bars: Vec<(region::Bar, f64)> = region::bars(view, colour, BAR_SCALES[0] * length)
-        .into_iter()
-        .map(|b| {
-            let s = b.length() / length;
-            (b, s)
-        })
-        .filter(|(_, s)| *s <= BAR_SCALES[1])
-        .collect();
+    let bars = bars_like(view, colour, length);
     found.retain(|c| {
         !bars
             .iter()
@@ -1087,10 +1117,24 @@ fn bar_ends(
                     scale: s,
                     unmoved: false,
                     centred: true,
+                    foreshortened: true,
                 });
             }
         }
     }
+}
+
+/// A view's bars of `colour` as long as one of `length` (instruction pixels) may look, each with
+/// its size ratio (view pixels per instruction pixel).
+fn bars_like(view: &Prepared, colour: region::Hsv, length: f64) -> Vec<(region::Bar, f64)> {
+    region::bars(view, colour, BAR_SCALES[0] * length)
+        .into_iter()
+        .map(|b| {
+            let s = b.length() / length;
+            (b, s)
+        })
+        .filter(|(_, s)| *s <= BAR_SCALES[1])
+        .collect()
 }
 
 /// How many of a view's regions of a thing's colour are offered as candidates, the best scored.
@@ -1134,6 +1178,7 @@ fn regions_like(
                 scale: s,
                 unmoved: false,
                 centred: true,
+                foreshortened: false,
             })
         })
         .collect();

@@ -58,6 +58,9 @@ pub struct Candidate {
     pub unmoved: bool,
     /// Moved onto the centroid of the thing's own region: already where the thing is placed.
     pub centred: bool,
+    /// At an end of a bar, sized by the bar's length: how long a bar looks depends on which way
+    /// it points from the camera, so this scale says nothing of its depth.
+    pub foreshortened: bool,
 }
 
 /// An exemplar ready to be matched: the instruction image at full resolution and at the scan's

@@ -125,6 +125,7 @@ impl Exemplar<'_> {
                     scale,
                     unmoved: false,
                     centred: false,
+                    foreshortened: false,
                 })
             })
             .collect();
