@@ -542,18 +542,29 @@ fn keypoint_off(plan: &Value, k: usize, truth: &Value, name: &str) -> f64 {
         .sqrt()
 }
 
+/// Plans varied layout `seed` of `task` through the CLI and asserts its keypoint `k` lies
+/// within `metres` of the ground-truth point `name`.
+fn keypoint_within(task: crossinstruct_scenes::Task, seed: u64, k: usize, name: &str, metres: f64) {
+    let (plan, truth) = plan_generated(task, seed, crossinstruct_scenes::Setting::Varied);
+    let off = keypoint_off(&plan, k, &truth, name);
+    assert!(
+        off <= metres,
+        "seed {seed}: keypoint {k} is {off} m off {name}"
+    );
+}
+
 /// A ball on wood of about its colour, in the varied scenes (seeds 1 and 2): each view's search
 /// ranks wood grain, matched at a third of the ball's size, above the ball; the ball is what
 /// both views' searches found where the calibrations put one thing, and it is taken.
 #[test]
 fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [1, 2] {
-        let (plan, truth) = plan_generated(Task::BasketballInHoop, seed, Setting::Varied);
-        let off = keypoint_off(&plan, 0, &truth, "ball");
-        assert!(
-            off <= 0.02,
-            "seed {seed}: the ball's keypoint is {off} m off it"
+        keypoint_within(
+            crossinstruct_scenes::Task::BasketballInHoop,
+            seed,
+            0,
+            "ball",
+            0.02,
         );
     }
 }
@@ -564,14 +575,14 @@ fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
 /// lies in its hole, and the ball is let go there.
 #[test]
 fn a_circled_ring_is_found_at_its_hole_not_on_what_shows_through_it() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [11, 14] {
-        let (plan, truth) = plan_generated(Task::BasketballInHoop, seed, Setting::Varied);
-        let off = keypoint_off(&plan, 1, &truth, "hoop");
         // (the eval wants the ball let go within 5.5 cm of the ring's centre)
-        assert!(
-            off <= 0.02,
-            "seed {seed}: the hoop's keypoint is {off} m off its centre"
+        keypoint_within(
+            crossinstruct_scenes::Task::BasketballInHoop,
+            seed,
+            1,
+            "hoop",
+            0.02,
         );
     }
 }
@@ -635,14 +646,8 @@ fn a_lift_drawn_into_the_air_goes_up_from_the_block_as_far_as_drawn() {
 /// out with the block as drawn, far enough for the eval's check.
 #[test]
 fn a_pull_drawn_into_the_air_is_not_sent_to_wood_matched_a_little_better_elsewhere() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [4, 10] {
-        let (plan, _) = plan_generated(Task::Jenga, seed, Setting::Varied);
-        let scene = crossinstruct_scenes::generate_in(Task::Jenga, seed, 2, Setting::Varied);
-        let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
-            serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
-        let outcome = crossinstruct_scenes::check(&scene, &waypoints);
-        assert!(outcome.success, "seed {seed}: {}", outcome.reason);
+        succeeds_on_varied(crossinstruct_scenes::Task::Jenga, seed);
     }
 }
 
@@ -653,16 +658,28 @@ fn a_pull_drawn_into_the_air_is_not_sent_to_wood_matched_a_little_better_elsewhe
 /// off).
 #[test]
 fn a_thing_is_placed_by_its_whole_region_when_the_loops_patch_matched_it_small() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [5, 8] {
-        let (plan, truth) = plan_generated(Task::InsertOnPeg, seed, Setting::Varied);
-        let off = keypoint_off(&plan, 0, &truth, "square-block");
         // (the eval's grasp takes a block within 1.5 cm of its centre)
-        assert!(
-            off <= 0.01,
-            "seed {seed}: the block's keypoint is {off} m off it"
+        keypoint_within(
+            crossinstruct_scenes::Task::InsertOnPeg,
+            seed,
+            0,
+            "square-block",
+            0.01,
         );
     }
+}
+
+/// Plans varied layout `seed` of `task` through the CLI and asserts the eval's own check
+/// passes it.
+fn succeeds_on_varied(task: crossinstruct_scenes::Task, seed: u64) {
+    use crossinstruct_scenes::Setting;
+    let (plan, _) = plan_generated(task, seed, Setting::Varied);
+    let scene = crossinstruct_scenes::generate_in(task, seed, 2, Setting::Varied);
+    let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
+        serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
+    let outcome = crossinstruct_scenes::check(&scene, &waypoints);
+    assert!(outcome.success, "seed {seed}: {}", outcome.reason);
 }
 
 /// `crossinstruct plan` on a committed task fixture (its instruction and its demo scene): the
@@ -870,14 +887,8 @@ fn refine_without_an_instruction_for_the_task_says_how_to_sketch_one() {
 /// in every view is the plate, and every cup goes on its plate (before, the yellow one did not).
 #[test]
 fn a_cup_is_not_taken_for_a_plate_of_its_colour() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [4, 5] {
-        let (plan, _) = plan_generated(Task::CupsOnPlates, seed, Setting::Varied);
-        let scene = crossinstruct_scenes::generate_in(Task::CupsOnPlates, seed, 2, Setting::Varied);
-        let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
-            serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
-        let outcome = crossinstruct_scenes::check(&scene, &waypoints);
-        assert!(outcome.success, "seed {seed}: {}", outcome.reason);
+        succeeds_on_varied(crossinstruct_scenes::Task::CupsOnPlates, seed);
     }
 }
 
@@ -886,14 +897,14 @@ fn a_cup_is_not_taken_for_a_plate_of_its_colour() {
 /// where fingers and red are (3 and 5 cm off). The cup is its red region and a rim around it.
 #[test]
 fn a_circled_thing_is_matched_by_its_own_outline_not_by_what_else_its_loop_holds() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [13, 15] {
-        let (plan, truth) = plan_generated(Task::CupsOnPlates, seed, Setting::Varied);
-        let off = keypoint_off(&plan, 0, &truth, "cup-red");
         // (the eval's grasp takes a cup within about its radius, 2.4 cm)
-        assert!(
-            off <= 0.01,
-            "seed {seed}: the red cup's keypoint is {off} m off it"
+        keypoint_within(
+            crossinstruct_scenes::Task::CupsOnPlates,
+            seed,
+            0,
+            "cup-red",
+            0.01,
         );
     }
 }
@@ -907,13 +918,7 @@ fn a_circled_thing_is_matched_by_its_own_outline_not_by_what_else_its_loop_holds
 /// Before, the strokes were drawn in the air (no stroke along the line).
 #[test]
 fn a_lines_ends_are_paired_across_views_together_whatever_their_foreshortening() {
-    use crossinstruct_scenes::{Setting, Task};
     for seed in [15, 16] {
-        let (plan, _) = plan_generated(Task::Saw, seed, Setting::Varied);
-        let scene = crossinstruct_scenes::generate_in(Task::Saw, seed, 2, Setting::Varied);
-        let waypoints: Vec<crossinstruct_core::trajectory::Waypoint> =
-            serde_json::from_value(plan["waypoints"].clone()).expect("waypoints");
-        let outcome = crossinstruct_scenes::check(&scene, &waypoints);
-        assert!(outcome.success, "seed {seed}: {}", outcome.reason);
+        succeeds_on_varied(crossinstruct_scenes::Task::Saw, seed);
     }
 }
