@@ -37,8 +37,8 @@
 //!    registered view explains as something that stood still since the instruction (see
 //!    [`still_lookalikes`]): the gripper's white fingers in the second view, for a white mug
 //!    whose epipolar line crosses them there. A thing the instruction shows standing (a cup,
-//!    longer along the world's vertical than across) is not a choice every view sees lying (a
-//!    plate of its colour, foreshortened), nor the other way round
+//!    longer along the world's vertical than across) is not a choice whose regions every view
+//!    sees lying (a plate of its colour, foreshortened), nor the other way round
 //!    ([`region::stand_otherwise`]; a thing much longer than wide, lying with its length
 //!    towards a camera, looks standing from there: a bar is not judged so).
 //!    A patch drawn on no thing (an arrow's end in the air, over bare table) that the
@@ -651,8 +651,8 @@ fn point_one(
     };
     let placed = |v: usize, c: Candidate| placed_sized(v, c).0;
     // A thing seen standing in the instruction (a cup) is not a thing seen lying in the views (a
-    // plate of its colour), nor the other way round: a choice that every view it is found in
-    // sees the other way is something else. (Its picture is upright; a view's vertical is where
+    // plate of its colour), nor the other way round: a choice that every view showing a region
+    // of the thing's colour and size at its find sees the other way is something else. (Its picture is upright; a view's vertical is where
     // its calibration puts the world's. A ring's region is not a thing's outline, and a bar's
     // length may point along a view's vertical or across it.)
     // (A tight loop cuts a thing's outline: its shape is its whole region's, where the loop is
