@@ -387,21 +387,28 @@ fn point_one(
         .as_ref()
         .and_then(|x| x.outline.as_deref())
         .map(|o| o.iter().map(|&p| dist(p, e.uv)).fold(0.0, f64::max));
+    // A circled thing is bounded by its loop, so its region reaches no farther from the loop's
+    // centre than the loop does (an oval loop farther along its length than its mean radius);
+    // what an arrow's end lies on may be larger than the patch (a mat), but not much (the
+    // table).
+    let region_limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
+    // (with the pixels of a region grown in the loop, which a circled thing's exemplar outlines)
+    let mut thing_pixels = None;
     let thing = region::colour_at(&full, e.uv, 0.35 * e.radius_px).and_then(|colour| {
-        // A circled thing is bounded by its loop, so its region reaches no farther from the
-        // loop's centre than the loop does (an oval loop farther along its length than its
-        // mean radius); what an arrow's end lies on may be larger than the patch (a mat), but
-        // not much (the table).
-        let limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
         let reach = 0.35 * e.radius_px;
         // What an arrow ends in may be larger still (a bin): a region that ends inside the
         // picture is a thing, where the table runs out of it. (Not at a bar's end: there the
         // thing is the end, not the whole bar.)
         let into = !circled && spec.hints.role == Role::Target && bar_end.is_none();
-        let r = region::grow(&full, e.uv, colour, reach, limit, &in_loop).or_else(|| {
-            into.then(|| region::within_picture(&full, e.uv, colour, reach))
-                .flatten()
-        })?;
+        let r = match region::grow_pixels(&full, e.uv, colour, reach, region_limit, &in_loop) {
+            Some(pixels) => {
+                let r = region::region_of(&pixels);
+                thing_pixels = Some(pixels);
+                r
+            }
+            None if into => region::within_picture(&full, e.uv, colour, reach)?,
+            None => return None,
+        };
         (r.area >= exemplar::MIN_PIXELS).then_some((colour, r))
     });
     // A circled ring (a hoop) is the thing, not what its hole shows behind it: its region is
@@ -424,12 +431,9 @@ fn point_one(
     // of a registered instruction is what moved, with a rim.)
     let outlined = thing
         .filter(|(colour, _)| circled && !is_ring && region::is_coloured(*colour))
-        .and_then(|(colour, _)| {
-            let limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
+        .and_then(|_| {
             let pixels: std::collections::HashSet<(i64, i64)> =
-                region::grow_pixels(&full, e.uv, colour, 0.35 * e.radius_px, limit, &in_loop)?
-                    .into_iter()
-                    .collect();
+                thing_pixels.as_ref()?.iter().copied().collect();
             let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
             let near = |x: i64, y: i64| {
                 (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))))
@@ -495,7 +499,8 @@ fn point_one(
         None => 0.0,
     };
     // Candidates per view, each view on its own thread: pure CPU work on shared images.
-    let candidates: Vec<Vec<Candidate>> = std::thread::scope(|scope| {
+    // (with each view's bars of the colour of the bar an anchor is drawn at the end of)
+    let (candidates, bars_in): (Vec<Vec<Candidate>>, Vec<Bars>) = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..ctx.views.len())
             .map(|v| {
                 let (registered, colour, view_full, bonus, unmoved) =
@@ -541,16 +546,11 @@ fn point_one(
                             });
                         }
                     }
-                    if let Some((colour, length, inset)) = bar_end {
-                        bar_ends(
-                            exemplar,
-                            &view_full[v],
-                            &mut found,
-                            colour,
-                            length,
-                            inset,
-                            &allowed,
-                        );
+                    let bars = bar_end.map_or_else(Vec::new, |(colour, length, _)| {
+                        bars_like(&view_full[v], colour, length)
+                    });
+                    if let Some((_, _, inset)) = bar_end {
+                        bar_ends(exemplar, &view_full[v], &mut found, &bars, inset, &allowed);
                     }
                     if let Some((colour, r)) = thing.filter(|(c, _)| region::is_coloured(*c))
                         && bar_end.is_none()
@@ -569,14 +569,14 @@ fn point_one(
                         c.score += bonus(v, c.uv, exemplar.radius * c.scale);
                     }
                     found.sort_by(|a, b| b.score.total_cmp(&a.score));
-                    found
+                    (found, bars)
                 })
             })
             .collect();
         handles
             .into_iter()
             .map(|h| h.join().unwrap_or_default())
-            .collect()
+            .unzip()
     });
     // A ring's pieces are one thing, around its hole: in a view, the ring of its colour around
     // a place, met within the hole's width at the find's scale (and a little more: a ring seen
@@ -652,9 +652,10 @@ fn point_one(
     let placed = |v: usize, c: Candidate| placed_sized(v, c).0;
     // A thing seen standing in the instruction (a cup) is not a thing seen lying in the views (a
     // plate of its colour), nor the other way round: a choice that every view showing a region
-    // of the thing's colour and size at its find sees the other way is something else. (Its picture is upright; a view's vertical is where
-    // its calibration puts the world's. A ring's region is not a thing's outline, and a bar's
-    // length may point along a view's vertical or across it.)
+    // of the thing's colour and size at its find sees the other way is something else. (Its
+    // picture is upright; a view's vertical is where its calibration puts the world's. A ring's
+    // region is not a thing's outline, and a bar's length may point along a view's vertical or
+    // across it.)
     // (A tight loop cuts a thing's outline: its shape is its whole region's, where the loop is
     // all that bounds it.)
     let upright = thing
@@ -664,9 +665,9 @@ fn point_one(
                 && region::bar(&full, e.uv, *colour, BAR_PEN_PX, BAR_REACH * e.radius_px).is_none()
         })
         .and_then(|(colour, r)| {
-            let limit = loop_reach.map_or(3.0 * e.radius_px, |l| l.max(1.2 * e.radius_px));
+            let reach = 0.35 * e.radius_px;
             let whole = circled
-                .then(|| region::grow(&full, e.uv, colour, 0.35 * e.radius_px, limit, &|_, _| true))
+                .then(|| region::grow(&full, e.uv, colour, reach, region_limit, &|_, _| true))
                 .flatten()
                 .unwrap_or(r);
             whole.uprightness([0.0, 1.0])
@@ -753,13 +754,6 @@ fn point_one(
         // the bars' other ends too, and those must meet where the calibrations put one point in
         // the workspace. (A line seen from two sides has one end's sight lines cross the other
         // end's in the air: either pairing meets, but only one pairs both ends.)
-        let bars_in: Vec<Vec<(region::Bar, f64)>> = match bar_end {
-            Some((colour, length, _)) => view_full
-                .iter()
-                .map(|view| bars_like(view, colour, length))
-                .collect(),
-            None => Vec::new(),
-        };
         let other_end = |v: usize, c: &Candidate| {
             let (b, _) = bars_in
                 .get(v)?
@@ -1084,26 +1078,24 @@ fn depth_where_rays_meet(
     ra.closest_approach(&rb).map(|(s, _)| s)
 }
 
-/// The ends of the view's bars of `colour`, each a candidate scored where it is, in place of
-/// the candidates along those bars (what the anchor is drawn at is an end, not the middle): a
-/// bar's scale is its length against the instruction's (`length` instruction pixels), its end
-/// `inset` pixels in as the anchor was drawn.
+/// The ends of the view's `bars` (see [`bars_like`]), each a candidate scored where it is, in
+/// place of the candidates along those bars (what the anchor is drawn at is an end, not the
+/// middle): a bar's scale is its length against the instruction's, its end `inset` pixels in
+/// as the anchor was drawn.
 fn bar_ends(
     exemplar: &Exemplar,
     view: &Prepared,
     found: &mut Vec<Candidate>,
-    colour: region::Hsv,
-    length: f64,
+    bars: &[(region::Bar, f64)],
     inset: f64,
     allowed: &dyn Fn([f64; 2], f64) -> bool,
 ) {
-    let bars = bars_like(view, colour, length);
     found.retain(|c| {
         !bars
             .iter()
             .any(|(b, s)| on_bar(b, exemplar.radius * s, c.uv))
     });
-    for (b, s) in bars {
+    for &(b, s) in bars {
         let radius = exemplar.radius * s;
         for offset in [b.along[0] + inset * s, b.along[1] - inset * s] {
             let uv = b.at(offset);
@@ -1124,9 +1116,11 @@ fn bar_ends(
     }
 }
 
-/// A view's bars of `colour` as long as one of `length` (instruction pixels) may look, each with
-/// its size ratio (view pixels per instruction pixel).
-fn bars_like(view: &Prepared, colour: region::Hsv, length: f64) -> Vec<(region::Bar, f64)> {
+/// A view's bars, each with its size ratio (view pixels per instruction pixel).
+type Bars = Vec<(region::Bar, f64)>;
+
+/// A view's bars of `colour` as long as one of `length` (instruction pixels) may look.
+fn bars_like(view: &Prepared, colour: region::Hsv, length: f64) -> Bars {
     region::bars(view, colour, BAR_SCALES[0] * length)
         .into_iter()
         .map(|b| {

@@ -219,8 +219,8 @@ pub fn within_picture(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -
     (!at_border).then_some(r)
 }
 
-/// The region these pixels make: their centroid and how many they are.
-fn region_of<'a>(pixels: impl IntoIterator<Item = &'a (i64, i64)>) -> Region {
+/// The region these pixels make: their centroid, how many they are, and their spread.
+pub fn region_of<'a>(pixels: impl IntoIterator<Item = &'a (i64, i64)>) -> Region {
     let mut m = Moments::default();
     for &(x, y) in pixels {
         m.add(x, y);
@@ -514,22 +514,14 @@ fn components(img: &Prepared, colour: Hsv, min_pixels: f64) -> Vec<Vec<(i64, i64
 
 /// The bar these pixels make, if they make one.
 fn bar_of(pixels: &[(i64, i64)]) -> Option<Bar> {
-    let n = pixels.len() as f64;
     if pixels.is_empty() {
         return None;
     }
-    let (sx, sy) = pixels
-        .iter()
-        .fold((0.0, 0.0), |a, &(x, y)| (a.0 + x as f64, a.1 + y as f64));
-    let (cx, cy) = (sx / n, sy / n);
-    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
-    for &(x, y) in pixels {
-        let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-        sxx += dx * dx;
-        syy += dy * dy;
-        sxy += dx * dy;
-    }
-    let (sxx, syy, sxy) = (sxx / n, syy / n, sxy / n);
+    let Region {
+        centroid: [cx, cy],
+        spread: [sxx, syy, sxy],
+        ..
+    } = region_of(pixels);
     // Eigenvalues of the 2x2 covariance.
     let mean = 0.5 * (sxx + syy);
     let root = (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt();
@@ -805,11 +797,6 @@ mod tests {
         // A place off the ring, outside it: most rays meet nothing of it.
         assert!(ring_around(&ring_picture(false), [88.0, 40.0], 40.0, 80.0).is_none());
     }
-}
-
-#[cfg(test)]
-mod posture_tests {
-    use super::*;
 
     /// The region of `pixels`, as a grown region would be.
     fn region(pixels: impl Iterator<Item = (i64, i64)>) -> Region {
