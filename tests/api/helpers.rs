@@ -282,14 +282,23 @@ pub async fn assert_problem(r: reqwest::Response, status: u16, field: Option<&st
     body
 }
 
-pub fn png(width: u32, height: u32, seed: u8) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(width, height, |x, y| {
-        image::Rgb([(x as u8).wrapping_add(seed), y as u8, seed])
-    });
+/// A colour gradient, shifted by `seed` so two images differ.
+fn gradient(x: u32, y: u32, seed: u8) -> image::Rgb<u8> {
+    image::Rgb([(x as u8).wrapping_add(seed), y as u8, seed])
+}
+
+/// `img` encoded as PNG.
+fn encoded_png(img: &image::RgbImage) -> Vec<u8> {
     let mut out = std::io::Cursor::new(Vec::new());
     img.write_to(&mut out, image::ImageFormat::Png)
         .expect("encode png");
     out.into_inner()
+}
+
+pub fn png(width: u32, height: u32, seed: u8) -> Vec<u8> {
+    encoded_png(&image::RgbImage::from_fn(width, height, |x, y| {
+        gradient(x, y, seed)
+    }))
 }
 
 pub fn jpeg(width: u32, height: u32) -> Vec<u8> {
@@ -338,18 +347,14 @@ pub fn instruction_body(image_id: &str, title: &str) -> Value {
 /// one thing the pointer can find (a gradient matches itself everywhere, a texture); both
 /// cameras of the small scene see a point of the world plane z = 0 there at about that pixel.
 fn small_png(seed: u8) -> Vec<u8> {
-    let img = image::RgbImage::from_fn(64, 48, |x, y| {
+    encoded_png(&image::RgbImage::from_fn(64, 48, |x, y| {
         let (dx, dy) = (x as f64 - 40.0, y as f64 - 30.0);
         if dx.hypot(dy) <= 5.0 {
             image::Rgb([220, 30, 30])
         } else {
-            image::Rgb([(x as u8).wrapping_add(seed), y as u8, seed])
+            gradient(x, y, seed)
         }
-    });
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)
-        .expect("encode png");
-    out.into_inner()
+    }))
 }
 
 /// A small image, an instruction on it and a two-view scene of it: enough to submit jobs.
