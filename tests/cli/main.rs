@@ -892,6 +892,38 @@ fn a_cup_is_not_taken_for_a_plate_of_its_colour() {
     }
 }
 
+/// The red cup, circled under the gripper in the instruction, on seeds 1 and 7 of the varied
+/// scenes: the fingers hide half of it there, so the region its find grew in a view, from the
+/// cup's edge, ran past what that half allows and was refused; the cup was placed where the
+/// find put its centre instead, 2.4 cm off. It reaches as far as its loop is wide.
+#[test]
+fn a_thing_cut_short_in_the_instruction_is_placed_by_its_whole_region_in_a_view() {
+    for seed in [1, 7] {
+        keypoint_within(
+            crossinstruct_scenes::Task::CupsOnPlates,
+            seed,
+            0,
+            "cup-red",
+            0.01,
+        );
+    }
+}
+
+/// The yellow plate the last arrow ends on, on seed 50 of the varied scenes: the second view
+/// sees it nearer and longer than the instruction does, and its region, grown from the find at
+/// its rim, ran past twice the root of the plate's area and was refused (the plate was placed
+/// at the rim, 4.6 cm off, and the cup put down half off it).
+#[test]
+fn a_flat_thing_found_by_its_rim_is_placed_at_its_middle() {
+    keypoint_within(
+        crossinstruct_scenes::Task::CupsOnPlates,
+        50,
+        7,
+        "plate-yellow",
+        0.01,
+    );
+}
+
 /// The red cup, circled under the gripper in the instruction, on seeds 13 and 15 of the varied
 /// scenes: its loop holds the gripper's fingertips too, and the whole loop's patch was matched
 /// where fingers and red are (3 and 5 cm off). The cup is its red region and a rim around it.

@@ -56,8 +56,11 @@
 //!    [`choice::Size`]), else the less sure. (Only then: a thing partly hidden looks smaller,
 //!    and a loose loop's patch can be matched at half its size.)
 //!
-//! Each find is reported with the size ratio (view pixels per instruction pixel) of the
-//! thing's own region where it has one, else with the patch's matched scale; the drawing
+//! Each find is placed at the centroid of the thing's own region in the view — grown from
+//! where the find puts the instruction region's centroid, as far as the thing can reach: for
+//! a circled thing, however cut short the instruction shows it (a cup behind the fingers), as
+//! far as its loop is wide. It is reported with the size ratio (view pixels per instruction
+//! pixel) of that region where it has one, else with the patch's matched scale; the drawing
 //! stage's stand-in camera scales instruction pixels by it.
 
 pub mod choice;
@@ -611,14 +614,24 @@ fn point_one(
         };
         let size = r.area as f64 * s * s;
         // The matched scale can be short of the thing's (a patch that holds less of the table
-        // around it can match better): the region may grow to twice the thing's size at the
-        // instruction's scale, at least.
-        let limit = (r.area as f64).sqrt() * s.max(1.0) * 2.0;
+        // around it can match better): the region is measured at the instruction's scale at
+        // least. Seeded at its rim (a find at a plate's edge), it reaches across the whole
+        // thing, and a flat thing seen at a slant is long for its area (a plate seen from 25°
+        // above, 1.8 times the root of its area), longer still where a view sees it nearer
+        // than the instruction did: three times the root of the thing's area.
+        let limit = (r.area as f64).sqrt() * s.max(1.0) * 3.0;
         // (and its area is bounded at that scale too: a block matched at half its size, whose
         // region is 1.5 times the instruction's, is the block)
         let most = 5.0 * r.area as f64 * s.max(1.0).powi(2);
         let reach = (0.35 * e.radius_px + hole) * s;
         let limit = limit.max(1.5 * e.radius_px * s);
+        // A circled thing may be cut short in the instruction by what is in front of it (the
+        // fingers over a cup), but its loop was drawn round all of it: a region seeded anywhere
+        // in it reaches no farther than the loop is wide (at the find's scale, which again may
+        // be short of the thing's).
+        let limit = loop_reach
+            .filter(|_| circled)
+            .map_or(limit, |l| limit.max(2.0 * l * s.max(1.0)));
         // Where nothing of the colour is where the centroid would lie (a large thing matched
         // off its middle, a bin by one rim), the region under the match itself is the thing's.
         let grown = if is_ring {
