@@ -924,6 +924,24 @@ fn a_flat_thing_found_by_its_rim_is_placed_at_its_middle() {
     );
 }
 
+/// The drawer's dark handle, on seeds 15 and 30 of the varied scenes: the second view sees the
+/// drawer's front at a slant, the handle there matches its patch less well than the gripper's
+/// dark fingers on its epipolar line do, and the fingers were taken (56 and 14 cm off). The handle
+/// is set in the orange front in the instruction, and is seen in it from anywhere; the fingers
+/// in the air have none of it around them.
+#[test]
+fn a_thing_set_in_a_surface_is_not_found_where_none_of_it_is() {
+    for seed in [15, 30] {
+        keypoint_within(
+            crossinstruct_scenes::Task::CloseDrawer,
+            seed,
+            0,
+            "drawer",
+            0.02,
+        );
+    }
+}
+
 /// The red cup, circled under the gripper in the instruction, on seeds 13 and 15 of the varied
 /// scenes: its loop holds the gripper's fingertips too, and the whole loop's patch was matched
 /// where fingers and red are (3 and 5 cm off). The cup is its red region and a rim around it.

@@ -33,7 +33,10 @@
 //!    colour runs on far beyond the size of the thing's own region is part of something larger
 //!    of that colour (the red arm, for a red lever), and a find with none of a coloured thing's
 //!    colour near it is something the patch merely resembles (wood grain beside a brown block):
-//!    both lose to the next peak on the line. So does a find in an unregistered view that the
+//!    both lose to the next peak on the line; and so does a find with none around it of the
+//!    one colour a thing is set in in the instruction ([`region::surround`]: a handle in a
+//!    drawer's front is seen in it from anywhere; the gripper's dark fingers, in the air, are
+//!    not). So does a find in an unregistered view that the
 //!    registered view explains as something that stood still since the instruction (see
 //!    [`still_lookalikes`]): the gripper's white fingers in the second view, for a white mug
 //!    whose epipolar line crosses them there. A thing the instruction shows standing (a cup,
@@ -740,8 +743,26 @@ fn point_one(
                 }
         }) || bar_end.is_some_and(|(colour, ..)| region::lacks(&view_full[v], c.uv, colour, reach))
     };
+    // A thing set in a surface of one colour in the instruction — a handle in a drawer's front,
+    // a block on a wooden table — has that surface around it seen from anywhere: a find with
+    // none of it near is something else of the thing's look (the gripper's dark fingers in
+    // the air, for a dark handle). (Not a thing among several colours, none covering most of
+    // the ring around it; nor a ring, whose region was grown from what its hole shows.)
+    let set_in = thing
+        .zip(thing_pixels.as_deref())
+        .filter(|_| !is_ring)
+        .and_then(|((colour, _), pixels)| {
+            let gap = (0.2 * e.radius_px).round().max(2.0) as i64;
+            region::surround(&full, pixels, colour, SURROUND * e.radius_px, gap)
+        });
+    let unset = |v: usize, c: &Candidate| {
+        set_in.zip(thing).is_some_and(|(surface, (_, r))| {
+            let at = region_under(c, r.centroid, e.uv);
+            region::lacks(&view_full[v], at, surface, SURROUND * e.radius_px * c.scale)
+        })
+    };
     let penalty = |v: usize, c: &Candidate| {
-        if larger(v, c) || lacking(v, c) {
+        if larger(v, c) || lacking(v, c) || unset(v, c) {
             choice::PLATEAU_PENALTY
         } else {
             0.0
@@ -990,6 +1011,9 @@ fn point_one(
         sized,
     })
 }
+
+/// How far from a thing's region (in patch radii) the surface it is set in is looked for.
+const SURROUND: f64 = 1.5;
 
 /// How much less alike than a view's find a look-alike that stood still (in the registered
 /// view) may be and still be what that view sees there.

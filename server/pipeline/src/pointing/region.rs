@@ -250,6 +250,44 @@ pub fn is_coloured(colour: Hsv) -> bool {
     colour.1 >= GREY && colour.2 >= DARK
 }
 
+/// The coloured surface a thing is set in (a drawer's front, for its handle): the commonest
+/// colour other than the thing's own `colour` in the ring of pixels within `radius` of its
+/// region's centroid and more than `gap` pixels from its `pixels`, when that colour covers
+/// most of the ring. `None` for a thing standing apart from any one surface of a colour.
+pub fn surround(
+    img: &Prepared,
+    pixels: &[(i64, i64)],
+    colour: Hsv,
+    radius: f64,
+    gap: i64,
+) -> Option<Hsv> {
+    let own: std::collections::HashSet<(i64, i64)> = pixels.iter().copied().collect();
+    let centre = region_of(pixels).centroid;
+    let near_thing = |x: i64, y: i64| {
+        (-gap..=gap).any(|dy| (-gap..=gap).any(|dx| own.contains(&(x + dx, y + dy))))
+    };
+    let ((x0, x1), (y0, y1)) = img.disc_box(centre, radius);
+    let ring: Vec<Hsv> = (y0..=y1)
+        .flat_map(|y| (x0..=x1).map(move |x| (x as i64, y as i64)))
+        .filter(|&(x, y)| {
+            (x as f64 - centre[0]).powi(2) + (y as f64 - centre[1]).powi(2) <= radius * radius
+                && !near_thing(x, y)
+        })
+        .filter_map(|(x, y)| hsv_at(img, x, y))
+        .collect();
+    let others: Vec<Hsv> = ring
+        .iter()
+        .copied()
+        .filter(|&c| is_coloured(c) && !alike(c, colour))
+        .collect();
+    let (seed, count) = others
+        .iter()
+        .step_by((others.len() / 24).max(1))
+        .map(|&c| (c, others.iter().filter(|&&p| alike(c, p)).count()))
+        .max_by_key(|&(_, n)| n)?;
+    (2 * count > ring.len()).then_some(seed)
+}
+
 /// Whether no pixel within `reach` of `seed` has `colour`.
 pub fn lacks(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> bool {
     nearest_alike(img, seed, colour, reach, &|_, _| true).is_none()
@@ -630,6 +668,44 @@ mod tests {
             "{r:?}"
         );
         assert!((190..=215).contains(&r.area), "{r:?}");
+    }
+
+    /// A dark square of side 8 at (36..44, 26..34), with `around(x, y)` painting what is near
+    /// it (the grey noise elsewhere).
+    fn dark_square_in(around: impl Fn(f64, f64) -> Option<[u8; 3]>) -> (Prepared, Vec<(i64, i64)>) {
+        let square = |x: f64, y: f64| (36.0..44.0).contains(&x) && (26.0..34.0).contains(&y);
+        let img = painted(|x, y| {
+            if square(x, y) {
+                Some([20, 20, 24])
+            } else {
+                around(x, y)
+            }
+        });
+        let pixels = (26..34)
+            .flat_map(|y| (36..44).map(move |x| (x, y)))
+            .collect();
+        (img, pixels)
+    }
+
+    /// A handle set in a drawer's front: the front's colour, which covers the ring around it,
+    /// is its surround. On grey it has none (a grey is no colour a view keeps), nor between
+    /// two colours of which neither covers most of the ring.
+    #[test]
+    fn a_things_surround_is_the_one_colour_covering_most_of_the_ring_around_it() {
+        let orange = [240, 120, 20];
+        let (img, pixels) = dark_square_in(|x, y| {
+            ((x - 40.0).abs() <= 20.0 && (y - 30.0).abs() <= 20.0).then_some(orange)
+        });
+        let dark = hsv_at(&img, 40, 30).expect("in the picture");
+        let front = surround(&img, &pixels, dark, 12.0, 2).expect("the front is around it");
+        // (orange's hue: 60° × (120 − 20) / (240 − 20))
+        assert!((front.0 - 27.3).abs() < 0.5 && front.1 > 0.9, "{front:?}");
+        let (img, pixels) = dark_square_in(|_, _| None);
+        assert_eq!(surround(&img, &pixels, dark, 12.0, 2), None);
+        // Orange on the left, blue on the right: each covers half the ring, less than most.
+        let (img, pixels) =
+            dark_square_in(|x, _| Some(if x < 40.0 { orange } else { [20, 60, 240] }));
+        assert_eq!(surround(&img, &pixels, dark, 12.0, 2), None);
     }
 
     #[test]
