@@ -123,11 +123,8 @@ pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
             }
         }
     }
-    let seed = pixels
-        .iter()
-        .step_by((pixels.len() / 24).max(1))
-        .max_by_key(|&&c| pixels.iter().filter(|&&p| alike(c, p)).count())?;
-    let like: Vec<&Hsv> = pixels.iter().filter(|&&p| alike(*seed, p)).collect();
+    let (seed, _) = commonest(&pixels)?;
+    let like: Vec<&Hsv> = pixels.iter().filter(|&&p| alike(seed, p)).collect();
     let n = like.len() as f64;
     // Hues are averaged as directions.
     let (hx, hy) = like.iter().fold((0.0, 0.0), |a, c| {
@@ -140,6 +137,16 @@ pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
         like.iter().map(|c| c.1).sum::<f64>() / n,
         like.iter().map(|c| c.2).sum::<f64>() / n,
     ))
+}
+
+/// Of `colours`, one alike to the most of them, and how many (a couple of dozen are tried: a
+/// surface of one colour is found among them however it is shaded). `None` for none.
+fn commonest(colours: &[Hsv]) -> Option<(Hsv, usize)> {
+    colours
+        .iter()
+        .step_by((colours.len() / 24).max(1))
+        .map(|&c| (c, colours.iter().filter(|&&p| alike(c, p)).count()))
+        .max_by_key(|&(_, n)| n)
 }
 
 /// A thing within the disc of `radius` around `at` apart from the surface of colour `surface`
@@ -163,11 +170,8 @@ pub fn other_thing(
         .map(|(x, y)| hsv[y * img.w + x])
         .filter(|&c| is_coloured(c) && !alike(c, surface))
         .collect();
-    let seed = others
-        .iter()
-        .step_by((others.len() / 24).max(1))
-        .max_by_key(|&&c| others.iter().filter(|&&p| alike(c, p)).count())?;
-    grow(img, at, *seed, radius, limit, &|_, _| true)
+    let (seed, _) = commonest(&others)?;
+    grow(img, at, seed, radius, limit, &|_, _| true)
 }
 
 /// The region of pixels alike to `colour`, 4-connected, grown from the pixel alike to it
@@ -280,11 +284,7 @@ pub fn surround(
         .copied()
         .filter(|&c| is_coloured(c) && !alike(c, colour))
         .collect();
-    let (seed, count) = others
-        .iter()
-        .step_by((others.len() / 24).max(1))
-        .map(|&c| (c, others.iter().filter(|&&p| alike(c, p)).count()))
-        .max_by_key(|&(_, n)| n)?;
+    let (seed, count) = commonest(&others)?;
     (2 * count > ring.len()).then_some(seed)
 }
 
