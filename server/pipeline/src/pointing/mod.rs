@@ -323,9 +323,9 @@ fn point_one(
     let mut radius = e.radius_px;
     let plain = Mask::new(centre, radius, in_loop);
     // (with a rim, for the other views; without, for the registered view)
+    let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
     let mut masks: Option<(Mask, Mask)> = None;
     if let Some(r) = &registered {
-        let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
         if circled {
             let with_rim = Mask::new(centre, radius, |x, y| {
                 in_loop(x, y) && r.changed_near_instruction(x, y, rim)
@@ -337,18 +337,14 @@ fn point_one(
                 masks = Some((with_rim, own));
             }
         } else if let Some(thing) = r.moved_near(e.uv, e.radius_px) {
-            let pixels: std::collections::HashSet<(i64, i64)> =
-                thing.pixels.iter().copied().collect();
-            let near = |x: i64, y: i64| {
-                (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))))
-            };
+            let outline = region::Outline::new(thing.pixels.iter().copied(), rim);
             let c = thing.centroid;
             let rad = (thing.extent + rim as f64).max(4.0);
-            let own = Mask::new(c, rad, |x, y| pixels.contains(&(x, y)));
+            let own = Mask::new(c, rad, |x, y| outline.holds(x, y));
             if own.count >= exemplar::MIN_PIXELS {
                 centre = c;
                 radius = rad;
-                masks = Some((Mask::new(c, rad, near), own));
+                masks = Some((Mask::new(c, rad, |x, y| outline.near(x, y)), own));
             }
         }
     }
@@ -435,16 +431,15 @@ fn point_one(
     // around it, not all its loop holds: a loop round a cup under the gripper holds the
     // gripper's fingertips too, which would be matched wherever fingers are. (As the exemplar
     // of a registered instruction is what moved, with a rim.)
+    // (the thing's own pixels with that rim, for its outline and for the surface it is set in)
+    let thing_outline = thing_pixels.map(|pixels| region::Outline::new(pixels, rim));
     let outlined = thing
         .filter(|(colour, _)| circled && !is_ring && region::is_coloured(*colour))
         .and_then(|_| {
-            let pixels: std::collections::HashSet<(i64, i64)> =
-                thing_pixels.as_ref()?.iter().copied().collect();
-            let rim = (0.2 * e.radius_px).round().max(2.0) as i64;
-            let near = |x: i64, y: i64| {
-                (-rim..=rim).any(|dy| (-rim..=rim).any(|dx| pixels.contains(&(x + dx, y + dy))))
-            };
-            let mask = Mask::new(e.uv, e.radius_px, |x, y| in_loop(x, y) && near(x, y));
+            let outline = thing_outline.as_ref()?;
+            let mask = Mask::new(e.uv, e.radius_px, |x, y| {
+                in_loop(x, y) && outline.near(x, y)
+            });
             (mask.count >= exemplar::MIN_PIXELS).then_some(mask)
         });
     // In the view the instruction is registered to, the thing is compared on what moved only,
@@ -749,11 +744,10 @@ fn point_one(
     // the air, for a dark handle). (Not a thing among several colours, none covering most of
     // the ring around it; nor a ring, whose region was grown from what its hole shows.)
     let set_in = thing
-        .zip(thing_pixels.as_deref())
+        .zip(thing_outline.as_ref())
         .filter(|_| !is_ring)
-        .and_then(|((colour, _), pixels)| {
-            let gap = (0.2 * e.radius_px).round().max(2.0) as i64;
-            region::surround(&full, pixels, colour, SURROUND * e.radius_px, gap)
+        .and_then(|((colour, r), outline)| {
+            region::surround(&full, outline, colour, r.centroid, SURROUND * e.radius_px)
         });
     let unset = |v: usize, c: &Candidate| {
         set_in.zip(thing).is_some_and(|(surface, (_, r))| {

@@ -254,28 +254,50 @@ pub fn is_coloured(colour: Hsv) -> bool {
     colour.1 >= GREY && colour.2 >= DARK
 }
 
+/// A thing's pixels and a rim of `rim` pixels around them (a square of that half-width about
+/// each): what a thing's outline is told by against what is around it.
+pub struct Outline {
+    pixels: std::collections::HashSet<(i64, i64)>,
+    rim: i64,
+}
+
+impl Outline {
+    pub fn new(pixels: impl IntoIterator<Item = (i64, i64)>, rim: i64) -> Self {
+        Outline {
+            pixels: pixels.into_iter().collect(),
+            rim,
+        }
+    }
+
+    /// Whether `(x, y)` is one of the thing's pixels.
+    pub fn holds(&self, x: i64, y: i64) -> bool {
+        self.pixels.contains(&(x, y))
+    }
+
+    /// Whether `(x, y)` is a pixel of the thing or of its rim.
+    pub fn near(&self, x: i64, y: i64) -> bool {
+        let r = self.rim;
+        (-r..=r).any(|dy| (-r..=r).any(|dx| self.holds(x + dx, y + dy)))
+    }
+}
+
 /// The coloured surface a thing is set in (a drawer's front, for its handle): the commonest
 /// colour other than the thing's own `colour` in the ring of pixels within `radius` of its
-/// region's centroid and more than `gap` pixels from its `pixels`, when that colour covers
-/// most of the ring. `None` for a thing standing apart from any one surface of a colour.
+/// region's `centre` and beyond the rim of its `outline`, when that colour covers most of the
+/// ring. `None` for a thing standing apart from any one surface of a colour.
 pub fn surround(
     img: &Prepared,
-    pixels: &[(i64, i64)],
+    outline: &Outline,
     colour: Hsv,
+    centre: [f64; 2],
     radius: f64,
-    gap: i64,
 ) -> Option<Hsv> {
-    let own: std::collections::HashSet<(i64, i64)> = pixels.iter().copied().collect();
-    let centre = region_of(pixels).centroid;
-    let near_thing = |x: i64, y: i64| {
-        (-gap..=gap).any(|dy| (-gap..=gap).any(|dx| own.contains(&(x + dx, y + dy))))
-    };
     let ((x0, x1), (y0, y1)) = img.disc_box(centre, radius);
     let ring: Vec<Hsv> = (y0..=y1)
         .flat_map(|y| (x0..=x1).map(move |x| (x as i64, y as i64)))
         .filter(|&(x, y)| {
             (x as f64 - centre[0]).powi(2) + (y as f64 - centre[1]).powi(2) <= radius * radius
-                && !near_thing(x, y)
+                && !outline.near(x, y)
         })
         .filter_map(|(x, y)| hsv_at(img, x, y))
         .collect();
@@ -687,6 +709,13 @@ mod tests {
         (img, pixels)
     }
 
+    /// `surround` of the dark square's pixels with a rim of 2, out to 12 px from its centre.
+    fn surround_of(img: &Prepared, pixels: &[(i64, i64)], colour: Hsv) -> Option<Hsv> {
+        let centre = region_of(pixels).centroid;
+        let outline = Outline::new(pixels.iter().copied(), 2);
+        surround(img, &outline, colour, centre, 12.0)
+    }
+
     /// A handle set in a drawer's front: the front's colour, which covers the ring around it,
     /// is its surround. On grey it has none (a grey is no colour a view keeps), nor between
     /// two colours of which neither covers most of the ring.
@@ -697,15 +726,15 @@ mod tests {
             ((x - 40.0).abs() <= 20.0 && (y - 30.0).abs() <= 20.0).then_some(orange)
         });
         let dark = hsv_at(&img, 40, 30).expect("in the picture");
-        let front = surround(&img, &pixels, dark, 12.0, 2).expect("the front is around it");
+        let front = surround_of(&img, &pixels, dark).expect("the front is around it");
         // (orange's hue: 60° × (120 − 20) / (240 − 20))
         assert!((front.0 - 27.3).abs() < 0.5 && front.1 > 0.9, "{front:?}");
         let (img, pixels) = dark_square_in(|_, _| None);
-        assert_eq!(surround(&img, &pixels, dark, 12.0, 2), None);
+        assert_eq!(surround_of(&img, &pixels, dark), None);
         // Orange on the left, blue on the right: each covers half the ring, less than most.
         let (img, pixels) =
             dark_square_in(|x, _| Some(if x < 40.0 { orange } else { [20, 60, 240] }));
-        assert_eq!(surround(&img, &pixels, dark, 12.0, 2), None);
+        assert_eq!(surround_of(&img, &pixels, dark), None);
     }
 
     #[test]
