@@ -972,3 +972,15 @@ fn a_lines_ends_are_paired_across_views_together_whatever_their_foreshortening()
         succeeds_on_varied(crossinstruct_scenes::Task::Saw, seed);
     }
 }
+
+/// The arrow's end drawn just above the peg's top, on seeds 89, 125 and 196 of the varied
+/// scenes, where one view sees the gripper's fingers right behind the peg and the instruction
+/// shows wood there: the whole patch was matched on wood at the table's far edge, with none of
+/// the peg near, and the block was carried 23–33 cm from the peg. Such a find is read again on
+/// the peg and a rim of the wood around it, counting only the view's pixels of those colours.
+#[test]
+fn an_arrows_end_drawn_beside_a_thing_is_found_beside_it_when_something_stands_behind() {
+    for seed in [89, 125, 196] {
+        succeeds_on_varied(crossinstruct_scenes::Task::InsertOnPeg, seed);
+    }
+}

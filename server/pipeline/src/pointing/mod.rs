@@ -50,6 +50,13 @@
 //!    the end is not found, and the drawing stage carries it with the path's things. ("No
 //!    better" allows for chance: a find must close half the gap from that level to a perfect
 //!    match, since a view holding more of the texture holds a slightly better match of it.)
+//!    An arrow's end drawn beside a thing, on the surface around it (a pen's point just above
+//!    a peg's top), has that thing beside it wherever it is seen: when the whole patch is
+//!    found, in some view, with none of the thing's colour near ([`region::other_thing`]: wood
+//!    at the table's far edge, matched where the gripper's fingers stand behind the peg), the
+//!    end is read again on the thing and a rim of the surface, with the thing's own colours,
+//!    counting only the view's pixels of those two colours: what is of neither stands in
+//!    front of or behind the thing there, and says nothing of where the end is.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
 //!    view: a cup found on the far rim of a plate; or, drawn at ends of bars, at one end in
@@ -228,6 +235,9 @@ struct Found {
     /// [`choice::Size`]); a thing partly hidden looks smaller, so this decides only which of
     /// two keypoints on one spot is mistaken.
     sized: bool,
+    /// Whether the anchor, drawn beside a thing, was found in some view where none of that
+    /// thing is near (see [`Reading::Beside`]).
+    beside_lacking: bool,
 }
 
 /// The exemplar actually searched for: its instruction, centre and radius.
@@ -300,6 +310,31 @@ fn point_one(
     spec: &KeypointSpec,
     consistent: bool,
     avoid: &[Spot],
+) -> Option<Found> {
+    let found = point_with(ctx, levels, spec, consistent, avoid, Reading::Patch)?;
+    if found.beside_lacking {
+        return point_with(ctx, levels, spec, consistent, avoid, Reading::Beside);
+    }
+    Some(found)
+}
+
+/// How an anchor's patch is compared with the views.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Reading {
+    /// The whole patch (or the thing it holds, circled).
+    Patch,
+    /// An arrow's end drawn beside a thing: that thing and a rim of what is around it, with the
+    /// thing's own colours.
+    Beside,
+}
+
+fn point_with(
+    ctx: &Context<'_>,
+    levels: &Levels,
+    spec: &KeypointSpec,
+    consistent: bool,
+    avoid: &[Spot],
+    reading: Reading,
 ) -> Option<Found> {
     let e = spec
         .hints
@@ -442,13 +477,34 @@ fn point_one(
             });
             (mask.count >= exemplar::MIN_PIXELS).then_some(mask)
         });
+    // An arrow's end drawn beside a thing, on the surface around it (a pen's point just above a
+    // peg's top): the thing's colour, and its pixels in the patch with and without a rim.
+    // (Where the motion goes, not where it starts: a tail drawn at the hand is beside the
+    // hand's own parts, which move with it.)
+    let beside = (spec.hints.role == Role::Target
+        && !circled
+        && thing.is_none()
+        && bar_end.is_none()
+        && masks.is_none())
+    .then(|| {
+        let surface = region::colour_at(&full, e.uv, 0.35 * e.radius_px)?;
+        let (colour, pixels) =
+            region::other_thing_pixels(&full, e.uv, e.radius_px, surface, 3.0 * e.radius_px)?;
+        let colour = (colour, surface);
+        let outline = region::Outline::new(pixels, rim);
+        let own = Mask::new(e.uv, e.radius_px, |x, y| outline.holds(x, y));
+        let near = Mask::new(e.uv, e.radius_px, |x, y| outline.near(x, y));
+        (own.count >= exemplar::MIN_PIXELS && region::is_coloured(colour.0))
+            .then_some((colour, near, own))
+    })
+    .flatten();
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
     // in front of or behind it (the gripper's fingers before a handle).
     let (exemplar, own_exemplar, own_pixels) = match (masks, &registered) {
         (Some((with_rim, own)), Some(r)) => {
             let r = Arc::clone(r);
-            let keep: Arc<exemplar::ViewFilter> = Arc::new(move |x, y| r.changed_at_view(x, y));
+            let keep: Arc<exemplar::ViewFilter> = Arc::new(move |_, x, y| r.changed_at_view(x, y));
             (
                 Exemplar::new(&full, &coarse, e.uv, e.radius_px, with_rim).with_own_pixels(&own),
                 Some(
@@ -459,13 +515,27 @@ fn point_one(
             )
         }
         _ => (
-            Exemplar::new(
-                &full,
-                &coarse,
-                e.uv,
-                e.radius_px,
-                outlined.unwrap_or_else(|| plain.clone()),
-            ),
+            // Read beside a thing, the patch is compared on that thing and a rim of what is
+            // around it, with the thing's own colours: the rest of the patch shows whatever lies
+            // beyond the thing from where the instruction was drawn, which another view sees
+            // elsewhere (the gripper's fingers behind the peg, where the sketch shows wood).
+            match &beside {
+                Some(((thing_colour, surface), near, own)) if reading == Reading::Beside => {
+                    let colours = [*thing_colour, *surface];
+                    let keep: Arc<exemplar::ViewFilter> =
+                        Arc::new(move |view, x, y| region::is_one_of(view, x, y, &colours));
+                    Exemplar::new(&full, &coarse, e.uv, e.radius_px, near.clone())
+                        .with_own_pixels(own)
+                        .with_view_filter(keep)
+                }
+                _ => Exemplar::new(
+                    &full,
+                    &coarse,
+                    e.uv,
+                    e.radius_px,
+                    outlined.unwrap_or_else(|| plain.clone()),
+                ),
+            },
             None,
             None,
         ),
@@ -988,7 +1058,7 @@ fn point_one(
             choice::Size::from_instruction(&ctx.cameras[v], uv, px_per_px, ws)
         })
         .is_none_or(|size| size.admits(&ctx.cameras, &choice));
-    let (choice, sizes) = choice
+    let (choice, sizes): (Vec<Option<Candidate>>, Vec<Option<f64>>) = choice
         .into_iter()
         .enumerate()
         .map(|(v, c)| match c.map(|c| placed_sized(v, c)) {
@@ -996,6 +1066,18 @@ fn point_one(
             None => (None, None),
         })
         .unzip();
+    // What is drawn beside a thing has that thing beside it wherever it is seen: a find of the
+    // whole patch with none of the thing's colour near is the surface around it matched
+    // elsewhere (wood at the table's edge), and the anchor is read again on the thing itself.
+    let beside_lacking = reading == Reading::Patch
+        && beside.as_ref().is_some_and(|((colour, _), ..)| {
+            choice.iter().enumerate().any(|(v, c)| {
+                c.is_some_and(|c| {
+                    let reach = e.radius_px * c.scale;
+                    region::lacks(&view_full[v], c.uv, *colour, reach)
+                })
+            })
+        });
     Some(Found {
         exemplar_uv,
         on_thing,
@@ -1003,6 +1085,7 @@ fn point_one(
         sizes,
         bar_end: bar_end.is_some(),
         sized,
+        beside_lacking,
     })
 }
 

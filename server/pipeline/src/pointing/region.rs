@@ -160,6 +160,17 @@ pub fn other_thing(
     surface: Hsv,
     limit: f64,
 ) -> Option<Region> {
+    other_thing_pixels(img, at, radius, surface, limit).map(|(_, pixels)| region_of(&pixels))
+}
+
+/// The colour and the pixels of [`other_thing`]'s region.
+pub fn other_thing_pixels(
+    img: &Prepared,
+    at: [f64; 2],
+    radius: f64,
+    surface: Hsv,
+    limit: f64,
+) -> Option<(Hsv, Vec<(i64, i64)>)> {
     let hsv = img.hsv();
     let ((x0, x1), (y0, y1)) = img.disc_box(at, radius);
     let others: Vec<Hsv> = (y0..=y1)
@@ -171,7 +182,10 @@ pub fn other_thing(
         .filter(|&c| is_coloured(c) && !alike(c, surface))
         .collect();
     let (seed, _) = commonest(&others)?;
-    grow(img, at, seed, radius, limit, &|_, _| true)
+    Some((
+        seed,
+        grow_pixels(img, at, seed, radius, limit, &|_, _| true)?,
+    ))
 }
 
 /// The region of pixels alike to `colour`, 4-connected, grown from the pixel alike to it
@@ -348,6 +362,11 @@ fn nearest_where(seed: [f64; 2], reach: f64, ok: impl Fn(i64, i64) -> bool) -> O
 }
 
 /// The colour of pixel `(x, y)`, `None` outside the image.
+/// Whether pixel `(x, y)` is alike to one of `colours`.
+pub fn is_one_of(img: &Prepared, x: i64, y: i64, colours: &[Hsv]) -> bool {
+    hsv_at(img, x, y).is_some_and(|c| colours.iter().any(|&k| alike(c, k)))
+}
+
 fn hsv_at(img: &Prepared, x: i64, y: i64) -> Option<Hsv> {
     let (w, h) = (img.w as i64, img.h as i64);
     (x >= 0 && y >= 0 && x < w && y < h).then(|| img.hsv()[(y * w + x) as usize])

@@ -44,7 +44,7 @@ pub const PATTERN_WEIGHT: f64 = 0.6;
 const SIDEWAYS_DISCOUNT: f64 = 0.05;
 
 /// Which view pixels may show the thing (the others are known to show something else).
-pub type ViewFilter = dyn Fn(i64, i64) -> bool + Send + Sync;
+pub type ViewFilter = dyn Fn(&Prepared, i64, i64) -> bool + Send + Sync;
 
 /// A candidate location in one view.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -389,7 +389,7 @@ mod tests {
         let t = template(&ins, [50.0, 46.0], 11, 1.0, &mask).unwrap();
         // The patch centred on x = 50 lies centred on 159 − 50 = 109 in the mirrored view.
         let (x, y) = (109 - 11, 46 - 11);
-        let every: &ViewFilter = &|_, _| true;
+        let every: &ViewFilter = &|_, _, _| true;
         let (fast, n) = masked_ncc_at(&view, &t, x, y, None, true);
         let (slow, m) = masked_ncc_at(&view, &t, x, y, Some(every), true);
         assert_eq!(n, m);

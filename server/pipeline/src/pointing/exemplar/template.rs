@@ -326,7 +326,7 @@ pub(super) fn masked_ncc_at(
             // Mirrored: left and right of the template swapped.
             let i = if mirror { side - 1 - i } else { i };
             if let Some(keep) = keep
-                && !keep((x + i) as i64, (y + j) as i64)
+                && !keep(img, (x + i) as i64, (y + j) as i64)
             {
                 continue;
             }
