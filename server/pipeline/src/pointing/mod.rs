@@ -477,27 +477,35 @@ fn point_with(
             });
             (mask.count >= exemplar::MIN_PIXELS).then_some(mask)
         });
-    // An arrow's end drawn beside a thing, on the surface around it (a pen's point just above a
-    // peg's top): the thing's colour, and its pixels in the patch with and without a rim.
-    // (Where the motion goes, not where it starts: a tail drawn at the hand is beside the
-    // hand's own parts, which move with it.)
-    let beside = (spec.hints.role == Role::Target
-        && !circled
-        && thing.is_none()
-        && bar_end.is_none()
-        && masks.is_none())
-    .then(|| {
-        let surface = region::colour_at(&full, e.uv, 0.35 * e.radius_px)?;
-        let (colour, pixels) =
-            region::other_thing_pixels(&full, e.uv, e.radius_px, surface, 3.0 * e.radius_px)?;
-        let colour = (colour, surface);
-        let outline = region::Outline::new(pixels, rim);
-        let own = Mask::new(e.uv, e.radius_px, |x, y| outline.holds(x, y));
-        let near = Mask::new(e.uv, e.radius_px, |x, y| outline.near(x, y));
-        (own.count >= exemplar::MIN_PIXELS && region::is_coloured(colour.0))
-            .then_some((colour, near, own))
-    })
-    .flatten();
+    // An anchor on no thing drawn beside one, on the surface around it (a pen's point just
+    // above a peg's top): the surface's colour, and the thing's colour and pixels.
+    let beside = (!circled && thing.is_none() && bar_end.is_none())
+        .then(|| {
+            let surface = region::colour_at(&full, e.uv, 0.35 * e.radius_px)?;
+            let (colour, pixels) =
+                region::other_thing(&full, e.uv, e.radius_px, surface, 3.0 * e.radius_px)?;
+            Some((surface, colour, pixels))
+        })
+        .flatten();
+    // Read again beside its thing, only an arrow's end (where the motion goes: a tail drawn at
+    // the hand is beside the hand's own parts, which move with it) of a coloured thing the
+    // patch holds enough of; not where what moved is the exemplar already.
+    let beside_coloured = beside
+        .as_ref()
+        .filter(|(_, colour, pixels)| {
+            let in_patch = pixels
+                .iter()
+                .filter(|&&(x, y)| {
+                    (x as f64 - e.uv[0]).powi(2) + (y as f64 - e.uv[1]).powi(2)
+                        <= e.radius_px * e.radius_px
+                })
+                .count();
+            spec.hints.role == Role::Target
+                && masks.is_none()
+                && region::is_coloured(*colour)
+                && in_patch >= exemplar::MIN_PIXELS
+        })
+        .map(|(surface, colour, pixels)| (*surface, *colour, pixels));
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
     // in front of or behind it (the gripper's fingers before a handle).
@@ -519,16 +527,19 @@ fn point_with(
             // around it, with the thing's own colours: the rest of the patch shows whatever lies
             // beyond the thing from where the instruction was drawn, which another view sees
             // elsewhere (the gripper's fingers behind the peg, where the sketch shows wood).
-            match &beside {
-                Some(((thing_colour, surface), near, own)) if reading == Reading::Beside => {
-                    let colours = [*thing_colour, *surface];
+            match beside_coloured.filter(|_| reading == Reading::Beside) {
+                Some((surface, colour, pixels)) => {
+                    let outline = region::Outline::new(pixels.iter().copied(), rim);
+                    let own = Mask::new(e.uv, e.radius_px, |x, y| outline.holds(x, y));
+                    let near = Mask::new(e.uv, e.radius_px, |x, y| outline.near(x, y));
+                    let colours = [colour, surface];
                     let keep: Arc<exemplar::ViewFilter> =
                         Arc::new(move |view, x, y| region::is_one_of(view, x, y, &colours));
-                    Exemplar::new(&full, &coarse, e.uv, e.radius_px, near.clone())
-                        .with_own_pixels(own)
+                    Exemplar::new(&full, &coarse, e.uv, e.radius_px, near)
+                        .with_own_pixels(&own)
                         .with_view_filter(keep)
                 }
-                _ => Exemplar::new(
+                None => Exemplar::new(
                     &full,
                     &coarse,
                     e.uv,
@@ -1009,10 +1020,9 @@ fn point_with(
     // that is the texture again wherever the views show it (wood grain), and says nothing of
     // where the end is. The anchor is then not found, and the path carries it with its things.
     let beside_thing = || {
-        region::colour_at(&full, e.uv, 0.35 * e.radius_px).is_some_and(|surface| {
-            region::other_thing(&full, e.uv, e.radius_px, surface, 3.0 * e.radius_px)
-                .is_some_and(|r| r.area >= exemplar::MIN_PIXELS)
-        })
+        beside
+            .as_ref()
+            .is_some_and(|(_, _, pixels)| pixels.len() >= exemplar::MIN_PIXELS)
     };
     // (the instruction image is searched only when there is a find to judge)
     let on_thing = thing.is_some() || bar_end.is_some();
@@ -1070,11 +1080,11 @@ fn point_with(
     // whole patch with none of the thing's colour near is the surface around it matched
     // elsewhere (wood at the table's edge), and the anchor is read again on the thing itself.
     let beside_lacking = reading == Reading::Patch
-        && beside.as_ref().is_some_and(|((colour, _), ..)| {
+        && beside_coloured.is_some_and(|(_, colour, _)| {
             choice.iter().enumerate().any(|(v, c)| {
                 c.is_some_and(|c| {
                     let reach = e.radius_px * c.scale;
-                    region::lacks(&view_full[v], c.uv, *colour, reach)
+                    region::lacks(&view_full[v], c.uv, colour, reach)
                 })
             })
         });

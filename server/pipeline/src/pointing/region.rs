@@ -150,21 +150,10 @@ fn commonest(colours: &[Hsv]) -> Option<(Hsv, usize)> {
 }
 
 /// A thing within the disc of `radius` around `at` apart from the surface of colour `surface`
-/// it lies on: the region of the commonest other colour there, bounded within `limit` (a peg's
-/// top just below a pen's point drawn above it). Only a colour, not a grey: the grain and the
-/// shadows of a surface are its own colour darker.
+/// it lies on: the commonest other colour there and the pixels of its region, bounded within
+/// `limit` (a peg's top just below a pen's point drawn above it). Only a colour, not a grey:
+/// the grain and the shadows of a surface are its own colour darker.
 pub fn other_thing(
-    img: &Prepared,
-    at: [f64; 2],
-    radius: f64,
-    surface: Hsv,
-    limit: f64,
-) -> Option<Region> {
-    other_thing_pixels(img, at, radius, surface, limit).map(|(_, pixels)| region_of(&pixels))
-}
-
-/// The colour and the pixels of [`other_thing`]'s region.
-pub fn other_thing_pixels(
     img: &Prepared,
     at: [f64; 2],
     radius: f64,
@@ -361,12 +350,12 @@ fn nearest_where(seed: [f64; 2], reach: f64, ok: impl Fn(i64, i64) -> bool) -> O
         .map(|(dx, dy)| (sx + dx, sy + dy))
 }
 
-/// The colour of pixel `(x, y)`, `None` outside the image.
 /// Whether pixel `(x, y)` is alike to one of `colours`.
 pub fn is_one_of(img: &Prepared, x: i64, y: i64, colours: &[Hsv]) -> bool {
     hsv_at(img, x, y).is_some_and(|c| colours.iter().any(|&k| alike(c, k)))
 }
 
+/// The colour of pixel `(x, y)`, `None` outside the image.
 fn hsv_at(img: &Prepared, x: i64, y: i64) -> Option<Hsv> {
     let (w, h) = (img.w as i64, img.h as i64);
     (x >= 0 && y >= 0 && x < w && y < h).then(|| img.hsv()[(y * w + x) as usize])
@@ -816,7 +805,9 @@ mod tests {
         // The pen's point 8 px above the orange disc's top, on the grey surface.
         let img = picture();
         let grey = colour_at(&img, [40.0, 14.0], 4.0).unwrap();
-        let r = other_thing(&img, [40.0, 14.0], 12.0, grey, 36.0).expect("the disc");
+        let (orange, pixels) = other_thing(&img, [40.0, 14.0], 12.0, grey, 36.0).expect("the disc");
+        assert!(alike(orange, colour_at(&img, [40.0, 30.0], 4.0).unwrap()));
+        let r = region_of(&pixels);
         assert!((r.centroid[0] - 40.0).abs() < 0.5 && (r.centroid[1] - 30.0).abs() < 0.5);
         assert!((190..=215).contains(&r.area), "{r:?}");
         assert!(other_thing(&img, [80.0, 60.0], 12.0, grey, 36.0).is_none());
