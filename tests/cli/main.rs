@@ -542,15 +542,23 @@ fn keypoint_off(plan: &Value, k: usize, truth: &Value, name: &str) -> f64 {
         .sqrt()
 }
 
-/// Plans varied layout `seed` of `task` through the CLI and asserts its keypoint `k` lies
-/// within `metres` of the ground-truth point `name`.
-fn keypoint_within(task: crossinstruct_scenes::Task, seed: u64, k: usize, name: &str, metres: f64) {
-    let (plan, truth) = plan_generated(task, seed, crossinstruct_scenes::Setting::Varied);
-    let off = keypoint_off(&plan, k, &truth, name);
-    assert!(
-        off <= metres,
-        "seed {seed}: keypoint {k} is {off} m off {name}"
-    );
+/// Plans each varied layout of `seeds` of `task` through the CLI and asserts its keypoint `k`
+/// lies within `metres` of the ground-truth point `name`.
+fn keypoint_within(
+    task: crossinstruct_scenes::Task,
+    seeds: &[u64],
+    k: usize,
+    name: &str,
+    metres: f64,
+) {
+    for &seed in seeds {
+        let (plan, truth) = plan_generated(task, seed, crossinstruct_scenes::Setting::Varied);
+        let off = keypoint_off(&plan, k, &truth, name);
+        assert!(
+            off <= metres,
+            "seed {seed}: keypoint {k} is {off} m off {name}"
+        );
+    }
 }
 
 /// A ball on wood of about its colour, in the varied scenes (seeds 1 and 2): each view's search
@@ -558,15 +566,13 @@ fn keypoint_within(task: crossinstruct_scenes::Task, seed: u64, k: usize, name: 
 /// both views' searches found where the calibrations put one thing, and it is taken.
 #[test]
 fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
-    for seed in [1, 2] {
-        keypoint_within(
-            crossinstruct_scenes::Task::BasketballInHoop,
-            seed,
-            0,
-            "ball",
-            0.02,
-        );
-    }
+    keypoint_within(
+        crossinstruct_scenes::Task::BasketballInHoop,
+        &[1, 2],
+        0,
+        "ball",
+        0.02,
+    );
 }
 
 /// The hoop, circled, in the varied scenes (seeds 11 and 14): a red ring around nothing,
@@ -575,16 +581,14 @@ fn a_thing_both_views_find_is_taken_over_better_ranked_lookalikes() {
 /// lies in its hole, and the ball is let go there.
 #[test]
 fn a_circled_ring_is_found_at_its_hole_not_on_what_shows_through_it() {
-    for seed in [11, 14] {
-        // (the eval wants the ball let go within 5.5 cm of the ring's centre)
-        keypoint_within(
-            crossinstruct_scenes::Task::BasketballInHoop,
-            seed,
-            1,
-            "hoop",
-            0.02,
-        );
-    }
+    // (the eval wants the ball let go within 5.5 cm of the ring's centre)
+    keypoint_within(
+        crossinstruct_scenes::Task::BasketballInHoop,
+        &[11, 14],
+        1,
+        "hoop",
+        0.02,
+    );
 }
 
 /// Four cups, each carried to the plate of its colour, on seed 17 of the varied scenes: the
@@ -658,16 +662,14 @@ fn a_pull_drawn_into_the_air_is_not_sent_to_wood_matched_a_little_better_elsewhe
 /// off).
 #[test]
 fn a_thing_is_placed_by_its_whole_region_when_the_loops_patch_matched_it_small() {
-    for seed in [5, 8] {
-        // (the eval's grasp takes a block within 1.5 cm of its centre)
-        keypoint_within(
-            crossinstruct_scenes::Task::InsertOnPeg,
-            seed,
-            0,
-            "square-block",
-            0.01,
-        );
-    }
+    // (the eval's grasp takes a block within 1.5 cm of its centre)
+    keypoint_within(
+        crossinstruct_scenes::Task::InsertOnPeg,
+        &[5, 8],
+        0,
+        "square-block",
+        0.01,
+    );
 }
 
 /// Plans varied layout `seed` of `task` through the CLI and asserts the eval's own check
@@ -898,15 +900,13 @@ fn a_cup_is_not_taken_for_a_plate_of_its_colour() {
 /// find put its centre instead, 2.4 cm off. It reaches as far as its loop is wide.
 #[test]
 fn a_thing_cut_short_in_the_instruction_is_placed_by_its_whole_region_in_a_view() {
-    for seed in [1, 7] {
-        keypoint_within(
-            crossinstruct_scenes::Task::CupsOnPlates,
-            seed,
-            0,
-            "cup-red",
-            0.01,
-        );
-    }
+    keypoint_within(
+        crossinstruct_scenes::Task::CupsOnPlates,
+        &[1, 7],
+        0,
+        "cup-red",
+        0.01,
+    );
 }
 
 /// The yellow plate the last arrow ends on, on seed 50 of the varied scenes: the second view
@@ -917,7 +917,7 @@ fn a_thing_cut_short_in_the_instruction_is_placed_by_its_whole_region_in_a_view(
 fn a_flat_thing_found_by_its_rim_is_placed_at_its_middle() {
     keypoint_within(
         crossinstruct_scenes::Task::CupsOnPlates,
-        50,
+        &[50],
         7,
         "plate-yellow",
         0.01,
@@ -931,15 +931,13 @@ fn a_flat_thing_found_by_its_rim_is_placed_at_its_middle() {
 /// in the air have none of it around them.
 #[test]
 fn a_thing_set_in_a_surface_is_not_found_where_none_of_it_is() {
-    for seed in [15, 30] {
-        keypoint_within(
-            crossinstruct_scenes::Task::CloseDrawer,
-            seed,
-            0,
-            "drawer",
-            0.02,
-        );
-    }
+    keypoint_within(
+        crossinstruct_scenes::Task::CloseDrawer,
+        &[15, 30],
+        0,
+        "drawer",
+        0.02,
+    );
 }
 
 /// The red cup, circled under the gripper in the instruction, on seeds 13 and 15 of the varied
@@ -947,16 +945,14 @@ fn a_thing_set_in_a_surface_is_not_found_where_none_of_it_is() {
 /// where fingers and red are (3 and 5 cm off). The cup is its red region and a rim around it.
 #[test]
 fn a_circled_thing_is_matched_by_its_own_outline_not_by_what_else_its_loop_holds() {
-    for seed in [13, 15] {
-        // (the eval's grasp takes a cup within about its radius, 2.4 cm)
-        keypoint_within(
-            crossinstruct_scenes::Task::CupsOnPlates,
-            seed,
-            0,
-            "cup-red",
-            0.01,
-        );
-    }
+    // (the eval's grasp takes a cup within about its radius, 2.4 cm)
+    keypoint_within(
+        crossinstruct_scenes::Task::CupsOnPlates,
+        &[13, 15],
+        0,
+        "cup-red",
+        0.01,
+    );
 }
 
 /// "3×" along a red line, on seeds 15 and 16 of the varied scenes, whose two views look at the
