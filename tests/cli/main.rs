@@ -972,11 +972,54 @@ fn a_lines_ends_are_paired_across_views_together_whatever_their_foreshortening()
 /// The arrow's end drawn just above the peg's top, on seeds 89, 125 and 196 of the varied
 /// scenes, where one view sees the gripper's fingers right behind the peg and the instruction
 /// shows wood there: the whole patch was matched on wood at the table's far edge, with none of
-/// the peg near, and the block was carried 23–33 cm from the peg. Such a find is read again on
-/// the peg and a rim of the wood around it, counting only the view's pixels of those colours.
+/// the peg near, and the block was carried 23–33 cm from the peg. The end is placed beside
+/// where the peg itself is found (on seed 196 the peg hidden in part behind the gripper, found
+/// by its whole outline).
 #[test]
 fn an_arrows_end_drawn_beside_a_thing_is_found_beside_it_when_something_stands_behind() {
     for seed in [89, 125, 196] {
         succeeds_on_varied(crossinstruct_scenes::Task::InsertOnPeg, seed);
     }
+}
+
+/// The arrow's end drawn just above the peg's top, on seeds 35, 152 and 179 of the varied
+/// scenes: matched in each view on its own, the point in the air landed at heights the two
+/// views disagree on, and the joint choice slid one find along its epipolar line, 1.5–3 cm to
+/// the peg's side; the block was let go off the peg. Placed beside the peg found jointly —
+/// along each view's vertical as far in metres as the instruction drew it — it is above it.
+#[test]
+fn an_arrows_end_drawn_above_a_thing_is_placed_above_it_in_every_view() {
+    for seed in [35, 152, 179] {
+        succeeds_on_varied(crossinstruct_scenes::Task::InsertOnPeg, seed);
+    }
+}
+
+/// The block half behind the gripper's fingers in one view (seeds 39, 99 and 193 of the
+/// varied scenes): placed at the middle of what shows, it was 2.2–3.4 cm off, and the gripper
+/// closed beside it. Seen smaller there than the other view says it is, it is placed by its
+/// whole outline where that covers what shows and none of the table.
+#[test]
+fn a_thing_hidden_in_part_in_a_view_is_placed_by_its_whole_outline() {
+    keypoint_within(
+        crossinstruct_scenes::Task::InsertOnPeg,
+        &[39, 99, 193],
+        0,
+        "square-block",
+        0.012,
+    );
+}
+
+/// A block repainted so its hue lies at the edge of what is alike to the instruction's (seed
+/// 110 of the varied scenes): only its darker front was of the instruction's colour, and the
+/// block was placed 3 cm low, at that front's middle. It is grown with its own shade in each
+/// view.
+#[test]
+fn a_thing_repainted_is_grown_with_its_own_shade_in_each_view() {
+    keypoint_within(
+        crossinstruct_scenes::Task::InsertOnPeg,
+        &[110],
+        0,
+        "square-block",
+        0.012,
+    );
 }

@@ -218,7 +218,7 @@ const EPIPOLAR_SLACK: f64 = 3.0;
 
 /// Where the rays of pixel `a` of one view and pixel `b` of another come nearest (the middle of
 /// their closest approach), and how far along each ray that is.
-fn meet(
+pub(super) fn meet(
     cameras: &[Camera],
     (va, a): (usize, [f64; 2]),
     (vb, b): (usize, [f64; 2]),

@@ -238,6 +238,8 @@ struct Found {
     /// Whether the anchor, drawn beside a thing, was found in some view where none of that
     /// thing is near (see [`Reading::Beside`]).
     beside_lacking: bool,
+    /// The centroid (instruction pixels) of the thing an arrow's end is drawn beside.
+    beside_thing: Option<[f64; 2]>,
 }
 
 /// The exemplar actually searched for: its instruction, centre and radius.
@@ -312,6 +314,13 @@ fn point_one(
     avoid: &[Spot],
 ) -> Option<Found> {
     let found = point_with(ctx, levels, spec, consistent, avoid, Reading::Patch)?;
+    if let Some(f) = found
+        .beside_thing
+        .filter(|_| consistent)
+        .and_then(|at| point_beside(ctx, levels, spec, avoid, at, &found))
+    {
+        return Some(f);
+    }
     if found.beside_lacking {
         return point_with(ctx, levels, spec, consistent, avoid, Reading::Beside);
     }
@@ -681,8 +690,8 @@ fn point_with(
     // the patch's matched scale is not for a loose loop: a patch holding the table around a
     // block matches best at half the block's size.
     // (where a find puts the thing's region, and the region of its colour there when it is of
-    // the thing's size)
-    let grown_at = |v: usize, c: &Candidate| -> Option<([f64; 2], Option<region::Region>)> {
+    // the thing's size; with its pixels, none for a ring, and also when it is smaller)
+    let grown_at = |v: usize, c: &Candidate| -> Option<([f64; 2], Option<Grown>)> {
         let (colour, r) = thing?;
         let s = c.scale;
         // (a centred candidate is at its region's centroid already: there it is measured)
@@ -713,33 +722,41 @@ fn point_with(
             .map_or(limit, |l| limit.max(2.0 * l * s.max(1.0)));
         // Where nothing of the colour is where the centroid would lie (a large thing matched
         // off its middle, a bin by one rim), the region under the match itself is the thing's.
+        // (grown with the thing's own shade in the view, seen where it is grown from)
+        let grow = |at: [f64; 2]| {
+            let shade = region::shade_near(&view_full[v], at, colour, reach).unwrap_or(colour);
+            region::grow_pixels(&view_full[v], at, shade, reach, limit, &|_, _| true)
+                .map(|pixels| (region::region_of(&pixels), pixels))
+        };
         let grown = if is_ring {
-            ring_in(v, expected, colour, s)
+            ring_in(v, expected, colour, s).map(|r| (r, Vec::new()))
         } else {
-            region::grow(&view_full[v], expected, colour, reach, limit, &|_, _| true)
+            grow(expected)
         };
         let grown = grown.or_else(|| {
             region::lacks(&view_full[v], expected, colour, reach)
-                .then(|| region::grow(&view_full[v], c.uv, colour, reach, limit, &|_, _| true))
+                .then(|| grow(c.uv))
                 .flatten()
         });
-        let grown = grown.filter(|found| (0.2 * size..=most).contains(&(found.area as f64)));
+        let grown = grown
+            .filter(|(found, _)| found.area as f64 <= most)
+            .map(|(region, pixels)| Grown {
+                whole: found_whole(region.area as f64, size),
+                region,
+                pixels,
+            });
         Some((expected, grown))
     };
-    let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<f64>) {
-        let (Some((_, r)), Some((expected, grown))) = (thing, grown_at(v, &c)) else {
+    // (a find placed, with the thing's region there: of its size, or smaller)
+    let placed_sized = |v: usize, mut c: Candidate| -> (Candidate, Option<Grown>) {
+        let (Some(_), Some((expected, grown))) = (thing, grown_at(v, &c)) else {
             return (c, None);
         };
-        match grown {
-            Some(found) => {
-                c.uv = found.centroid;
-                (c, Some((found.area as f64 / r.area as f64).sqrt()))
-            }
-            None => {
-                c.uv = expected;
-                (c, None)
-            }
-        }
+        c.uv = match &grown {
+            Some(g) if g.whole => g.region.centroid,
+            _ => expected,
+        };
+        (c, grown)
     };
     let placed = |v: usize, c: Candidate| placed_sized(v, c).0;
     // A thing seen standing in the instruction (a cup) is not a thing seen lying in the views (a
@@ -767,8 +784,8 @@ fn point_with(
     let other_way = |choice: &[Option<Candidate>]| {
         upright.is_some_and(|want| {
             let mut seen = choice.iter().enumerate().filter_map(|(v, c)| {
-                let (_, r) = grown_at(v, c.as_ref()?)?;
-                let r = r?;
+                let (_, grown) = grown_at(v, c.as_ref()?)?;
+                let r = grown.filter(|g| g.whole)?.region;
                 r.uprightness(vertical_at(&ctx.cameras[v], r.centroid)?)
             });
             let first = seen.next();
@@ -1068,14 +1085,73 @@ fn point_with(
             choice::Size::from_instruction(&ctx.cameras[v], uv, px_per_px, ws)
         })
         .is_none_or(|size| size.admits(&ctx.cameras, &choice));
-    let (choice, sizes): (Vec<Option<Candidate>>, Vec<Option<f64>>) = choice
+    let (choice, grown): (Vec<Option<Candidate>>, Vec<_>) = choice
         .into_iter()
         .enumerate()
         .map(|(v, c)| match c.map(|c| placed_sized(v, c)) {
-            Some((c, size)) => (Some(c), size),
+            Some((c, grown)) => (Some(c), grown),
             None => (None, None),
         })
         .unzip();
+    // A thing hidden in part in a view (a block behind the gripper's fingers) is seen there
+    // smaller than another view's find of it says it would be at the depths the two meet at,
+    // and what is seen of it is off its middle: its whole outline, at the size it would be, is
+    // placed where it covers what is seen of it and none of the surface seen around it.
+    // (Only for a thing set in a surface, whose whole outline the instruction shows: one the
+    // gripper stands in front of there is itself cut short. Occlusion only makes a thing look
+    // smaller, so the largest other view's size is the one to trust. Only where the views are
+    // read jointly.)
+    let shape: Option<Vec<(i64, i64)>> = thing_outline
+        .as_ref()
+        .filter(|_| consistent && !is_ring && bar_end.is_none())
+        .filter(|o| set_in.is_some_and(|s| o.rim_share(&full, s) >= WHOLE_RIM))
+        .map(|o| o.pixels().copied().collect());
+    let whole_at = |v: usize, c: &Candidate| -> Option<[f64; 2]> {
+        let (shape, surface) = (shape.as_ref()?, set_in?);
+        let (_, r) = thing?;
+        let size_of = |g: &Grown| (g.region.area as f64 / r.area as f64).sqrt();
+        let seen = grown[v].as_ref()?;
+        let expected = (0..choice.len())
+            .filter(|&w| w != v)
+            .filter_map(|w| {
+                let o = choice[w]?;
+                let size_w = grown[w].as_ref().filter(|g| g.whole).map(size_of)?;
+                let (x, _, _) = choice::meet(&ctx.cameras, (v, c.uv), (w, o.uv))?;
+                let (zv, zw) = (
+                    ctx.cameras[v].point_in_camera(&x).z,
+                    ctx.cameras[w].point_in_camera(&x).z,
+                );
+                (zv > 0.0 && zw > 0.0)
+                    .then(|| size_w * (ctx.cameras[v].fx / zv) / (ctx.cameras[w].fx / zw))
+            })
+            .fold(None, |a: Option<f64>, s| Some(a.map_or(s, |a| a.max(s))))?;
+        if size_of(seen) >= HIDDEN_IN_PART * expected {
+            return None;
+        }
+        let around = 2.0 * expected * (shape.len() as f64).sqrt();
+        let surface = region::shade_near(&view_full[v], c.uv, surface, around).unwrap_or(surface);
+        region::completed(&view_full[v], shape, expected, &seen.pixels, surface)
+    };
+    let choice: Vec<Option<Candidate>> = choice
+        .iter()
+        .enumerate()
+        .map(|(v, c)| {
+            c.map(|mut c| {
+                if let Some(uv) = whole_at(v, &c) {
+                    c.uv = uv;
+                }
+                c
+            })
+        })
+        .collect();
+    let sizes: Vec<Option<f64>> = grown
+        .iter()
+        .map(|g| {
+            let (_, r) = thing?;
+            let g = g.as_ref().filter(|g| g.whole)?;
+            Some((g.region.area as f64 / r.area as f64).sqrt())
+        })
+        .collect();
     // What is drawn beside a thing has that thing beside it wherever it is seen: a find of the
     // whole patch with none of the thing's colour near is the surface around it matched
     // elsewhere (wood at the table's edge), and the anchor is read again on the thing itself.
@@ -1096,7 +1172,109 @@ fn point_with(
         bar_end: bar_end.is_some(),
         sized,
         beside_lacking,
+        beside_thing: beside_coloured.map(|(_, _, pixels)| region::region_of(pixels).centroid),
     })
+}
+
+/// An arrow's end drawn beside a thing (a pen's point just above a peg) placed beside where the
+/// thing is found: the thing is pointed at as if the anchor were on it, jointly across views,
+/// and in each view the anchor lies off it as far and as the instruction drew it — along the
+/// world's vertical as far in metres (what lies above a thing lies above it from anywhere),
+/// across it at the thing's size there. The end itself, a point in the air, is not something
+/// two views see alike: its patch matched in each lands it at heights the views disagree on,
+/// and a joint choice of such finds slides one along its epipolar line off the thing.
+/// `None` where the thing, or the instruction's vertical, is not found.
+fn point_beside(
+    ctx: &Context<'_>,
+    levels: &Levels,
+    spec: &KeypointSpec,
+    avoid: &[Spot],
+    thing_uv: [f64; 2],
+    found: &Found,
+) -> Option<Found> {
+    let e = spec.hints.exemplar.as_ref()?;
+    let mut on_thing = spec.clone();
+    if let Some(x) = on_thing.hints.exemplar.as_mut() {
+        x.uv = thing_uv;
+    }
+    let thing = point_with(ctx, levels, &on_thing, true, avoid, Reading::Patch)?;
+    // The instruction's camera: the view it is registered to, or the view standing in for it
+    // at the same place of its picture.
+    let (camera, k, thing_in_camera) = match ctx.registration().get(e.instruction) {
+        Some(r) => (&ctx.cameras[r.view], 1.0, r.to_view(thing_uv)),
+        None => {
+            let v = ctx.registration().most_alike(e.instruction)?;
+            let w = ctx.instructions.get(e.instruction)?.width;
+            let k = f64::from(ctx.cameras[v].width) / w as f64;
+            (&ctx.cameras[v], k, [thing_uv[0] * k, thing_uv[1] * k])
+        }
+    };
+    let frame = |vertical: [f64; 2]| {
+        let n = vertical[0].hypot(vertical[1]);
+        (n > 1e-9).then(|| ([vertical[0] / n, vertical[1] / n], n))
+    };
+    let (up, up_px) = frame(vertical_at(camera, thing_in_camera)?)?;
+    let across = [-up[1], up[0]];
+    let d = [e.uv[0] - thing_uv[0], e.uv[1] - thing_uv[1]];
+    // (instruction pixels along the vertical, and per 2 cm of height there)
+    let (along_px, across_px) = (
+        d[0] * up[0] + d[1] * up[1],
+        d[0] * across[0] + d[1] * across[1],
+    );
+    let up_px = up_px / k;
+    let choice = thing
+        .choice
+        .iter()
+        .enumerate()
+        .map(|(v, c)| {
+            let mut c = (*c)?;
+            let size = thing.sizes[v].unwrap_or(c.scale);
+            let (up_v, up_v_px) = frame(vertical_at(&ctx.cameras[v], c.uv)?)?;
+            let across_v = [-up_v[1], up_v[0]];
+            let along = along_px / up_px * up_v_px;
+            let side = across_px * size;
+            c.uv = [
+                c.uv[0] + along * up_v[0] + side * across_v[0],
+                c.uv[1] + along * up_v[1] + side * across_v[1],
+            ];
+            Some(c)
+        })
+        .collect();
+    Some(Found {
+        exemplar_uv: found.exemplar_uv,
+        on_thing: false,
+        choice,
+        sizes: thing.sizes,
+        bar_end: false,
+        sized: thing.sized,
+        beside_lacking: false,
+        beside_thing: None,
+    })
+}
+
+/// The share of a thing's rim in the instruction that is the surface it is set in when the
+/// instruction shows it whole, with nothing against or in front of it (the rest: its shadow's
+/// edge, pixels blended at its border).
+const WHOLE_RIM: f64 = 0.9;
+
+/// How much smaller (in size, the root of area) than another view says a thing may look in a
+/// view before it is taken to be hidden in part there: a cube's outline varies by less from
+/// any two viewpoints above it.
+const HIDDEN_IN_PART: f64 = 0.7;
+
+/// A thing's region in a view (see `grown_at` in [`point_with`]).
+struct Grown {
+    region: region::Region,
+    /// Its pixels (none for a ring's).
+    pixels: Vec<(i64, i64)>,
+    /// Whether it is about as large as the thing is at the find's scale: smaller, it is a speck
+    /// of the colour, or the thing hidden in part.
+    whole: bool,
+}
+
+/// Whether a region of `area` pixels is the thing whose region would be `size` pixels there.
+fn found_whole(area: f64, size: f64) -> bool {
+    area >= 0.2 * size
 }
 
 /// How far from a thing's region (in patch radii) the surface it is set in is looked for.

@@ -124,19 +124,42 @@ pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
         }
     }
     let (seed, _) = commonest(&pixels)?;
-    let like: Vec<&Hsv> = pixels.iter().filter(|&&p| alike(seed, p)).collect();
-    let n = like.len() as f64;
-    // Hues are averaged as directions.
-    let (hx, hy) = like.iter().fold((0.0, 0.0), |a, c| {
+    let like: Vec<Hsv> = pixels.into_iter().filter(|&p| alike(seed, p)).collect();
+    mean(&like)
+}
+
+/// The mean of `colours` (`None` for none); hues are averaged as directions.
+fn mean(colours: &[Hsv]) -> Option<Hsv> {
+    if colours.is_empty() {
+        return None;
+    }
+    let n = colours.len() as f64;
+    let (hx, hy) = colours.iter().fold((0.0, 0.0), |a, c| {
         let h = c.0.to_radians();
         (a.0 + h.cos(), a.1 + h.sin())
     });
     let hue = hy.atan2(hx).to_degrees().rem_euclid(360.0);
     Some((
         hue,
-        like.iter().map(|c| c.1).sum::<f64>() / n,
-        like.iter().map(|c| c.2).sum::<f64>() / n,
+        colours.iter().map(|c| c.1).sum::<f64>() / n,
+        colours.iter().map(|c| c.2).sum::<f64>() / n,
     ))
+}
+
+/// How `colour` looks within `reach` of `seed` in this picture: the mean of the pixels there
+/// alike to it (`None` for none). A thing's paint and light differ from scene to scene, and one
+/// whose hue lies near the edge of what is alike to the instruction's would otherwise be grown
+/// only over its faces on that side of the edge (the darker front of a block, not its top).
+pub fn shade_near(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> Option<Hsv> {
+    let r = reach.max(1.0);
+    let ((x0, x1), (y0, y1)) = img.disc_box(seed, r);
+    let like: Vec<Hsv> = (y0..=y1)
+        .flat_map(|y| (x0..=x1).map(move |x| (x as i64, y as i64)))
+        .filter(|&(x, y)| (x as f64 - seed[0]).powi(2) + (y as f64 - seed[1]).powi(2) <= r * r)
+        .filter_map(|(x, y)| hsv_at(img, x, y))
+        .filter(|&c| alike(c, colour))
+        .collect();
+    mean(&like)
 }
 
 /// Of `colours`, one alike to the most of them, and how many (a couple of dozen are tried: a
@@ -282,6 +305,127 @@ impl Outline {
         let r = self.rim;
         (-r..=r).any(|dy| (-r..=r).any(|dx| self.holds(x + dx, y + dy)))
     }
+}
+
+impl Outline {
+    /// The thing's pixels.
+    pub fn pixels(&self) -> impl Iterator<Item = &(i64, i64)> {
+        self.pixels.iter()
+    }
+
+    /// The share of its rim's pixels in `img` that have `colour`: all of it for a thing seen
+    /// whole on a surface of that colour, less for one something else stands against or in
+    /// front of.
+    pub fn rim_share(&self, img: &Prepared, colour: Hsv) -> f64 {
+        let r = self.rim.max(1);
+        let rim: std::collections::HashSet<(i64, i64)> = self
+            .pixels
+            .iter()
+            .flat_map(|&(x, y)| {
+                (-r..=r).flat_map(move |dy| (-r..=r).map(move |dx| (x + dx, y + dy)))
+            })
+            .filter(|&(x, y)| !self.holds(x, y))
+            .collect();
+        let alike_count = rim
+            .iter()
+            .filter(|&&(x, y)| hsv_at(img, x, y).is_some_and(|c| alike(c, colour)))
+            .count();
+        alike_count as f64 / rim.len().max(1) as f64
+    }
+}
+
+/// Where a thing partly hidden in a picture lies whole (the centre of its whole outline): its
+/// `shape` (pixels of the instruction, where it showed whole) at `scale` (picture pixels per
+/// instruction pixel, as large as the thing is), moved so that it covers the thing's pixels
+/// `seen` in the picture and as little as it can of the `surface` it stands on — what is seen
+/// of that surface is not behind the thing, while what hides the rest of it (the gripper's
+/// fingers) may be. Every placement within a few pixels' cost of the best is as likely: their
+/// mean. `None` with nothing seen.
+pub fn completed(
+    img: &Prepared,
+    shape: &[(i64, i64)],
+    scale: f64,
+    seen: &[(i64, i64)],
+    surface: Hsv,
+) -> Option<[f64; 2]> {
+    if shape.is_empty() || seen.is_empty() || scale <= 0.0 {
+        return None;
+    }
+    let of_shape: std::collections::HashSet<(i64, i64)> = shape.iter().copied().collect();
+    let centre = region_of(shape).centroid;
+    let radius = shape
+        .iter()
+        .map(|&(x, y)| (x as f64 - centre[0]).hypot(y as f64 - centre[1]))
+        .fold(0.0, f64::max)
+        + 1.0;
+    // The outline at the picture's scale, as offsets from its centre.
+    let reach = (radius * scale).ceil() as i64;
+    let outline: Vec<(i64, i64)> = (-reach..=reach)
+        .flat_map(|dy| (-reach..=reach).map(move |dx| (dx, dy)))
+        .filter(|&(dx, dy)| {
+            let x = (centre[0] + dx as f64 / scale).round() as i64;
+            let y = (centre[1] + dy as f64 / scale).round() as i64;
+            of_shape.contains(&(x, y))
+        })
+        .collect();
+    if outline.is_empty() {
+        return None;
+    }
+    let at = region_of(seen).centroid;
+    let (ax, ay) = (at[0].round() as i64, at[1].round() as i64);
+    // What each pixel near the seen part is: its own (+1 covered), the surface (-1 covered).
+    let side = 2 * reach + 1;
+    let box_side = 2 * side + 1;
+    let (bx, by) = (ax - side, ay - side);
+    let mut worth = vec![0i32; (box_side * box_side) as usize];
+    for y in 0..box_side {
+        for x in 0..box_side {
+            if hsv_at(img, bx + x, by + y).is_some_and(|c| alike(c, surface)) {
+                worth[(y * box_side + x) as usize] = -1;
+            }
+        }
+    }
+    let mut outside = 0i64;
+    for &(x, y) in seen {
+        let (x, y) = (x - bx, y - by);
+        if (0..box_side).contains(&x) && (0..box_side).contains(&y) {
+            worth[(y * box_side + x) as usize] = 1;
+        } else {
+            outside += 1;
+        }
+    }
+    // Each placement's cost: the surface it covers and what of the thing it leaves out.
+    let seen_inside = seen.len() as i64 - outside;
+    let costs: Vec<((i64, i64), i64)> = (-reach..=reach)
+        .flat_map(|dy| (-reach..=reach).map(move |dx| (dx, dy)))
+        .map(|(dx, dy)| {
+            let (cx, cy) = (side + dx, side + dy);
+            let (mut covered_surface, mut covered_seen) = (0i64, 0i64);
+            for &(ox, oy) in &outline {
+                match worth[((cy + oy) * box_side + cx + ox) as usize] {
+                    1 => covered_seen += 1,
+                    -1 => covered_surface += 1,
+                    _ => {}
+                }
+            }
+            (
+                (dx, dy),
+                covered_surface + seen_inside - covered_seen + outside,
+            )
+        })
+        .collect();
+    let best = costs.iter().map(|&(_, c)| c).min()?;
+    let slack = best + 1 + outline.len() as i64 / 50;
+    let near_best: Vec<(i64, i64)> = costs
+        .iter()
+        .filter(|&&(_, c)| c <= slack)
+        .map(|&(d, _)| d)
+        .collect();
+    let n = near_best.len() as f64;
+    let (sx, sy) = near_best.iter().fold((0.0, 0.0), |a, &(dx, dy)| {
+        (a.0 + dx as f64, a.1 + dy as f64)
+    });
+    Some([ax as f64 + sx / n, ay as f64 + sy / n])
 }
 
 /// The coloured surface a thing is set in (a drawer's front, for its handle): the commonest
@@ -685,6 +829,111 @@ mod tests {
                 ]
             })
         })
+    }
+
+    /// Wood (a brown of hue 30) with grain, painted where `paint` says, 100 by 80.
+    fn on_wood(paint: impl Fn(f64, f64) -> Option<[u8; 3]>) -> Prepared {
+        let mut img = Rgb::new(100, 80);
+        for y in 0..80 {
+            for x in 0..100 {
+                let grain = ((x * 7 + y * 13) % 11) as f64 / 10.0;
+                let k = 0.85 + 0.15 * grain;
+                let wood = [153.0 * k, 107.0 * k, 61.0 * k].map(|c| c as u8);
+                let c = paint(x as f64, y as f64).unwrap_or(wood);
+                let i = (y * 100 + x) * 3;
+                img.data[i..i + 3].copy_from_slice(&c);
+            }
+        }
+        Prepared::new(&img, 1)
+    }
+
+    const YELLOW: [u8; 3] = [217, 185, 26];
+    const FINGER: [u8; 3] = [40, 40, 45];
+
+    /// A yellow square of side 16 centred at (50, 40); where `hidden` says, a dark finger in
+    /// front of it and of the wood around.
+    fn square_behind(hidden: impl Fn(f64, f64) -> bool) -> Prepared {
+        on_wood(|x, y| {
+            if hidden(x, y) {
+                Some(FINGER)
+            } else {
+                ((42.0..58.0).contains(&x) && (32.0..48.0).contains(&y)).then_some(YELLOW)
+            }
+        })
+    }
+
+    /// The instruction's square: side 12, centred at (20.5, 20.5) of its picture.
+    fn instruction_square() -> Vec<(i64, i64)> {
+        (15..27)
+            .flat_map(|y| (15..27).map(move |x| (x, y)))
+            .collect()
+    }
+
+    fn seen_yellow(img: &Prepared, at: [f64; 2]) -> Vec<(i64, i64)> {
+        let colour = colour_at(img, at, 1.5).unwrap();
+        grow_pixels(img, at, colour, 2.0, 60.0, &|_, _| true).unwrap()
+    }
+
+    #[test]
+    fn a_thing_hidden_in_part_is_placed_by_its_whole_outline() {
+        let wood = colour_at(&on_wood(|_, _| None), [10.0, 10.0], 5.0).unwrap();
+        // A finger over all but the square's right quarter (x 54..58), and the wood above and
+        // below it: the only place the whole square covers what shows and no wood is its own.
+        let img = square_behind(|x, y| x < 54.0 && (25.0..60.0).contains(&y));
+        let seen = seen_yellow(&img, [56.0, 40.0]);
+        assert_eq!(seen.len(), 4 * 16);
+        // (the instruction's side 12 at 16/12 the size; the square's pixels are centred at
+        // (49.5, 39.5), and its scaled outline is exact to a pixel's rounding)
+        let at = completed(&img, &instruction_square(), 16.0 / 12.0, &seen, wood).unwrap();
+        assert!(
+            (at[0] - 49.5).abs() <= 1.0 && (at[1] - 39.5).abs() <= 1.0,
+            "{at:?}"
+        );
+        // What shows is off the middle by six pixels.
+        let shown = region_of(&seen).centroid;
+        assert!((shown[0] - 55.5).abs() < 0.1, "{shown:?}");
+        // Seen whole, it is placed at its own middle.
+        let whole = square_behind(|_, _| false);
+        let seen = seen_yellow(&whole, [50.0, 40.0]);
+        let at = completed(&whole, &instruction_square(), 16.0 / 12.0, &seen, wood).unwrap();
+        assert!(
+            (at[0] - 49.5).abs() <= 1.0 && (at[1] - 39.5).abs() <= 1.0,
+            "{at:?}"
+        );
+    }
+
+    #[test]
+    fn a_things_rim_is_all_its_surface_only_when_nothing_stands_against_it() {
+        let wood = colour_at(&on_wood(|_, _| None), [10.0, 10.0], 5.0).unwrap();
+        let pixels = |img: &Prepared| seen_yellow(img, [50.0, 40.0]);
+        let whole = square_behind(|_, _| false);
+        let share = Outline::new(pixels(&whole), 2).rim_share(&whole, wood);
+        assert!(share > 0.99, "{share}");
+        // A finger along its left side, covering a quarter of its rim.
+        let img = square_behind(|x, y| (38.0..42.0).contains(&x) && (20.0..60.0).contains(&y));
+        let share = Outline::new(pixels(&img), 2).rim_share(&img, wood);
+        assert!((0.6..0.85).contains(&share), "{share}");
+    }
+
+    #[test]
+    fn a_thing_repainted_is_grown_whole_with_its_own_shade() {
+        // The instruction's yellow is of hue 50; the scene's block, repainted, is of hue 66 on
+        // its front and 70 on its top: only the front is alike to the instruction's colour.
+        let instruction = colour_at(&on_wood(|_, _| Some(YELLOW)), [5.0, 5.0], 3.0).unwrap();
+        let img = on_wood(|x, y| {
+            let inside = (42.0..58.0).contains(&x) && (32.0..48.0).contains(&y);
+            inside.then_some(if y < 40.0 {
+                [174, 204, 24]
+            } else {
+                [186, 204, 24]
+            })
+        });
+        let front = grow(&img, [50.0, 44.0], instruction, 2.0, 60.0, &|_, _| true).unwrap();
+        assert_eq!(front.area, 16 * 8);
+        let shade = shade_near(&img, [50.0, 44.0], instruction, 2.0).unwrap();
+        let block = grow(&img, [50.0, 44.0], shade, 2.0, 60.0, &|_, _| true).unwrap();
+        assert_eq!(block.area, 16 * 16);
+        assert!((block.centroid[1] - 39.5).abs() < 0.1, "{block:?}");
     }
 
     #[test]
