@@ -51,12 +51,19 @@
 //!    better" allows for chance: a find must close half the gap from that level to a perfect
 //!    match, since a view holding more of the texture holds a slightly better match of it.)
 //!    An arrow's end drawn beside a thing, on the surface around it (a pen's point just above
-//!    a peg's top), has that thing beside it wherever it is seen: when the whole patch is
-//!    found, in some view, with none of the thing's colour near ([`region::other_thing`]: wood
-//!    at the table's far edge, matched where the gripper's fingers stand behind the peg), the
-//!    end is read again on the thing and a rim of the surface, with the thing's own colours,
-//!    counting only the view's pixels of those two colours: what is of neither stands in
-//!    front of or behind the thing there, and says nothing of where the end is.
+//!    a peg's top, [`region::other_thing`]), is a point in the air: its patch, matched in each
+//!    view on its own, lands it at heights the views disagree on, and a joint choice of such
+//!    finds slides one along its epipolar line to the thing's side. So the thing itself is
+//!    found jointly, as if the anchor were on it, and in each view the end lies off it as the
+//!    instruction drew it: along the world's vertical as far in metres (the instruction's
+//!    camera, or the view standing in for it, says how many pixels a centimetre of height is
+//!    there, and each view's calibration says it for that view), across it at the thing's size
+//!    there ([`point_beside`]). Where that cannot be done (no thing found, no vertical), or
+//!    where views are read each on its own: when the whole patch is found, in some view, with
+//!    none of the thing's colour near (wood at the table's far edge, matched where the
+//!    gripper's fingers stand behind the peg), the end is read again on the thing and a rim of
+//!    the surface, with the thing's own colours, counting only the view's pixels of those two
+//!    colours: what is of neither stands in front of or behind the thing there.
 //! 4. **Apart.** Two keypoints drawn at different places of the instruction are different
 //!    things: if they land on one spot (within 5 cm, or one inside the other's patch in every
 //!    view: a cup found on the far rim of a plate; or, drawn at ends of bars, at one end in
@@ -67,11 +74,18 @@
 //!    and a loose loop's patch can be matched at half its size.)
 //!
 //! Each find is placed at the centroid of the thing's own region in the view — grown from
-//! where the find puts the instruction region's centroid, as far as the thing can reach: for
-//! a circled thing, however cut short the instruction shows it (a cup behind the fingers), as
-//! far as its loop is wide. It is reported with the size ratio (view pixels per instruction
-//! pixel) of that region where it has one, else with the patch's matched scale; the drawing
-//! stage's stand-in camera scales instruction pixels by it.
+//! where the find puts the instruction region's centroid, with the thing's own shade there
+//! (paint and light differ from scene to scene: [`region::shade_near`]), as far as the thing
+//! can reach: for a circled thing, however cut short the instruction shows it (a cup behind
+//! the fingers), as far as its loop is wide. A thing hidden in part in a view (a block behind
+//! the gripper's fingers) looks smaller there than another view's find of it says it would at
+//! the depth the two meet at, and what shows of it is off its middle: its whole outline from
+//! the instruction, at the size it would be, is placed where it covers what shows and none of
+//! the surface seen around it ([`region::completed`]) — only for a thing whose rim in the
+//! instruction is all that surface, so that the instruction shows its whole outline. A find is
+//! reported with the size ratio (view pixels per instruction pixel) of its region where it
+//! has one, else with the patch's matched scale; the drawing stage's stand-in camera scales
+//! instruction pixels by it.
 
 pub mod choice;
 pub mod colour;
@@ -1216,7 +1230,8 @@ fn point_beside(
     let (up, up_px) = frame(vertical_at(camera, thing_in_camera)?)?;
     let across = [-up[1], up[0]];
     let d = [e.uv[0] - thing_uv[0], e.uv[1] - thing_uv[1]];
-    // (instruction pixels along the vertical, and per 2 cm of height there)
+    // (the end's offset from the thing in instruction pixels, along the vertical and across it;
+    // `up_px` is how many span 2 cm of height there)
     let (along_px, across_px) = (
         d[0] * up[0] + d[1] * up[1],
         d[0] * across[0] + d[1] * across[1],
