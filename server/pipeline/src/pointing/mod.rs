@@ -252,7 +252,8 @@ struct Found {
     /// Whether the anchor, drawn beside a thing, was found in some view where none of that
     /// thing is near (see [`Reading::Beside`]).
     beside_lacking: bool,
-    /// The centroid (instruction pixels) of the thing an arrow's end is drawn beside.
+    /// Read as [`Reading::Anchor`], an arrow's end drawn beside a thing: that thing's centroid
+    /// (instruction pixels), and nothing searched for.
     beside_thing: Option<[f64; 2]>,
 }
 
@@ -327,13 +328,17 @@ fn point_one(
     consistent: bool,
     avoid: &[Spot],
 ) -> Option<Found> {
-    let found = point_with(ctx, levels, spec, consistent, avoid, Reading::Patch)?;
-    if let Some(f) = found
-        .beside_thing
-        .filter(|_| consistent)
-        .and_then(|at| point_beside(ctx, levels, spec, avoid, at, &found))
-    {
-        return Some(f);
+    let first = if consistent {
+        Reading::Anchor
+    } else {
+        Reading::Patch
+    };
+    let mut found = point_with(ctx, levels, spec, consistent, avoid, first)?;
+    if let Some(at) = found.beside_thing {
+        if let Some(f) = point_beside(ctx, levels, spec, avoid, at) {
+            return Some(f);
+        }
+        found = point_with(ctx, levels, spec, consistent, avoid, Reading::Patch)?;
     }
     if found.beside_lacking {
         return point_with(ctx, levels, spec, consistent, avoid, Reading::Beside);
@@ -344,6 +349,10 @@ fn point_one(
 /// How an anchor's patch is compared with the views.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Reading {
+    /// As [`Reading::Patch`], but an arrow's end drawn beside a thing is not searched for: it
+    /// is placed beside the thing ([`point_beside`]), and the find says only where that thing
+    /// is in the instruction (`beside_thing`).
+    Anchor,
     /// The whole patch (or the thing it holds, circled).
     Patch,
     /// An arrow's end drawn beside a thing: that thing and a rim of what is around it, with the
@@ -529,6 +538,18 @@ fn point_with(
                 && in_patch >= exemplar::MIN_PIXELS
         })
         .map(|(surface, colour, pixels)| (*surface, *colour, pixels));
+    if let Some((_, _, pixels)) = beside_coloured.filter(|_| reading == Reading::Anchor) {
+        return Some(Found {
+            exemplar_uv: e.uv,
+            on_thing: false,
+            choice: Vec::new(),
+            sizes: Vec::new(),
+            bar_end: false,
+            sized: true,
+            beside_lacking: false,
+            beside_thing: Some(region::region_of(pixels).centroid),
+        });
+    }
     // In the view the instruction is registered to, the thing is compared on what moved only,
     // and only on the view pixels that changed: what did not change there is something static
     // in front of or behind it (the gripper's fingers before a handle).
@@ -1169,7 +1190,7 @@ fn point_with(
     // What is drawn beside a thing has that thing beside it wherever it is seen: a find of the
     // whole patch with none of the thing's colour near is the surface around it matched
     // elsewhere (wood at the table's edge), and the anchor is read again on the thing itself.
-    let beside_lacking = reading == Reading::Patch
+    let beside_lacking = reading != Reading::Beside
         && beside_coloured.is_some_and(|(_, colour, _)| {
             choice.iter().enumerate().any(|(v, c)| {
                 c.is_some_and(|c| {
@@ -1186,7 +1207,7 @@ fn point_with(
         bar_end: bar_end.is_some(),
         sized,
         beside_lacking,
-        beside_thing: beside_coloured.map(|(_, _, pixels)| region::region_of(pixels).centroid),
+        beside_thing: None,
     })
 }
 
@@ -1204,14 +1225,13 @@ fn point_beside(
     spec: &KeypointSpec,
     avoid: &[Spot],
     thing_uv: [f64; 2],
-    found: &Found,
 ) -> Option<Found> {
     let e = spec.hints.exemplar.as_ref()?;
     let mut on_thing = spec.clone();
     if let Some(x) = on_thing.hints.exemplar.as_mut() {
         x.uv = thing_uv;
     }
-    let thing = point_with(ctx, levels, &on_thing, true, avoid, Reading::Patch)?;
+    let thing = point_with(ctx, levels, &on_thing, true, avoid, Reading::Anchor)?;
     // The instruction's camera: the view it is registered to, or the view standing in for it
     // at the same place of its picture.
     let (camera, k, thing_in_camera) = match ctx.registration().get(e.instruction) {
@@ -1256,7 +1276,7 @@ fn point_beside(
         })
         .collect();
     Some(Found {
-        exemplar_uv: found.exemplar_uv,
+        exemplar_uv: e.uv,
         on_thing: false,
         choice,
         sizes: thing.sizes,
