@@ -1231,7 +1231,7 @@ fn point_beside(
     if let Some(x) = on_thing.hints.exemplar.as_mut() {
         x.uv = thing_uv;
     }
-    let thing = point_with(ctx, levels, &on_thing, true, avoid, Reading::Anchor)?;
+    let thing = point_with(ctx, levels, &on_thing, true, avoid, Reading::Patch)?;
     // The instruction's camera: the view it is registered to, or the view standing in for it
     // at the same place of its picture.
     let (camera, k, thing_in_camera) = match ctx.registration().get(e.instruction) {
