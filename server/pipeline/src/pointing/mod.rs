@@ -776,7 +776,7 @@ fn point_with(
         let grown = grown
             .filter(|(found, _)| found.area as f64 <= most)
             .map(|(region, pixels)| Grown {
-                whole: found_whole(region.area as f64, size),
+                whole: region.area as f64 >= 0.2 * size,
                 region,
                 pixels,
             });
@@ -1109,14 +1109,7 @@ fn point_with(
         .as_ref()
         .filter(|_| consistent && (circled || thing.is_some()))
         .and_then(|ws| {
-            let (v, uv, px_per_px) = match &registered {
-                Some(r) => (r.view, r.to_view(e.uv), 1.0),
-                None => {
-                    let v = ctx.registration().most_alike(e.instruction)?;
-                    let k = f64::from(ctx.cameras[v].width) / full.w as f64;
-                    (v, [e.uv[0] * k, e.uv[1] * k], k)
-                }
-            };
+            let (v, uv, px_per_px) = instruction_camera(ctx, e.instruction, e.uv)?;
             choice::Size::from_instruction(&ctx.cameras[v], uv, px_per_px, ws)
         })
         .is_none_or(|size| size.admits(&ctx.cameras, &choice));
@@ -1144,7 +1137,7 @@ fn point_with(
     let whole_at = |v: usize, c: &Candidate| -> Option<[f64; 2]> {
         let (shape, surface) = (shape.as_ref()?, set_in?);
         let (_, r) = thing?;
-        let size_of = |g: &Grown| (g.region.area as f64 / r.area as f64).sqrt();
+        let size_of = |g: &Grown| g.size(&r);
         let seen = grown[v].as_ref()?;
         let expected = (0..choice.len())
             .filter(|&w| w != v)
@@ -1181,11 +1174,7 @@ fn point_with(
         .collect();
     let sizes: Vec<Option<f64>> = grown
         .iter()
-        .map(|g| {
-            let (_, r) = thing?;
-            let g = g.as_ref().filter(|g| g.whole)?;
-            Some((g.region.area as f64 / r.area as f64).sqrt())
-        })
+        .map(|g| Some(g.as_ref().filter(|g| g.whole)?.size(&thing?.1)))
         .collect();
     // What is drawn beside a thing has that thing beside it wherever it is seen: a find of the
     // whole patch with none of the thing's colour near is the surface around it matched
@@ -1232,17 +1221,8 @@ fn point_beside(
         x.uv = thing_uv;
     }
     let thing = point_with(ctx, levels, &on_thing, true, avoid, Reading::Patch)?;
-    // The instruction's camera: the view it is registered to, or the view standing in for it
-    // at the same place of its picture.
-    let (camera, k, thing_in_camera) = match ctx.registration().get(e.instruction) {
-        Some(r) => (&ctx.cameras[r.view], 1.0, r.to_view(thing_uv)),
-        None => {
-            let v = ctx.registration().most_alike(e.instruction)?;
-            let w = ctx.instructions.get(e.instruction)?.width;
-            let k = f64::from(ctx.cameras[v].width) / w as f64;
-            (&ctx.cameras[v], k, [thing_uv[0] * k, thing_uv[1] * k])
-        }
-    };
+    let (v, thing_in_camera, k) = instruction_camera(ctx, e.instruction, thing_uv)?;
+    let camera = &ctx.cameras[v];
     let frame = |vertical: [f64; 2]| {
         let n = vertical[0].hypot(vertical[1]);
         (n > 1e-9).then(|| ([vertical[0] / n, vertical[1] / n], n))
@@ -1287,6 +1267,25 @@ fn point_beside(
     })
 }
 
+/// The camera that took instruction image `instruction` — the view it is registered to, or the
+/// view standing in for it, read at the same place of its picture — with where instruction
+/// pixel `uv` lies in that view and how many of its pixels one instruction pixel spans.
+fn instruction_camera(
+    ctx: &Context<'_>,
+    instruction: usize,
+    uv: [f64; 2],
+) -> Option<(usize, [f64; 2], f64)> {
+    match ctx.registration().get(instruction) {
+        Some(r) => Some((r.view, r.to_view(uv), 1.0)),
+        None => {
+            let v = ctx.registration().most_alike(instruction)?;
+            let w = ctx.instructions.get(instruction)?.width;
+            let k = f64::from(ctx.cameras[v].width) / w as f64;
+            Some((v, [uv[0] * k, uv[1] * k], k))
+        }
+    }
+}
+
 /// The share of a thing's rim in the instruction that is the surface it is set in when the
 /// instruction shows it whole, with nothing against or in front of it (the rest: its shadow's
 /// edge, pixels blended at its border).
@@ -1307,9 +1306,12 @@ struct Grown {
     whole: bool,
 }
 
-/// Whether a region of `area` pixels is the thing whose region would be `size` pixels there.
-fn found_whole(area: f64, size: f64) -> bool {
-    area >= 0.2 * size
+impl Grown {
+    /// Its size ratio to the thing's region `r` in the instruction (view pixels per
+    /// instruction pixel).
+    fn size(&self, r: &region::Region) -> f64 {
+        (self.region.area as f64 / r.area as f64).sqrt()
+    }
 }
 
 /// How far from a thing's region (in patch radii) the surface it is set in is looked for.

@@ -114,15 +114,9 @@ fn alike(a: Hsv, b: Hsv) -> bool {
 pub fn colour_at(img: &Prepared, at: [f64; 2], radius: f64) -> Option<Hsv> {
     let hsv = img.hsv();
     let r = radius.max(1.0);
-    let mut pixels = Vec::new();
-    let ((x0, x1), (y0, y1)) = img.disc_box(at, r);
-    for y in y0..=y1 {
-        for x in x0..=x1 {
-            if (x as f64 - at[0]).powi(2) + (y as f64 - at[1]).powi(2) <= r * r {
-                pixels.push(hsv[y * img.w + x]);
-            }
-        }
-    }
+    let pixels: Vec<Hsv> = disc(img, at, r)
+        .map(|(x, y)| hsv[y as usize * img.w + x as usize])
+        .collect();
     let (seed, _) = commonest(&pixels)?;
     let like: Vec<Hsv> = pixels.into_iter().filter(|&p| alike(seed, p)).collect();
     mean(&like)
@@ -151,15 +145,21 @@ fn mean(colours: &[Hsv]) -> Option<Hsv> {
 /// whose hue lies near the edge of what is alike to the instruction's would otherwise be grown
 /// only over its faces on that side of the edge (the darker front of a block, not its top).
 pub fn shade_near(img: &Prepared, seed: [f64; 2], colour: Hsv, reach: f64) -> Option<Hsv> {
-    let r = reach.max(1.0);
-    let ((x0, x1), (y0, y1)) = img.disc_box(seed, r);
-    let like: Vec<Hsv> = (y0..=y1)
-        .flat_map(|y| (x0..=x1).map(move |x| (x as i64, y as i64)))
-        .filter(|&(x, y)| (x as f64 - seed[0]).powi(2) + (y as f64 - seed[1]).powi(2) <= r * r)
+    let like: Vec<Hsv> = disc(img, seed, reach.max(1.0))
         .filter_map(|(x, y)| hsv_at(img, x, y))
         .filter(|&c| alike(c, colour))
         .collect();
     mean(&like)
+}
+
+/// The pixels of `img` within `radius` of `at`, row by row.
+fn disc(img: &Prepared, at: [f64; 2], radius: f64) -> impl Iterator<Item = (i64, i64)> {
+    let ((x0, x1), (y0, y1)) = img.disc_box(at, radius);
+    (y0..=y1)
+        .flat_map(move |y| (x0..=x1).map(move |x| (x as i64, y as i64)))
+        .filter(move |&(x, y)| {
+            (x as f64 - at[0]).powi(2) + (y as f64 - at[1]).powi(2) <= radius * radius
+        })
 }
 
 /// Of `colours`, one alike to the most of them, and how many (a couple of dozen are tried: a
@@ -183,14 +183,8 @@ pub fn other_thing(
     surface: Hsv,
     limit: f64,
 ) -> Option<(Hsv, Vec<(i64, i64)>)> {
-    let hsv = img.hsv();
-    let ((x0, x1), (y0, y1)) = img.disc_box(at, radius);
-    let others: Vec<Hsv> = (y0..=y1)
-        .flat_map(|y| (x0..=x1).map(move |x| (x, y)))
-        .filter(|&(x, y)| {
-            (x as f64 - at[0]).powi(2) + (y as f64 - at[1]).powi(2) <= radius * radius
-        })
-        .map(|(x, y)| hsv[y * img.w + x])
+    let others: Vec<Hsv> = disc(img, at, radius)
+        .filter_map(|(x, y)| hsv_at(img, x, y))
         .filter(|&c| is_coloured(c) && !alike(c, surface))
         .collect();
     let (seed, _) = commonest(&others)?;
@@ -305,9 +299,7 @@ impl Outline {
         let r = self.rim;
         (-r..=r).any(|dy| (-r..=r).any(|dx| self.holds(x + dx, y + dy)))
     }
-}
 
-impl Outline {
     /// The thing's pixels.
     pub fn pixels(&self) -> impl Iterator<Item = &(i64, i64)> {
         self.pixels.iter()
@@ -339,8 +331,8 @@ impl Outline {
 /// instruction pixel, as large as the thing is), moved so that it covers the thing's pixels
 /// `seen` in the picture and as little as it can of the `surface` it stands on — what is seen
 /// of that surface is not behind the thing, while what hides the rest of it (the gripper's
-/// fingers) may be. Every placement within a few pixels' cost of the best is as likely: their
-/// mean. `None` with nothing seen.
+/// fingers) may be. Every placement whose cost (pixels) is within one and a fiftieth of the
+/// outline of the best is as likely: their mean. `None` with nothing seen.
 pub fn completed(
     img: &Prepared,
     shape: &[(i64, i64)],
@@ -439,13 +431,8 @@ pub fn surround(
     centre: [f64; 2],
     radius: f64,
 ) -> Option<Hsv> {
-    let ((x0, x1), (y0, y1)) = img.disc_box(centre, radius);
-    let ring: Vec<Hsv> = (y0..=y1)
-        .flat_map(|y| (x0..=x1).map(move |x| (x as i64, y as i64)))
-        .filter(|&(x, y)| {
-            (x as f64 - centre[0]).powi(2) + (y as f64 - centre[1]).powi(2) <= radius * radius
-                && !outline.near(x, y)
-        })
+    let ring: Vec<Hsv> = disc(img, centre, radius)
+        .filter(|&(x, y)| !outline.near(x, y))
         .filter_map(|(x, y)| hsv_at(img, x, y))
         .collect();
     let others: Vec<Hsv> = ring
@@ -802,18 +789,27 @@ mod tests {
     use super::*;
     use crate::imaging::Rgb;
 
-    /// Grey wood-like noise, painted where `paint` says.
-    fn painted(paint: impl Fn(f64, f64) -> Option<[u8; 3]>) -> Prepared {
+    /// A 100 by 80 picture of `ground` (given its grain, 0 to 1, at each pixel), painted where
+    /// `paint` says.
+    fn painted_over(
+        ground: impl Fn(f64) -> [u8; 3],
+        paint: impl Fn(f64, f64) -> Option<[u8; 3]>,
+    ) -> Prepared {
         let mut img = Rgb::new(100, 80);
         for y in 0..80 {
             for x in 0..100 {
-                let v = 120 + ((x * 7 + y * 13) % 11) as u8;
-                let c = paint(x as f64, y as f64).unwrap_or([v, v, v]);
+                let grain = ((x * 7 + y * 13) % 11) as f64 / 10.0;
+                let c = paint(x as f64, y as f64).unwrap_or_else(|| ground(grain));
                 let i = (y * 100 + x) * 3;
                 img.data[i..i + 3].copy_from_slice(&c);
             }
         }
         Prepared::new(&img, 1)
+    }
+
+    /// Grey wood-like noise, painted where `paint` says.
+    fn painted(paint: impl Fn(f64, f64) -> Option<[u8; 3]>) -> Prepared {
+        painted_over(|grain| [(120.0 + 10.0 * grain).round() as u8; 3], paint)
     }
 
     /// An orange disc of radius 8 at (40, 30), shaded left to right.
@@ -831,20 +827,15 @@ mod tests {
         })
     }
 
-    /// Wood (a brown of hue 30) with grain, painted where `paint` says, 100 by 80.
+    /// Wood (a brown of hue 30) with grain, painted where `paint` says.
     fn on_wood(paint: impl Fn(f64, f64) -> Option<[u8; 3]>) -> Prepared {
-        let mut img = Rgb::new(100, 80);
-        for y in 0..80 {
-            for x in 0..100 {
-                let grain = ((x * 7 + y * 13) % 11) as f64 / 10.0;
+        painted_over(
+            |grain| {
                 let k = 0.85 + 0.15 * grain;
-                let wood = [153.0 * k, 107.0 * k, 61.0 * k].map(|c| c as u8);
-                let c = paint(x as f64, y as f64).unwrap_or(wood);
-                let i = (y * 100 + x) * 3;
-                img.data[i..i + 3].copy_from_slice(&c);
-            }
-        }
-        Prepared::new(&img, 1)
+                [153.0 * k, 107.0 * k, 61.0 * k].map(|c| c as u8)
+            },
+            paint,
+        )
     }
 
     const YELLOW: [u8; 3] = [217, 185, 26];
